@@ -1,0 +1,3 @@
+//! `symoflow`: the daemon and its command-line tools.
+
+fn main() {}
