@@ -126,10 +126,10 @@ impl InterHumanDir {
         let mut ids = Vec::new();
         for e in entries {
             let p = read_io(&dir, e)?.path();
-            if p.extension().is_some_and(|x| x == "npy") {
-                if let Some(s) = p.file_stem().and_then(|s| s.to_str()) {
-                    ids.push(s.to_string());
-                }
+            if p.extension().is_some_and(|x| x == "npy")
+                && let Some(s) = p.file_stem().and_then(|s| s.to_str())
+            {
+                ids.push(s.to_string());
             }
         }
         ids.sort();

@@ -8,12 +8,16 @@
 //! - [`rotation`]: 6D <-> matrix <-> quaternion.
 //! - [`features`]: InterHuman's 262-d feature and its inverse, the two-person relative
 //!   canonicalisation, the VQ-VAE's 12-per-joint layout; [`stats`]: normalisation statistics.
-//! - File formats: [`interhuman`] (read/write), [`npy`].
+//! - File formats: [`interhuman`] (read/write), [`bvh`] (read any hierarchy, write SMPL-22),
+//!   [`deepmimic`] clips, [`npy`].
+//! - [`synth`]: the synthetic two-person interaction dataset (training and benchmark data).
 //! - [`text`]: caption mirroring.
 //!
 //! Bad input is an error that names the file and the cause ([`ReadError`], [`MotionError`]);
 //! nothing here panics on data. Depends on glam, serde and thiserror only: no burn, no tokio.
 
+pub mod bvh;
+pub mod deepmimic;
 pub mod error;
 pub mod features;
 pub mod frames;
@@ -24,6 +28,7 @@ pub mod rng;
 pub mod rotation;
 pub mod skeleton;
 pub mod stats;
+pub mod synth;
 pub mod testing;
 pub mod text;
 

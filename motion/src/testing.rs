@@ -34,7 +34,7 @@ pub fn random_motion_with(rng: &mut Rng, frames: usize, offsets: &[Vec3; NUM_JOI
     let drift: Vec<(Vec3, f32)> = (0..NUM_JOINTS)
         .map(|_| (axis(rng), rng.range(-0.05, 0.05)))
         .collect();
-    let yaw0 = rng.range(-3.14, 3.14);
+    let yaw0 = rng.range(-std::f32::consts::PI, std::f32::consts::PI);
     let root0 = Vec3::new(
         rng.range(-2.0, 2.0),
         rng.range(0.8, 1.0),

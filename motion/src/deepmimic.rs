@@ -1,0 +1,1 @@
+//! DeepMimic `humanoid3d_*.txt` clips (the format pybullet ships), mapped onto SMPL-22.

@@ -1,0 +1,1 @@
+//! Synthetic two-person interactions: the project's training and benchmark data.
