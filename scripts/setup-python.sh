@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# Create the Python virtual environment of the MuJoCo sidecar and the retarget cross-check.
+#
+# Venv:   ${SYMOFLOW_VENV:-.venv} (relative paths are taken from the repository root; .venv is
+#         git-ignored)
+# Cache:  ${SYMOFLOW_CACHE:-$HOME/.cache/symoflow}/pip (pip's download cache, so re-runs and CI
+#         do not download the wheels again)
+# Idempotent: the venv holds a stamp with the sha256 of sim/requirements.txt and the interpreter
+# version; when it matches, nothing is installed. Prints what it did; the venv's python on the
+# last line.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+REQ="$ROOT/sim/requirements.txt"
+VENV="${SYMOFLOW_VENV:-.venv}"
+case "$VENV" in
+  /*) ;;
+  *) VENV="$ROOT/$VENV" ;;
+esac
+CACHE="${SYMOFLOW_CACHE:-$HOME/.cache/symoflow}"
+export PIP_CACHE_DIR="$CACHE/pip"
+export PIP_DISABLE_PIP_VERSION_CHECK=1
+STAMP="$VENV/.symoflow-requirements.sha256"
+PYTHON="${PYTHON:-python3}"
+
+die() {
+  echo "setup-python: error: $*" >&2
+  exit 1
+}
+
+command -v "$PYTHON" >/dev/null || die "$PYTHON not found (need Python >= 3.11)"
+[ -f "$REQ" ] || die "missing $REQ"
+"$PYTHON" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' \
+  || die "$("$PYTHON" --version 2>&1) is too old: mujoco 4 needs Python >= 3.11"
+
+# The stamp covers the interpreter too: a venv built by another Python must be rebuilt.
+want="$(sha256sum "$REQ" | cut -d' ' -f1) $("$PYTHON" -c 'import sys; print(sys.version.split()[0])')"
+
+if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then
+  echo "setup-python: $VENV already satisfies sim/requirements.txt; nothing to do"
+  echo "$VENV/bin/python"
+  exit 0
+fi
+
+if [ ! -x "$VENV/bin/python" ]; then
+  echo "setup-python: creating venv $VENV"
+  "$PYTHON" -m venv "$VENV"
+elif [ -f "$STAMP" ]; then
+  echo "setup-python: sim/requirements.txt or the interpreter changed; updating $VENV"
+else
+  echo "setup-python: $VENV exists without a stamp; installing into it"
+fi
+
+mkdir -p "$PIP_CACHE_DIR"
+echo "setup-python: installing sim/requirements.txt (pip cache $PIP_CACHE_DIR)"
+"$VENV/bin/python" -m pip install --quiet -r "$REQ" || die "pip install failed"
+"$VENV/bin/python" -c 'import mujoco, numpy' || die "mujoco/numpy do not import in $VENV"
+echo "$want" >"$STAMP"
+echo "setup-python: installed: $("$VENV/bin/python" -c 'import mujoco, numpy; print("mujoco", mujoco.__version__, "numpy", numpy.__version__)')"
+echo "$VENV/bin/python"
