@@ -1,0 +1,258 @@
+//! `symoflow data ...`: the synthetic dataset and `inspect`, the first thing a user runs on
+//! their own data.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Subcommand;
+use serde::Serialize;
+use symoflow_motion::skeleton::{JOINT_NAMES, NUM_JOINTS};
+use symoflow_motion::{InterHumanDir, Motion, Split, interhuman};
+
+#[derive(Debug, Subcommand)]
+pub enum DataCommand {
+    /// Print a summary of a motion file (.npy person file, .bvh, DeepMimic .txt) or of a
+    /// dataset folder in the InterHuman layout: persons, frames, fps, joints, bone lengths,
+    /// captions, and every file that fails to read.
+    Inspect {
+        /// File or folder to inspect.
+        path: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// For a dataset folder: how many clips to describe one by one.
+        #[arg(long, default_value_t = 3)]
+        show: usize,
+    },
+}
+
+pub fn run(cmd: DataCommand) -> Result<()> {
+    match cmd {
+        DataCommand::Inspect { path, json, show } => inspect(&path, json, show),
+    }
+}
+
+/// What `inspect` knows about one person's motion.
+#[derive(Debug, Serialize)]
+struct PersonSummary {
+    frames: usize,
+    fps: f32,
+    duration_s: f32,
+    joints: usize,
+    /// Height of the head joint above the floor at frame 0 (m).
+    head_height_m: f32,
+    /// Lowest joint over the clip (m, world y).
+    floor_y_m: f32,
+    /// Mean length of each bone (m), keyed by the child joint.
+    bone_lengths_m: BTreeMap<&'static str, f32>,
+    /// Largest change of any bone length over the clip (m): 0 for rigid skeletons.
+    max_bone_length_deviation_m: f32,
+}
+
+fn summarise(m: &Motion) -> PersonSummary {
+    let stats = m.bone_length_stats();
+    let floor = m.floor_height();
+    PersonSummary {
+        frames: m.len(),
+        fps: m.fps(),
+        duration_s: m.duration_s(),
+        joints: NUM_JOINTS,
+        head_height_m: m.frames()[0].positions[symoflow_motion::Joint::Head.index()].y - floor,
+        floor_y_m: floor,
+        bone_lengths_m: (1..NUM_JOINTS).map(|j| (JOINT_NAMES[j], stats.mean_m[j])).collect(),
+        max_bone_length_deviation_m: stats.max_deviation_m,
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct FileSummary {
+    path: PathBuf,
+    format: &'static str,
+    persons: Vec<PersonSummary>,
+    captions: Vec<String>,
+    /// Source-format details (e.g. the BVH joints and which SMPL joint each maps to).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    source: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Serialize)]
+struct ClipFailure {
+    id: String,
+    error: String,
+}
+
+#[derive(Debug, Serialize)]
+struct DatasetSummary {
+    root: PathBuf,
+    clips: usize,
+    clips_read: usize,
+    splits: BTreeMap<&'static str, usize>,
+    frames_min: usize,
+    frames_median: usize,
+    frames_max: usize,
+    fps: Vec<f32>,
+    captions_per_clip_mean: f32,
+    /// Largest bone-length change within any clip (m).
+    max_bone_length_deviation_m: f32,
+    examples: Vec<FileSummary>,
+    failures: Vec<ClipFailure>,
+}
+
+fn inspect(path: &Path, json: bool, show: usize) -> Result<()> {
+    if path.is_dir() {
+        let ds = InterHumanDir::new(path);
+        if !ds.looks_valid() {
+            bail!("{}: not a dataset folder (expected motions_processed/person1/ inside, the InterHuman layout)", path.display());
+        }
+        let s = inspect_dataset(&ds, show)?;
+        print_out(json, &s, || dataset_text(&s))
+    } else if path.is_file() {
+        let s = inspect_file(path)?;
+        print_out(json, &s, || file_text(&s))
+    } else {
+        bail!("{}: no such file or folder", path.display())
+    }
+}
+
+#[allow(clippy::print_stdout)] // printing is this command's job
+fn print_out<T: Serialize>(json: bool, value: &T, text: impl FnOnce() -> String) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(value)?);
+    } else {
+        print!("{}", text());
+    }
+    Ok(())
+}
+
+fn inspect_file(path: &Path) -> Result<FileSummary> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    match ext.as_str() {
+        "npy" => {
+            let m = interhuman::read_person(path)?;
+            Ok(FileSummary { path: path.into(), format: "InterHuman processed person (T, 492)", persons: vec![summarise(&m)], captions: vec![], source: BTreeMap::new() })
+        }
+        _ => bail!("{}: unknown motion file type {ext:?} (expected .npy, .bvh or a DeepMimic .txt)", path.display()),
+    }
+}
+
+fn inspect_dataset(ds: &InterHumanDir, show: usize) -> Result<DatasetSummary> {
+    let ids = ds.all_ids().with_context(|| format!("listing clips in {}", ds.root().display()))?;
+    let mut splits = BTreeMap::new();
+    for split in Split::ALL {
+        let name = match split {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
+        };
+        // A dataset without split files is still worth inspecting.
+        if let Ok(v) = ds.split_ids(split) {
+            splits.insert(name, v.len());
+        }
+    }
+    let mut frames = Vec::new();
+    let mut fps = Vec::<f32>::new();
+    let mut captions = 0usize;
+    let mut max_dev = 0.0f32;
+    let mut examples = Vec::new();
+    let mut failures = Vec::new();
+    for id in &ids {
+        match ds.read_clip(id) {
+            Ok(clip) => {
+                frames.push(clip.len());
+                if !fps.iter().any(|f| (f - clip.fps()).abs() < 1e-3) {
+                    fps.push(clip.fps());
+                }
+                captions += clip.captions.len();
+                let persons: Vec<PersonSummary> = clip.persons.iter().map(summarise).collect();
+                max_dev = persons.iter().map(|p| p.max_bone_length_deviation_m).fold(max_dev, f32::max);
+                if examples.len() < show {
+                    examples.push(FileSummary {
+                        path: ds.person_path(1, id),
+                        format: "InterHuman clip",
+                        persons,
+                        captions: clip.captions.clone(),
+                        source: BTreeMap::from([("id".to_string(), id.clone())]),
+                    });
+                }
+            }
+            Err(e) => failures.push(ClipFailure { id: id.clone(), error: e.to_string() }),
+        }
+    }
+    frames.sort_unstable();
+    let n = frames.len();
+    Ok(DatasetSummary {
+        root: ds.root().to_path_buf(),
+        clips: ids.len(),
+        clips_read: n,
+        splits,
+        frames_min: frames.first().copied().unwrap_or(0),
+        frames_median: if n == 0 { 0 } else { frames[n / 2] },
+        frames_max: frames.last().copied().unwrap_or(0),
+        fps,
+        captions_per_clip_mean: if n == 0 { 0.0 } else { captions as f32 / n as f32 },
+        max_bone_length_deviation_m: max_dev,
+        examples,
+        failures,
+    })
+}
+
+fn person_text(out: &mut String, i: usize, p: &PersonSummary) {
+    let _ = writeln!(
+        out,
+        "  person {}: {} frames at {} fps ({:.2} s), {} joints, head {:.3} m above floor, floor y {:.3} m",
+        i + 1,
+        p.frames,
+        p.fps,
+        p.duration_s,
+        p.joints,
+        p.head_height_m,
+        p.floor_y_m
+    );
+    let _ = writeln!(out, "    bone lengths (m), max change over the clip {:.2e} m:", p.max_bone_length_deviation_m);
+    let items: Vec<String> = p.bone_lengths_m.iter().map(|(k, v)| format!("{k} {v:.4}")).collect();
+    for chunk in items.chunks(4) {
+        let _ = writeln!(out, "      {}", chunk.join(", "));
+    }
+}
+
+fn file_text(s: &FileSummary) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "{} ({})", s.path.display(), s.format);
+    for (k, v) in &s.source {
+        let _ = writeln!(out, "  {k}: {v}");
+    }
+    let _ = writeln!(out, "  persons: {}", s.persons.len());
+    for (i, p) in s.persons.iter().enumerate() {
+        person_text(&mut out, i, p);
+    }
+    if !s.captions.is_empty() {
+        let _ = writeln!(out, "  captions:");
+        for c in &s.captions {
+            let _ = writeln!(out, "    - {c}");
+        }
+    }
+    out
+}
+
+fn dataset_text(s: &DatasetSummary) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "{}: InterHuman layout, {} clips ({} read)", s.root.display(), s.clips, s.clips_read);
+    let splits: Vec<String> = s.splits.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    let _ = writeln!(out, "  splits: {}", if splits.is_empty() { "none".to_string() } else { splits.join(", ") });
+    let _ = writeln!(out, "  frames per clip: min {}, median {}, max {}; fps {:?}", s.frames_min, s.frames_median, s.frames_max, s.fps);
+    let _ = writeln!(out, "  captions per clip: {:.1}; max bone-length change within a clip: {:.2e} m", s.captions_per_clip_mean, s.max_bone_length_deviation_m);
+    for e in &s.examples {
+        out.push_str(&file_text(e));
+    }
+    if s.failures.is_empty() {
+        let _ = writeln!(out, "  all clips read");
+    } else {
+        let _ = writeln!(out, "  {} clips failed to read:", s.failures.len());
+        for f in &s.failures {
+            let _ = writeln!(out, "    {}: {}", f.id, f.error);
+        }
+    }
+    out
+}

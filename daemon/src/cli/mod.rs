@@ -1,0 +1,2 @@
+//! Subcommand implementations.
+pub mod data;

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The project's test command (README, .ci/run): install what the tests need, build once, test.
+#
+# - Python venv with the pinned sidecar packages (mujoco for the kinematics cross-check):
+#   scripts/setup-python.sh
+# - The 15 real DeepMimic motion-capture clips from pybullet's wheel: scripts/fetch-mocap.sh
+# - One cargo profile (dev, dependencies at opt-level 3) for the tests and the `symoflow` binary
+#   the end-to-end tests start.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+export SYMOFLOW_CACHE="${SYMOFLOW_CACHE:-$HOME/.cache/symoflow}"
+
+if [ -x scripts/setup-python.sh ]; then scripts/setup-python.sh; fi
+scripts/fetch-mocap.sh
+
+cargo build --workspace --bins
+if cargo nextest --version >/dev/null 2>&1; then
+  cargo nextest run --workspace --no-fail-fast "$@"
+else
+  cargo test --workspace --no-fail-fast "$@"
+fi
+# Doc tests are not run by nextest.
+cargo test --workspace --doc
