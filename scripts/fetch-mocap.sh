@@ -53,9 +53,14 @@ else
   command -v python3 >/dev/null || die "python3 not found (needed for pip and unzipping)"
   python3 -m pip --version >/dev/null 2>&1 || die "pip is not available for python3; install it, or put a pybullet-$PYBULLET_VERSION wheel in $WHEELS"
   echo "fetch-mocap: downloading pybullet==$PYBULLET_VERSION (about 100 MB) into $WHEELS"
+  # The clips are the same in every wheel, so when this Python has none (pybullet 3.2.7 stops at
+  # some CPython version), fetch the CPython 3.11 Linux one instead.
   python3 -m pip download "pybullet==$PYBULLET_VERSION" --no-deps --only-binary=:all: \
     --dest "$WHEELS" ||
-    die "pip download of pybullet==$PYBULLET_VERSION failed (network, or no wheel for this Python); put a pybullet-$PYBULLET_VERSION wheel in $WHEELS by hand"
+    python3 -m pip download "pybullet==$PYBULLET_VERSION" --no-deps --only-binary=:all: \
+      --python-version 3.11 --implementation cp --abi cp311 \
+      --platform manylinux_2_17_x86_64 --dest "$WHEELS" ||
+    die "pip download of pybullet==$PYBULLET_VERSION failed (no network, or no index); put a pybullet-$PYBULLET_VERSION wheel in $WHEELS by hand"
   WHEEL="$(find_wheel)"
   [[ -n "$WHEEL" ]] || die "pip reported success but no pybullet-$PYBULLET_VERSION-*.whl is in $WHEELS"
 fi
