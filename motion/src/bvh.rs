@@ -2,22 +2,31 @@
 //!
 //! Reading is three steps, each usable on its own (`symoflow data inspect` prints the first two):
 //! 1. [`parse_bvh`] / [`read_bvh_raw`]: the file as written ([`BvhFile`]: joints, parents,
-//!    offsets, channels, frame values), any hierarchy, any channel count and order per joint.
-//!    Rotation channels compose in the listed order, intrinsically (`R = R_first * R_second *
-//!    R_third`), in degrees; see [`parse`](self::BvhFile) for the translation rule.
+//!    offsets, channels, frame values), any hierarchy, any channel count and order per joint,
+//!    one or several `ROOT`s, any joint name as the root.
 //! 2. [`BvhFile::mapping`]: a name preset ([`Preset`]; auto-selected as the one that maps the
 //!    most SMPL joints, ties to the more specific) plus the caller's `joint_map` overrides give a
 //!    source joint for each SMPL joint; absent optional joints are synthesised
-//!    ([`SYNTHESISABLE_JOINTS`], [`REQUIRED_JOINTS`]).
+//!    ([`SYNTHESISABLE_JOINTS`], [`REQUIRED_JOINTS`], [`Synthesis`]).
 //! 3. [`BvhFile::to_motion`]: forward kinematics, units to metres ([`Unit`], auto-detected from
 //!    the rest-pose size unless given), Z-up files turned Y-up ([`UpAxis`]), then
 //!    [`Motion::from_positions`] at `fps = 1 / Frame Time`.
+//!
+//! Kinematics (the de-facto rules of motion-capture tools):
+//! - A joint's local transform is a translation then a rotation. The translation is its
+//!   `OFFSET`, except that a position channel (`Xposition`, ...) *replaces* the offset's
+//!   component on its axis: exporters write absolute root positions, and the position channels
+//!   of non-root joints (Rokoko- or LaFAN1-style files) repeat the offset. With the usual zero
+//!   root offset this equals the "offset + channel" reading.
+//! - Rotation channels compose in the order listed, intrinsically: `R = R_first * R_second *
+//!   R_third`, angles in degrees. Position and rotation channels may come in any order and
+//!   number; the values of a frame row follow the `CHANNELS` declarations in file order.
 //!
 //! Only joint *positions* cross over: SMPL rotations are refitted on the SMPL T-pose from them,
 //! so the source's bone twist (rotation about a bone's own axis) is not carried over, and a
 //! source rest pose other than a T-pose does not matter.
 //!
-//! Writing ([`bvh_string`], [`write_bvh_file`]): SMPL names, metres, see [`write`](self::bvh_string).
+//! Writing ([`bvh_string`], [`write_bvh_file`]): SMPL joint names, metres, Y up.
 //!
 //! Bad input is a [`ReadErrorKind`], never a panic: syntax errors are
 //! [`ReadErrorKind::Parse`] with the line; too few or too many frame rows is
@@ -137,7 +146,7 @@ impl BvhFile {
     /// (they would be confused with a small person in centimetres); name them explicitly.
     pub fn detect_unit(&self) -> Unit {
         let mut extent = self.rest_extent();
-        if !(extent > 0.0) {
+        if extent <= 0.0 || extent.is_nan() {
             extent = self.pose(0).map_or(0.0, |p| {
                 let lo = p.positions.iter().fold(DVec3::INFINITY, |a, b| a.min(*b));
                 let hi = p

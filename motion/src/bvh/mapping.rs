@@ -499,11 +499,12 @@ fn classify(name: &str) -> Option<(Option<Side>, Part)> {
             };
             let whole = part_of(&core);
             let rest = part_of(core.get(1..).unwrap_or(""));
-            if let (Some(s), Some(p)) = (letter, rest) {
-                if p.is_sided() && whole.is_none_or(Part::is_sided) {
-                    side = Some(s);
-                    core.remove(0);
-                }
+            if let (Some(s), Some(p)) = (letter, rest)
+                && p.is_sided()
+                && whole.is_none_or(Part::is_sided)
+            {
+                side = Some(s);
+                core.remove(0);
             }
         }
     }
@@ -678,10 +679,10 @@ pub(crate) fn resolve(
     for joint in SYNTHESISABLE_JOINTS {
         let j = joint.index();
         let parent = PARENTS[j].and_then(|p| sources[p]);
-        if let (Some(s), Some(p), false) = (sources[j], parent, overridden[j]) {
-            if (rest[s] - rest[p]).length() <= tolerance {
-                sources[j] = None;
-            }
+        if let (Some(s), Some(p), false) = (sources[j], parent, overridden[j])
+            && (rest[s] - rest[p]).length() <= tolerance
+        {
+            sources[j] = None;
         }
     }
 
@@ -828,7 +829,8 @@ mod tests {
     fn classify_names_from_many_conventions() {
         let l = Some(Side::Left);
         let r = Some(Side::Right);
-        let cases: &[(&str, Option<(Option<Side>, Part)>)] = &[
+        type Case = (&'static str, Option<(Option<Side>, Part)>);
+        let cases: &[Case] = &[
             ("mixamorig:LeftUpLeg", Some((l, Part::UpLeg))),
             ("lfemur", Some((l, Part::UpLeg))),
             ("rtibia", Some((r, Part::Leg))),

@@ -1,16 +1,7 @@
 //! BVH text -> [`BvhFile`]: the hierarchy, channels and frame values exactly as the file states
 //! them, and forward kinematics in the file's own units and axes.
 //!
-//! Semantics (the de-facto ones of motion-capture tools):
-//! - A joint's local transform is a translation then a rotation. The translation is the joint's
-//!   `OFFSET`, except that a position channel (`Xposition`, ...) *replaces* the offset's
-//!   component on its axis: exporters write absolute root positions, and the position channels
-//!   of non-root joints (Rokoko, LaFAN1-style files) repeat the offset. With the usual zero root
-//!   offset this equals the "offset + channel" reading.
-//! - Rotation channels compose in the order listed, intrinsically: `R = R_first * R_second *
-//!   R_third`, angles in degrees. Position and rotation channels may be interleaved in any order
-//!   and number.
-//! - The values of a frame row follow the `CHANNELS` declarations in the order they appear.
+//! The kinematic rules are in the [`crate::bvh`] module documentation.
 
 use std::collections::HashMap;
 

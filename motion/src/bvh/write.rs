@@ -1,13 +1,4 @@
-//! SMPL-22 [`Motion`] -> BVH text.
-//!
-//! The hierarchy uses the SMPL joint names (so [`super::Preset::Smpl`] and
-//! [`super::Preset::Generic`] read it back), OFFSETs are the T-pose directions times the
-//! motion's mean bone lengths, in **metres**, Y up. The root has six channels
-//! (`Xposition Yposition Zposition Zrotation Xrotation Yrotation`), every other joint three
-//! (`Zrotation Xrotation Yrotation`), and each leaf an End Site. Rotations are refitted from
-//! the positions with [`fit_rotations`] on that skeleton, so a motion whose bones keep their
-//! lengths reads back with the same joint positions (to the 1e-6 of the printed digits); a
-//! motion whose bones stretch comes back with its mean bone lengths.
+//! SMPL-22 [`Motion`] -> BVH text ([`bvh_string`] documents the layout).
 
 use glam::EulerRot;
 
@@ -31,6 +22,16 @@ fn hierarchy_order() -> Vec<usize> {
 }
 
 /// The motion as BVH text.
+///
+/// The hierarchy uses the SMPL joint names (so [`super::Preset::Smpl`] and
+/// [`super::Preset::Generic`] read it back), OFFSETs are the T-pose directions times the
+/// motion's mean bone lengths ([`skeleton::rest_offsets_with_lengths`]), in **metres**, Y up.
+/// The root has six channels (`Xposition Yposition Zposition Zrotation Xrotation Yrotation`),
+/// every other joint three (`Zrotation Xrotation Yrotation`), each leaf an End Site 5 cm along
+/// its bone. Rotations are refitted from the positions with [`fit_rotations`] on that skeleton,
+/// so a motion whose bones keep their lengths reads back with the same joint positions (up to
+/// the printed 1e-6 m and 1e-6 degrees); a motion whose bones stretch comes back with its mean
+/// bone lengths. The stored rotations' twist is not written.
 pub fn bvh_string(motion: &Motion) -> String {
     let lengths = motion.bone_length_stats().mean_m;
     let offsets = skeleton::rest_offsets_with_lengths(&lengths);
@@ -103,7 +104,8 @@ mod tests {
         let r = DQuat::from_rotation_z(a) * DQuat::from_rotation_x(b) * DQuat::from_rotation_y(c);
         assert!(q.dot(r).abs() > 1.0 - 1e-12);
         // And the decomposition reproduces the rotation, also close to gimbal lock.
-        for b in [0.2, 1.5, 1.5707, -1.5707] {
+        let near_lock = std::f64::consts::FRAC_PI_2 - 1e-4;
+        for b in [0.2, 1.5, near_lock, -near_lock] {
             let q =
                 DQuat::from_rotation_z(a) * DQuat::from_rotation_x(b) * DQuat::from_rotation_y(c);
             let (z, x, y) = q.to_euler(EulerRot::ZXY);
