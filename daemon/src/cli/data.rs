@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use serde::Serialize;
-use symoflow_motion::skeleton::{JOINT_NAMES, NUM_JOINTS};
+use symoflow_motion::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS};
 use symoflow_motion::{InterHumanDir, Motion, Split, interhuman};
 
 #[derive(Debug, Subcommand)]
@@ -45,10 +45,17 @@ struct PersonSummary {
     head_height_m: f32,
     /// Lowest joint over the clip (m, world y).
     floor_y_m: f32,
-    /// Mean length of each bone (m), keyed by the child joint.
-    bone_lengths_m: BTreeMap<&'static str, f32>,
+    /// Mean length of each bone (m), in skeleton order, named by the child joint.
+    bone_lengths: Vec<BoneLength>,
     /// Largest change of any bone length over the clip (m): 0 for rigid skeletons.
     max_bone_length_deviation_m: f32,
+}
+
+#[derive(Debug, Serialize)]
+struct BoneLength {
+    joint: &'static str,
+    parent: &'static str,
+    length_m: f32,
 }
 
 fn summarise(m: &Motion) -> PersonSummary {
@@ -61,7 +68,9 @@ fn summarise(m: &Motion) -> PersonSummary {
         joints: NUM_JOINTS,
         head_height_m: m.frames()[0].positions[symoflow_motion::Joint::Head.index()].y - floor,
         floor_y_m: floor,
-        bone_lengths_m: (1..NUM_JOINTS).map(|j| (JOINT_NAMES[j], stats.mean_m[j])).collect(),
+        bone_lengths: (1..NUM_JOINTS)
+            .map(|j| BoneLength { joint: JOINT_NAMES[j], parent: JOINT_NAMES[PARENTS[j].unwrap_or(0)], length_m: stats.mean_m[j] })
+            .collect(),
         max_bone_length_deviation_m: stats.max_deviation_m,
     }
 }
@@ -132,6 +141,10 @@ fn inspect_file(path: &Path) -> Result<FileSummary> {
         "npy" => {
             let m = interhuman::read_person(path)?;
             Ok(FileSummary { path: path.into(), format: "InterHuman processed person (T, 492)", persons: vec![summarise(&m)], captions: vec![], source: BTreeMap::new() })
+        }
+        "txt" | "json" => {
+            let m = symoflow_motion::deepmimic::read_deepmimic_file(path)?;
+            Ok(FileSummary { path: path.into(), format: "DeepMimic clip (mapped onto SMPL-22)", persons: vec![summarise(&m)], captions: vec![], source: BTreeMap::new() })
         }
         _ => bail!("{}: unknown motion file type {ext:?} (expected .npy, .bvh or a DeepMimic .txt)", path.display()),
     }
@@ -211,7 +224,7 @@ fn person_text(out: &mut String, i: usize, p: &PersonSummary) {
         p.floor_y_m
     );
     let _ = writeln!(out, "    bone lengths (m), max change over the clip {:.2e} m:", p.max_bone_length_deviation_m);
-    let items: Vec<String> = p.bone_lengths_m.iter().map(|(k, v)| format!("{k} {v:.4}")).collect();
+    let items: Vec<String> = p.bone_lengths.iter().map(|b| format!("{} {:.4}", b.joint, b.length_m)).collect();
     for chunk in items.chunks(4) {
         let _ = writeln!(out, "      {}", chunk.join(", "));
     }
