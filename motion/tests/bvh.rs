@@ -718,3 +718,63 @@ fn file_errors_name_the_file() {
     assert!(matches!(err.kind, ReadErrorKind::Io(_)));
     assert_eq!(err.path, missing);
 }
+
+#[test]
+fn foot_without_end_site_or_child_gets_the_smpl_foot_turned_to_the_file_facing() {
+    let text = std::fs::read_to_string(fixture("generic_zup_m.bvh")).unwrap();
+    // Drop the End Sites of both feet (the only ones with this offset): the four lines
+    // `End Site`, `{`, `OFFSET ...`, `}`.
+    let lines: Vec<&str> = text.lines().collect();
+    let foot_site = |i: usize| {
+        lines
+            .get(i + 2)
+            .is_some_and(|l| l.trim() == "OFFSET 0.000000 -0.120000 -0.050000")
+    };
+    let starts: Vec<usize> = (0..lines.len()).filter(|&i| foot_site(i)).collect();
+    assert_eq!(starts.len(), 2);
+    let text: String = (0..lines.len())
+        .filter(|&i| !starts.iter().any(|&s| (s..s + 4).contains(&i)))
+        .map(|i| format!("{}\n", lines[i]))
+        .collect();
+    let raw = bvh::parse_bvh(&text).unwrap();
+    let opts = BvhReadOptions {
+        up_axis: UpAxis::Z,
+        ..Default::default()
+    };
+    let (m, mapping) = raw.to_motion(&opts).unwrap();
+    assert!(matches!(
+        mapping.source_of(Joint::LeftFoot),
+        JointSource::Synthesised {
+            method: Synthesis::RestOffset,
+            ..
+        }
+    ));
+    // SMPL's rest foot, scaled by this file's shin (0.45 m) over SMPL's on that side; the file
+    // faces -y in Z-up, which is +z after the turn to Y-up, so the direction is SMPL's own.
+    let smpl = symoflow_motion::skeleton::rest_offsets();
+    for (foot, ankle) in [
+        (Joint::LeftFoot, Joint::LeftAnkle),
+        (Joint::RightFoot, Joint::RightAnkle),
+    ] {
+        let scale = 0.45 / symoflow_motion::skeleton::REST_BONE_LENGTHS_M[ankle.index()];
+        let got = pos(&m, 0, foot) - pos(&m, 0, ankle);
+        assert_near(got, smpl[foot.index()] * scale, 1e-6);
+    }
+    assert!(m.bone_length_stats().max_deviation_m < 1e-5);
+}
+
+#[test]
+fn several_roots_are_read_as_separate_trees() {
+    let second = "ROOT Prop\n{\n  OFFSET 1 2 3\n  CHANNELS 1 Yrotation\n}\nMOTION";
+    let text = TINY
+        .replace("MOTION", second)
+        .replace("0 90 0 0 0 0 0 0 0\n", "0 90 0 0 0 0 0 0 0 45\n")
+        .replace("0 90 0 10 0 0 0 0 0\n", "0 90 0 10 0 0 0 0 0 90\n");
+    let f = bvh::parse_bvh(&text).unwrap();
+    assert_eq!(f.joints().len(), 3);
+    assert_eq!(f.joints()[2].parent, None);
+    assert_eq!(f.joints()[2].first_channel, 9);
+    assert_eq!(f.frame(1).unwrap()[9], 90.0);
+    let p = f.pose(0).unwrap();
+    assert!((p.positions[2] - glam::DVec3::new(1.0, 2.0, 3.0)).length() < 1e-12);
+}
