@@ -1,0 +1,687 @@
+//! Retargeting an SMPL-22 [`Motion`] onto a robot: per-frame damped-least-squares IK over the
+//! MJCF kinematics, with joint-range and velocity limits, posture regularisation, warm start and
+//! a one-euro output filter.
+//!
+//! Per frame: the human's joints are taken to the robot frame (`model_to_robot`), put on the
+//! floor (the motion's own floor height, not a fixed offset), turned so the first frame faces the
+//! robot's +x (a human facing away does not flip the solution), and rebuilt bone by bone with the
+//! preset's scale table; the tracked robot frames are then pulled onto these targets.
+
+use glam::{DMat3, DQuat, DVec3};
+use symoflow_motion::frames::model_to_robot;
+use symoflow_motion::motion::global_rotations;
+use symoflow_motion::skeleton::{self, JOINT_NAMES, Joint as SmplJoint, NUM_JOINTS, PARENTS};
+use symoflow_motion::{Frame, Motion};
+
+use crate::error::{PresetError, RetargetError};
+use crate::filter::OneEuroFilter;
+use crate::model::{FrameRef, RobotModel};
+use crate::preset::RetargetPreset;
+
+/// Which part of the robot follows the human.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RetargetMode {
+    /// Every joint and the free base.
+    #[default]
+    FullBody,
+    /// Only the preset's `upper_body_joints`; the base stays at its standing pose and the other
+    /// joints hold the posture reference. Targets are relative to the human's pelvis.
+    UpperBody,
+}
+
+/// First-frame IK iterations, as a multiple of the per-frame count: the first frame has no warm
+/// start, and too few iterations there collapse the pose.
+const FIRST_FRAME_ITERATION_FACTOR: usize = 5;
+
+/// How one human maps onto the robot, measured from their motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HumanCalibration {
+    /// Multiplies every human length before the preset's bone scales (reference / measured
+    /// pelvis height).
+    pub size_scale: f64,
+    /// Height of the human's floor (m, robot z).
+    pub floor_height_m: f64,
+    /// Heading (rad about robot z) that is turned to the robot's +x.
+    pub heading_rad: f64,
+    /// Human pelvis position (robot frame, xy) that maps onto the robot's origin.
+    pub origin: DVec3,
+}
+
+fn to_robot(v: glam::Vec3) -> DVec3 {
+    model_to_robot(v).as_dvec3()
+}
+
+/// Pelvis height above the lowest joint of the rest pose built from `lengths`.
+fn rest_pelvis_height(lengths: &[f32; NUM_JOINTS]) -> f64 {
+    let offsets = skeleton::rest_offsets_with_lengths(lengths);
+    let mut pos = [DVec3::ZERO; NUM_JOINTS];
+    let mut lowest = 0.0f64;
+    for j in 1..NUM_JOINTS {
+        if let Some(p) = PARENTS[j] {
+            pos[j] = pos[p] + offsets[j].as_dvec3();
+            lowest = lowest.min(pos[j].y);
+        }
+    }
+    -lowest
+}
+
+/// Heading of a pose (robot frame): the facing direction from hips and shoulders.
+fn heading(p: &[DVec3; NUM_JOINTS]) -> f64 {
+    let across = (p[SmplJoint::LeftHip.index()] - p[SmplJoint::RightHip.index()])
+        + (p[SmplJoint::LeftShoulder.index()] - p[SmplJoint::RightShoulder.index()]);
+    let forward = across.cross(DVec3::Z);
+    forward.y.atan2(forward.x)
+}
+
+impl HumanCalibration {
+    /// Measures a human from a whole motion: mean bone lengths, floor height, first-frame
+    /// heading and position.
+    pub fn from_motion(motion: &Motion, preset: &RetargetPreset) -> Result<Self, RetargetError> {
+        let first = motion
+            .frames()
+            .first()
+            .ok_or_else(|| RetargetError::BadInput("empty motion".to_string()))?;
+        let lengths = motion.bone_length_stats().mean_m;
+        let floor = f64::from(motion.floor_height());
+        Self::measure(first, &lengths, floor, preset)
+    }
+
+    /// Measures a human from one frame (for streaming): its bone lengths, its lowest joint as the
+    /// floor, its heading and position.
+    pub fn from_frame(frame: &Frame, preset: &RetargetPreset) -> Result<Self, RetargetError> {
+        let mut lengths = [0.0f32; NUM_JOINTS];
+        for j in 1..NUM_JOINTS {
+            if let Some(p) = PARENTS[j] {
+                lengths[j] = (frame.positions[j] - frame.positions[p]).length();
+            }
+        }
+        let floor = frame
+            .positions
+            .iter()
+            .map(|p| p.y)
+            .fold(f32::INFINITY, f32::min);
+        Self::measure(frame, &lengths, f64::from(floor), preset)
+    }
+
+    fn measure(
+        frame: &Frame,
+        lengths: &[f32; NUM_JOINTS],
+        floor_height_m: f64,
+        preset: &RetargetPreset,
+    ) -> Result<Self, RetargetError> {
+        let measured = rest_pelvis_height(lengths);
+        if !(measured.is_finite() && measured > 0.05) {
+            return Err(RetargetError::BadInput(format!(
+                "pelvis height from the bone lengths is {measured} m"
+            )));
+        }
+        let p: [DVec3; NUM_JOINTS] = std::array::from_fn(|j| to_robot(frame.positions[j]));
+        let origin = DVec3::new(p[0].x, p[0].y, 0.0);
+        Ok(HumanCalibration {
+            size_scale: preset.scale.reference_human_pelvis_height_m / measured,
+            floor_height_m,
+            heading_rad: heading(&p),
+            origin,
+        })
+    }
+}
+
+/// A robot trajectory: one full `qpos` per frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointTrajectory {
+    /// Frames per second (the motion's).
+    pub fps: f32,
+    /// Names of the hinge and slide joints, in qpos order.
+    pub joint_names: Vec<String>,
+    /// Their qpos indices.
+    pub joint_qpos: Vec<usize>,
+    /// Full qpos per frame (free base included when the model has one).
+    pub qpos: Vec<Vec<f64>>,
+}
+
+impl JointTrajectory {
+    /// The hinge and slide joint positions of frame `i`, in `joint_names` order.
+    pub fn joint_positions(&self, i: usize) -> Option<Vec<f64>> {
+        self.qpos
+            .get(i)
+            .map(|q| self.joint_qpos.iter().map(|&a| q[a]).collect())
+    }
+}
+
+/// Joint-limit check of a trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LimitReport {
+    /// Samples outside a joint's range.
+    pub range_violations: usize,
+    /// Frame-to-frame steps faster than a joint's velocity limit.
+    pub velocity_violations: usize,
+    /// Largest |velocity| / limit seen.
+    pub max_velocity_ratio: f64,
+}
+
+/// A scalar (hinge or slide) joint the IK may move.
+#[derive(Debug, Clone)]
+struct ActiveJoint {
+    qpos: usize,
+    dof: usize,
+    lo: f64,
+    hi: f64,
+    max_velocity: f64,
+    reference: f64,
+}
+
+/// The retargeter of one robot; holds the warm start and filter state between frames.
+#[derive(Debug)]
+pub struct Retargeter {
+    model: RobotModel,
+    preset: RetargetPreset,
+    mode: RetargetMode,
+    targets: Vec<TargetState>,
+    active: Vec<ActiveJoint>,
+    /// Dofs of the free base that the IK moves (empty in upper-body mode).
+    base_dofs: Vec<usize>,
+    bone_scale: [f64; NUM_JOINTS],
+    rest_qpos: Vec<f64>,
+    calibration: Option<HumanCalibration>,
+    previous: Option<Vec<f64>>,
+    filters: Vec<OneEuroFilter>,
+}
+
+#[derive(Debug, Clone)]
+struct TargetState {
+    human: usize,
+    frame: FrameRef,
+    position_weight: f64,
+    orientation_weight: f64,
+    offset: DQuat,
+}
+
+/// The rotation that `model_to_robot` applies, as a quaternion.
+fn model_to_robot_quat() -> DQuat {
+    let m = DMat3::from_cols(
+        to_robot(glam::Vec3::X),
+        to_robot(glam::Vec3::Y),
+        to_robot(glam::Vec3::Z),
+    );
+    DQuat::from_mat3(&m)
+}
+
+/// Solves `h x = g` for symmetric positive definite `h` (n x n, row-major) by Cholesky; `None`
+/// when `h` is not positive definite.
+fn solve_spd(h: &[f64], g: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = h[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            if i == j {
+                if s <= 0.0 {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    let mut y = vec![0.0; n];
+    for i in 0..n {
+        let mut s = g[i];
+        for k in 0..i {
+            s -= l[i * n + k] * y[k];
+        }
+        y[i] = s / l[i * n + i];
+    }
+    let mut x = vec![0.0; n];
+    for i in (0..n).rev() {
+        let mut s = y[i];
+        for k in i + 1..n {
+            s -= l[k * n + i] * x[k];
+        }
+        x[i] = s / l[i * n + i];
+    }
+    Some(x)
+}
+
+impl Retargeter {
+    /// Reads a preset file and the MJCF it names.
+    pub fn from_preset_file(
+        path: impl AsRef<std::path::Path>,
+        mode: RetargetMode,
+    ) -> Result<Self, RetargetError> {
+        let preset = RetargetPreset::from_file(path)?;
+        let model = RobotModel::from_file(preset.mjcf_path())?;
+        Self::new(model, preset, mode)
+    }
+
+    /// A retargeter for `model` with `preset`; checks every name of the preset against the model.
+    pub fn new(
+        model: RobotModel,
+        preset: RetargetPreset,
+        mode: RetargetMode,
+    ) -> Result<Self, RetargetError> {
+        preset.validate_against(&model).map_err(|message| {
+            RetargetError::Preset(PresetError::Invalid {
+                file: preset.dir.join("retarget.toml"),
+                message,
+            })
+        })?;
+        let mut bone_scale = [preset.scale.default; NUM_JOINTS];
+        for (name, &s) in &preset.scale.bones {
+            if let Some(j) = skeleton::joint_index(name) {
+                bone_scale[j] = s;
+            }
+        }
+        let upper: Vec<usize> = preset
+            .modes
+            .upper_body_joints
+            .iter()
+            .filter_map(|n| model.joint_id(n))
+            .collect();
+        let margin = preset.limits.range_margin_rad;
+        let mut rest_qpos = model.qpos0().to_vec();
+        let mut active = Vec::new();
+        for (id, j) in model.scalar_joints() {
+            let reference = preset
+                .posture
+                .reference
+                .get(&j.name)
+                .copied()
+                .unwrap_or(j.reference);
+            let (lo, hi) = match j.range {
+                Some((lo, hi)) if hi - lo > 2.0 * margin => (lo + margin, hi - margin),
+                Some((lo, hi)) => (lo, hi),
+                None => (f64::NEG_INFINITY, f64::INFINITY),
+            };
+            let reference = reference.clamp(lo, hi);
+            rest_qpos[j.qpos_adr] = reference;
+            if mode == RetargetMode::UpperBody && !upper.contains(&id) {
+                continue;
+            }
+            let max_velocity = preset
+                .limits
+                .velocity_rad_s
+                .get(&j.name)
+                .copied()
+                .unwrap_or(preset.limits.default_velocity_rad_s);
+            active.push(ActiveJoint {
+                qpos: j.qpos_adr,
+                dof: j.dof_adr,
+                lo,
+                hi,
+                max_velocity,
+                reference,
+            });
+        }
+        let base_dofs = match (mode, model.free_joint()) {
+            (RetargetMode::FullBody, Some(f)) => {
+                let d = model.joints()[f].dof_adr;
+                (d..d + 6).collect()
+            }
+            _ => Vec::new(),
+        };
+        let base_body = model.body_id(&preset.base_body).unwrap_or(0);
+        let mut targets = Vec::new();
+        for t in &preset.target {
+            let (Some(human), Some(frame)) =
+                (skeleton::joint_index(&t.human), model.frame(&t.robot))
+            else {
+                continue;
+            };
+            if mode == RetargetMode::UpperBody {
+                // Lower-body targets and the (fixed) base are not tracked in upper-body mode.
+                let b = model.frame_body(frame);
+                let moved_by_active = {
+                    let mut b = b;
+                    let mut found = false;
+                    while b != 0 {
+                        found |= model.bodies()[b]
+                            .joints
+                            .iter()
+                            .any(|j| active.iter().any(|a| a.qpos == model.joints()[*j].qpos_adr));
+                        b = model.bodies()[b].parent;
+                    }
+                    found
+                };
+                if b == base_body || !moved_by_active {
+                    continue;
+                }
+            }
+            let [w, x, y, z] = t.orientation_offset_wxyz;
+            targets.push(TargetState {
+                human,
+                frame,
+                position_weight: t.position_weight,
+                orientation_weight: t.orientation_weight,
+                offset: DQuat::from_xyzw(x, y, z, w).normalize(),
+            });
+        }
+        let f = &preset.filter;
+        let filters = (0..active.len() + 3)
+            .map(|_| OneEuroFilter::new(f.min_cutoff_hz, f.beta, f.d_cutoff_hz))
+            .collect();
+        Ok(Retargeter {
+            model,
+            preset,
+            mode,
+            targets,
+            active,
+            base_dofs,
+            bone_scale,
+            rest_qpos,
+            calibration: None,
+            previous: None,
+            filters,
+        })
+    }
+
+    /// The robot model.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// The preset.
+    pub fn preset(&self) -> &RetargetPreset {
+        &self.preset
+    }
+
+    /// The robot's rest pose for this preset: qpos0 with the posture reference.
+    pub fn rest_qpos(&self) -> &[f64] {
+        &self.rest_qpos
+    }
+
+    /// Starts a new stream with `calibration` (forgets warm start and filter state).
+    pub fn begin(&mut self, calibration: HumanCalibration) {
+        self.calibration = Some(calibration);
+        self.previous = None;
+        for f in &mut self.filters {
+            f.reset();
+        }
+    }
+
+    /// Retargets a whole motion (calibrated on the motion itself).
+    pub fn retarget(&mut self, motion: &Motion) -> Result<JointTrajectory, RetargetError> {
+        self.begin(HumanCalibration::from_motion(motion, &self.preset)?);
+        let dt = 1.0 / f64::from(motion.fps());
+        let mut qpos = Vec::with_capacity(motion.len());
+        for frame in motion.frames() {
+            qpos.push(self.step(frame, dt)?);
+        }
+        let (joint_names, joint_qpos) = self
+            .model
+            .scalar_joints()
+            .map(|(_, j)| (j.name.clone(), j.qpos_adr))
+            .unzip();
+        Ok(JointTrajectory {
+            fps: motion.fps(),
+            joint_names,
+            joint_qpos,
+            qpos,
+        })
+    }
+
+    /// The targets (robot frame) of one frame: per SMPL-22 joint a position and orientation.
+    fn human_targets(
+        &self,
+        frame: &Frame,
+        cal: &HumanCalibration,
+    ) -> ([DVec3; NUM_JOINTS], [DQuat; NUM_JOINTS]) {
+        let mut p: [DVec3; NUM_JOINTS] = std::array::from_fn(|j| to_robot(frame.positions[j]));
+        for v in &mut p {
+            v.z -= cal.floor_height_m;
+        }
+        let (align, root) = match self.mode {
+            RetargetMode::FullBody => {
+                let align = DQuat::from_rotation_z(-cal.heading_rad);
+                let ratio = self.preset.scale.robot_base_height_m
+                    / self.preset.scale.reference_human_pelvis_height_m;
+                (align, align * (p[0] - cal.origin) * cal.size_scale * ratio)
+            }
+            RetargetMode::UpperBody => {
+                let base = self
+                    .model
+                    .body_id(&self.preset.base_body)
+                    .and_then(|b| {
+                        self.model
+                            .forward(&self.rest_qpos)
+                            .ok()
+                            .and_then(|fk| fk.body(b))
+                    })
+                    .map_or(DVec3::ZERO, |pose| pose.pos);
+                (DQuat::from_rotation_z(-heading(&p)), base)
+            }
+        };
+        let mut t = [DVec3::ZERO; NUM_JOINTS];
+        t[0] = root;
+        for j in 1..NUM_JOINTS {
+            if let Some(parent) = PARENTS[j] {
+                t[j] =
+                    t[parent] + align * (p[j] - p[parent]) * (cal.size_scale * self.bone_scale[j]);
+            }
+        }
+        let c = model_to_robot_quat();
+        let global = global_rotations(&frame.rotations);
+        let r: [DQuat; NUM_JOINTS] = std::array::from_fn(|j| {
+            let g = global[j].as_dquat();
+            (align * c * g * c.inverse()).normalize()
+        });
+        (t, r)
+    }
+
+    /// Retargets one frame, `dt_s` after the previous one; returns the full qpos. Call
+    /// [`Retargeter::begin`] first (or use [`Retargeter::retarget`]).
+    pub fn step(&mut self, frame: &Frame, dt_s: f64) -> Result<Vec<f64>, RetargetError> {
+        if frame.positions.iter().any(|p| !p.is_finite())
+            || frame.rotations.iter().any(|q| !q.is_finite())
+        {
+            return Err(RetargetError::BadInput(
+                "a joint position or rotation is not finite".to_string(),
+            ));
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(RetargetError::BadInput(format!(
+                "dt_s = {dt_s}: must be > 0"
+            )));
+        }
+        let cal = match self.calibration {
+            Some(c) => c,
+            None => {
+                let c = HumanCalibration::from_frame(frame, &self.preset)?;
+                self.calibration = Some(c);
+                c
+            }
+        };
+        let (tp, tr) = self.human_targets(frame, &cal);
+        let first = self.previous.is_none();
+        let mut q = match &self.previous {
+            Some(prev) => prev.clone(),
+            None => {
+                let mut q = self.rest_qpos.clone();
+                if let (RetargetMode::FullBody, Some(f)) = (self.mode, self.model.free_joint()) {
+                    let a = self.model.joints()[f].qpos_adr;
+                    q[a..a + 3].copy_from_slice(&tp[0].to_array());
+                    let r = tr[0];
+                    q[a + 3..a + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
+                }
+                q
+            }
+        };
+        let iterations = self.preset.ik.iterations
+            * if first {
+                FIRST_FRAME_ITERATION_FACTOR
+            } else {
+                1
+            };
+        for _ in 0..iterations {
+            self.ik_iteration(&mut q, &tp, &tr, dt_s, first)?;
+        }
+        // Output filter, then the limits again: the filter must not push a joint past them.
+        for (k, a) in self.active.iter().enumerate() {
+            let y = self.filters[k].filter(q[a.qpos], dt_s);
+            q[a.qpos] = self.limit(a, y, dt_s);
+        }
+        if !self.base_dofs.is_empty() {
+            if let Some(f) = self.model.free_joint() {
+                let adr = self.model.joints()[f].qpos_adr;
+                for k in 0..3 {
+                    q[adr + k] = self.filters[self.active.len() + k].filter(q[adr + k], dt_s);
+                }
+            }
+        }
+        self.previous = Some(q.clone());
+        Ok(q)
+    }
+
+    /// Clamps a joint value to its range and (after the first frame) to its velocity limit.
+    fn limit(&self, a: &ActiveJoint, v: f64, dt_s: f64) -> f64 {
+        let mut v = v.clamp(a.lo, a.hi);
+        if let Some(prev) = &self.previous {
+            let step = a.max_velocity * dt_s;
+            v = v.clamp(prev[a.qpos] - step, prev[a.qpos] + step);
+        }
+        v
+    }
+
+    fn ik_iteration(
+        &self,
+        q: &mut [f64],
+        tp: &[DVec3; NUM_JOINTS],
+        tr: &[DQuat; NUM_JOINTS],
+        dt_s: f64,
+        first: bool,
+    ) -> Result<(), RetargetError> {
+        let fk = self.model.forward(q)?;
+        // Columns: the base dofs, then the active joints.
+        let dofs: Vec<usize> = self
+            .base_dofs
+            .iter()
+            .copied()
+            .chain(self.active.iter().map(|a| a.dof))
+            .collect();
+        let n = dofs.len();
+        if n == 0 {
+            return Ok(());
+        }
+        let mut h = vec![0.0; n * n];
+        let mut g = vec![0.0; n];
+        let mut add_rows = |err: DVec3, jac: &dyn Fn(usize) -> DVec3, w: f64| {
+            let cols: Vec<DVec3> = dofs.iter().map(|&d| jac(d)).collect();
+            for i in 0..n {
+                g[i] += w * cols[i].dot(err);
+                for j in 0..=i {
+                    let v = w * cols[i].dot(cols[j]);
+                    h[i * n + j] += v;
+                    if i != j {
+                        h[j * n + i] += v;
+                    }
+                }
+            }
+        };
+        for t in &self.targets {
+            let pose = fk
+                .frame(t.frame)
+                .ok_or(RetargetError::BadInput("frame".to_string()))?;
+            let jac = self.model.jacobian_frame(&fk, t.frame)?;
+            if t.position_weight > 0.0 {
+                let err = tp[t.human] - pose.pos;
+                add_rows(err, &|d| jac.pos_column(d), t.position_weight);
+            }
+            if t.orientation_weight > 0.0 {
+                let want = (tr[t.human] * t.offset).normalize();
+                let mut dq = want * pose.rot.inverse();
+                if dq.w < 0.0 {
+                    dq = -dq;
+                }
+                add_rows(
+                    dq.to_scaled_axis(),
+                    &|d| jac.rot_column(d),
+                    t.orientation_weight,
+                );
+            }
+        }
+        let damping = self.preset.ik.damping * self.preset.ik.damping;
+        let nb = self.base_dofs.len();
+        for i in 0..n {
+            h[i * n + i] += damping;
+        }
+        let wpost = self.preset.posture.weight;
+        for (k, a) in self.active.iter().enumerate() {
+            let i = nb + k;
+            h[i * n + i] += wpost;
+            g[i] += wpost * (a.reference - q[a.qpos]);
+        }
+        let Some(dx) = solve_spd(&h, &g, n) else {
+            return Ok(());
+        };
+        let mut qvel = vec![0.0; self.model.nv()];
+        for (i, &d) in dofs.iter().enumerate() {
+            qvel[d] = dx[i];
+        }
+        self.model.integrate(q, &qvel, 1.0)?;
+        for a in &self.active {
+            q[a.qpos] = if first {
+                q[a.qpos].clamp(a.lo, a.hi)
+            } else {
+                self.limit(a, q[a.qpos], dt_s)
+            };
+        }
+        Ok(())
+    }
+
+    /// Counts joint-range and velocity violations in a trajectory of this robot (with a
+    /// tolerance of 1e-9 for rounding).
+    pub fn check_limits(&self, traj: &JointTrajectory) -> LimitReport {
+        let mut report = LimitReport::default();
+        let dt = 1.0 / f64::from(traj.fps);
+        for (i, q) in traj.qpos.iter().enumerate() {
+            for (_, j) in self.model.scalar_joints() {
+                let v = q[j.qpos_adr];
+                if let Some((lo, hi)) = j.range {
+                    if v < lo - 1e-9 || v > hi + 1e-9 {
+                        report.range_violations += 1;
+                    }
+                }
+            }
+            if i == 0 {
+                continue;
+            }
+            for a in &self.active {
+                let vel = (q[a.qpos] - traj.qpos[i - 1][a.qpos]).abs() / dt;
+                let ratio = vel / a.max_velocity;
+                report.max_velocity_ratio = report.max_velocity_ratio.max(ratio);
+                if ratio > 1.0 + 1e-9 {
+                    report.velocity_violations += 1;
+                }
+            }
+        }
+        report
+    }
+
+    /// Position error (m) of every tracked frame for one human frame and robot qpos, in target
+    /// order (for tests and telemetry).
+    pub fn tracking_errors(
+        &self,
+        frame: &Frame,
+        qpos: &[f64],
+    ) -> Result<Vec<(String, f64)>, RetargetError> {
+        let cal = self.calibration.ok_or_else(|| {
+            RetargetError::BadInput("no calibration: call begin first".to_string())
+        })?;
+        let (tp, _) = self.human_targets(frame, &cal);
+        let fk = self.model.forward(qpos)?;
+        Ok(self
+            .targets
+            .iter()
+            .filter_map(|t| {
+                fk.frame(t.frame).map(|p| {
+                    (
+                        JOINT_NAMES[t.human].to_string(),
+                        (p.pos - tp[t.human]).length(),
+                    )
+                })
+            })
+            .collect())
+    }
+}
