@@ -1,0 +1,342 @@
+//! Model configurations: the VQ-VAE, the Inter-M transformer and discrete flow matching, with
+//! the presets `paper` (exactly the paper's Table 4-6), `small` and `tiny` (CPU training and
+//! tests), selected by name.
+
+use burn::config::Config;
+
+use crate::error::ModelError;
+
+/// Preset names accepted by [`ModelConfig::preset`].
+pub const PRESET_NAMES: &[&str] = &["tiny", "small", "paper"];
+
+/// Joints of the SMPL-22 skeleton (InterHuman).
+pub const SMPL_JOINTS: usize = 22;
+
+/// Output length of a `Conv2d(kernel 4, stride 2, padding 1)` along one axis:
+/// `floor((n + 2 - 4) / 2) + 1`. For joints it gives 22 -> 11 -> 5 (11 + 2 - 4 = 9, and
+/// `floor(9 / 2) + 1 = 5`: the last joint row is dropped by the floor, as in PyTorch).
+pub const fn downsampled_len(n: usize) -> usize {
+    if n < 2 { 0 } else { (n + 2 - 4) / 2 + 1 }
+}
+
+/// The motion VQ-VAE (paper section 3.2.1 and appendix A; InterMask's 2D-conv design).
+#[derive(Config, Debug, PartialEq)]
+pub struct VqVaeConfig {
+    /// Skeleton joints `J` of the input layout (22 for SMPL-22).
+    #[config(default = 22)]
+    pub joints: usize,
+    /// Numbers per joint `d` (12: position 3, velocity 3, 6D rotation 6).
+    #[config(default = 12)]
+    pub joint_features: usize,
+    /// Channels of every conv layer (paper/InterMask: 512).
+    pub width: usize,
+    /// Code vector size `d'` (paper: 512).
+    pub code_dim: usize,
+    /// Codebook entries `|C|` (paper: 1024).
+    pub codebook_size: usize,
+    /// Residual blocks per resolution (InterMask: 2).
+    #[config(default = 2)]
+    pub resnet_depth: usize,
+    /// Dilation growth of the residual blocks: depth 2 gives dilations 3 then 1.
+    #[config(default = 3)]
+    pub dilation_growth: usize,
+    #[config(default = 0.2)]
+    pub dropout: f64,
+    /// Commitment loss factor beta (paper Table 5: 0.02).
+    #[config(default = 0.02)]
+    pub commitment_beta: f32,
+    /// EMA decay of the codebook statistics (0.99).
+    #[config(default = 0.99)]
+    pub ema_decay: f32,
+    #[config(default = 1.0)]
+    pub lambda_recon: f32,
+    /// Velocity loss weight (paper Table 5, InterHuman: 100).
+    #[config(default = 100.0)]
+    pub lambda_vel: f32,
+    /// Foot-contact loss weight (InterHuman: 500).
+    #[config(default = 500.0)]
+    pub lambda_fc: f32,
+    /// Bone-length loss weight (InterHuman: 5).
+    #[config(default = 5.0)]
+    pub lambda_bl: f32,
+}
+
+impl VqVaeConfig {
+    /// Latent joints `j` after two stride-2 convs (5 for 22 joints).
+    pub fn latent_joints(&self) -> usize {
+        downsampled_len(downsampled_len(self.joints))
+    }
+
+    /// Temporal downsampling factor (`n / N = 1/4`).
+    pub const TIME_DOWNSAMPLE: usize = 4;
+
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field, reason: String| Err(ModelError::InvalidConfig { field, reason });
+        if self.joints < 8 {
+            return bad("vq.joints", format!("needs at least 8 joints, got {}", self.joints));
+        }
+        if self.joint_features == 0 || self.width == 0 || self.code_dim == 0 {
+            return bad("vq.width/code_dim/joint_features", "must be positive".into());
+        }
+        if self.codebook_size < 2 || self.codebook_size > u32::MAX as usize {
+            return bad("vq.codebook_size", format!("must be >= 2, got {}", self.codebook_size));
+        }
+        if self.resnet_depth == 0 || self.dilation_growth == 0 {
+            return bad("vq.resnet_depth/dilation_growth", "must be positive".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("vq.dropout", format!("must be in [0, 1), got {}", self.dropout));
+        }
+        if !(0.0..1.0).contains(&self.ema_decay) {
+            return bad("vq.ema_decay", format!("must be in [0, 1), got {}", self.ema_decay));
+        }
+        let weights = [
+            self.commitment_beta,
+            self.lambda_recon,
+            self.lambda_vel,
+            self.lambda_fc,
+            self.lambda_bl,
+        ];
+        if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
+            return bad("vq.loss weights", "must be finite and >= 0".into());
+        }
+        let geometric = self.lambda_vel > 0.0 || self.lambda_fc > 0.0 || self.lambda_bl > 0.0;
+        if geometric && (self.joints != SMPL_JOINTS || self.joint_features != 12) {
+            return bad(
+                "vq.lambda_vel/fc/bl",
+                "the geometric losses need the SMPL-22 12-per-joint layout; set them to 0 for others"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The Inter-M transformer (paper section 3.2.3 and appendix C).
+#[derive(Config, Debug, PartialEq)]
+pub struct TransformerConfig {
+    /// Model width `d~` (paper: 384).
+    pub width: usize,
+    /// Attention heads (paper: 6).
+    pub heads: usize,
+    /// Blocks `L` (paper: 6).
+    pub blocks: usize,
+    /// Hidden size of every feed-forward network (InterMask: 1024).
+    pub ffn: usize,
+    #[config(default = 0.2)]
+    pub dropout: f64,
+    /// Size of the code embedding before the projection to `width` (InterMask: 512).
+    pub code_embed_dim: usize,
+    /// Size of the sentence embedding that conditions AdaLN (MiniLM: 384).
+    #[config(default = 384)]
+    pub text_dim: usize,
+    /// Longest token grid per person, in latent time steps (InterHuman clips: 300 frames / 4).
+    #[config(default = 75)]
+    pub max_latent_steps: usize,
+}
+
+impl TransformerConfig {
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field, reason: String| Err(ModelError::InvalidConfig { field, reason });
+        if self.width == 0 || self.heads == 0 || self.width % self.heads != 0 {
+            return bad(
+                "transformer.width/heads",
+                format!("width {} must be a positive multiple of heads {}", self.width, self.heads),
+            );
+        }
+        if self.blocks == 0 || self.ffn == 0 || self.code_embed_dim == 0 || self.text_dim == 0 {
+            return bad("transformer.blocks/ffn/code_embed_dim/text_dim", "must be positive".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("transformer.dropout", format!("must be in [0, 1), got {}", self.dropout));
+        }
+        if self.max_latent_steps == 0 {
+            return bad("transformer.max_latent_steps", "must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+/// Discrete flow matching: path, training and sampling settings (paper sections 3.3-3.4,
+/// Tables 5-6).
+#[derive(Config, Debug, PartialEq)]
+pub struct FlowConfig {
+    /// Exponent `n` of the scheduler `k_t = t^n` (1: linear).
+    #[config(default = 1.0)]
+    pub scheduler_exponent: f32,
+    /// Probability that a follower's `z_cond` is replaced by noise ("half of the sequences").
+    #[config(default = 0.5)]
+    pub cond_noise_prob: f32,
+    /// Text (condition) dropout in training (0.1).
+    #[config(default = 0.1)]
+    pub text_drop_prob: f32,
+    /// Motion-consistency loss weights (InterHuman: 100 / 500 / 5).
+    #[config(default = 100.0)]
+    pub lambda_vel: f32,
+    #[config(default = 500.0)]
+    pub lambda_fc: f32,
+    #[config(default = 5.0)]
+    pub lambda_bl: f32,
+    /// Euler steps per agent (Table 6: 20, "20 x 2" for an interaction).
+    #[config(default = 20)]
+    pub nfe: usize,
+    #[config(default = 2.0)]
+    pub cfg_scale: f32,
+    #[config(default = 1.0)]
+    pub temperature: f32,
+}
+
+impl FlowConfig {
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field, reason: String| Err(ModelError::InvalidConfig { field, reason });
+        crate::flow::PolynomialScheduler::new(self.scheduler_exponent)?;
+        for (field, p) in [
+            ("flow.cond_noise_prob", self.cond_noise_prob),
+            ("flow.text_drop_prob", self.text_drop_prob),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return bad(field, format!("must be a probability, got {p}"));
+            }
+        }
+        if [self.lambda_vel, self.lambda_fc, self.lambda_bl]
+            .iter()
+            .any(|w| !w.is_finite() || *w < 0.0)
+        {
+            return bad("flow.lambda_vel/fc/bl", "must be finite and >= 0".into());
+        }
+        self.sampler_options()?.validate()
+    }
+
+    pub fn sampler_options(&self) -> Result<crate::flow::SamplerOptions, ModelError> {
+        Ok(crate::flow::SamplerOptions {
+            nfe: self.nfe,
+            cfg_scale: self.cfg_scale,
+            temperature: self.temperature,
+            scheduler: crate::flow::PolynomialScheduler::new(self.scheduler_exponent)?,
+        })
+    }
+}
+
+/// Everything that defines a SyMoFlow model.
+#[derive(Config, Debug, PartialEq)]
+pub struct ModelConfig {
+    /// The preset this was built from, or a user's label.
+    pub name: String,
+    pub vq: VqVaeConfig,
+    pub transformer: TransformerConfig,
+    pub flow: FlowConfig,
+}
+
+impl ModelConfig {
+    /// A preset by name: `tiny`, `small` or `paper`.
+    pub fn preset(name: &str) -> Result<Self, ModelError> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "small" => Ok(Self::small()),
+            "tiny" => Ok(Self::tiny()),
+            _ => Err(ModelError::UnknownPreset {
+                name: name.to_string(),
+                known: PRESET_NAMES,
+            }),
+        }
+    }
+
+    /// The paper's Table 4-6: VQ width 512, codebook 1024 x 512, n/N = 1/4, j/J = 5/22;
+    /// transformer width 384, 6 heads, 6 blocks, FFN 1024, dropout 0.2.
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            vq: VqVaeConfig::new(512, 512, 1024),
+            transformer: TransformerConfig::new(384, 6, 6, 1024, 512),
+            flow: FlowConfig::new(),
+        }
+    }
+
+    /// For training on the synthetic data on a CPU: a quarter of the paper's widths.
+    pub fn small() -> Self {
+        Self {
+            name: "small".into(),
+            vq: VqVaeConfig::new(128, 128, 512),
+            transformer: TransformerConfig::new(192, 4, 3, 512, 128),
+            flow: FlowConfig::new(),
+        }
+    }
+
+    /// For tests: trains in seconds on a CPU in a debug build.
+    pub fn tiny() -> Self {
+        Self {
+            name: "tiny".into(),
+            vq: VqVaeConfig::new(32, 32, 64).with_dropout(0.0).with_resnet_depth(1),
+            transformer: TransformerConfig::new(32, 2, 1, 64, 32)
+                .with_dropout(0.0)
+                .with_text_dim(32)
+                .with_max_latent_steps(32),
+            flow: FlowConfig::new().with_nfe(4),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.vq.validate()?;
+        self.transformer.validate()?;
+        self.flow.validate()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_preset_is_table_4() {
+        let c = ModelConfig::preset("paper").unwrap();
+        c.validate().unwrap();
+        assert_eq!((c.vq.codebook_size, c.vq.code_dim), (1024, 512));
+        assert_eq!(c.vq.latent_joints(), 5);
+        assert_eq!(VqVaeConfig::TIME_DOWNSAMPLE, 4);
+        assert_eq!(c.vq.commitment_beta, 0.02);
+        assert_eq!((c.vq.lambda_vel, c.vq.lambda_fc, c.vq.lambda_bl), (100.0, 500.0, 5.0));
+        let t = &c.transformer;
+        assert_eq!((t.width, t.heads, t.blocks, t.ffn, t.dropout), (384, 6, 6, 1024, 0.2));
+        assert_eq!((c.flow.nfe, c.flow.cfg_scale, c.flow.temperature), (20, 2.0, 1.0));
+        assert_eq!(c.flow.text_drop_prob, 0.1);
+    }
+
+    #[test]
+    fn every_preset_validates_and_unknown_names_are_clear_errors() {
+        for name in PRESET_NAMES {
+            let c = ModelConfig::preset(name).unwrap();
+            c.validate().unwrap();
+            assert_eq!(&c.name, name);
+        }
+        let err = ModelConfig::preset("huge").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("huge") && msg.contains("tiny, small, paper"), "{msg}");
+    }
+
+    #[test]
+    fn joint_downsampling_arithmetic() {
+        assert_eq!(downsampled_len(22), 11);
+        assert_eq!(downsampled_len(11), 5);
+        assert_eq!(downsampled_len(64), 32);
+        assert_eq!(downsampled_len(32), 16);
+    }
+
+    #[test]
+    fn config_json_round_trip_and_validation_errors() {
+        let c = ModelConfig::tiny();
+        let json = serde_json::to_string(&c).unwrap();
+        let back: ModelConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, c);
+        let bad = TransformerConfig::new(30, 4, 1, 8, 8);
+        assert!(bad.validate().is_err());
+        let geo_on_other_skeleton = VqVaeConfig::new(8, 8, 8).with_joints(56);
+        assert!(geo_on_other_skeleton.validate().is_err());
+        assert!(geo_on_other_skeleton
+            .with_lambda_vel(0.0)
+            .with_lambda_fc(0.0)
+            .with_lambda_bl(0.0)
+            .validate()
+            .is_ok());
+    }
+}

@@ -1,0 +1,151 @@
+//! The Inter-M network as the sampler's [`LogitsModel`], and the generation modes built on
+//! the sampler: interaction (A from noise, then B from A: "NFE x 2"), reaction (B given A) and
+//! general infilling (any tokens clamped).
+//!
+//! Token sequences are flat `(B, n, j)` row-major (time-major within an example), as
+//! [`crate::flow`] expects.
+
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use symoflow_motion::rng::Rng;
+
+use crate::error::ModelError;
+use crate::flow::{LogitsModel, SamplerOptions, Source, StepLogits, sample, sample_source};
+use crate::net::{InterM, InterMInput};
+
+/// Batch geometry of a generation: `batch` examples of `steps x latent_joints` tokens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TokenGrid {
+    pub batch: usize,
+    pub steps: usize,
+    pub latent_joints: usize,
+}
+
+impl TokenGrid {
+    pub fn len(&self) -> usize {
+        self.batch * self.steps * self.latent_joints
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// [`InterM`] with a fixed condition person and text, as a [`LogitsModel`].
+#[derive(Debug)]
+pub struct InterMDenoiser<'a> {
+    pub model: &'a InterM,
+    pub grid: TokenGrid,
+    /// `(B, n, j)`.
+    pub z_cond: Tensor<3, Int>,
+    /// `(B, text_dim)`.
+    pub text: Tensor<2>,
+    pub device: Device,
+}
+
+pub(crate) fn tokens_tensor(tokens: &[u32], grid: TokenGrid, device: &Device) -> Result<Tensor<3, Int>, ModelError> {
+    if tokens.len() != grid.len() {
+        return Err(ModelError::ShapeMismatch {
+            what: "token grid",
+            expected: grid.len(),
+            got: tokens.len(),
+        });
+    }
+    let data: Vec<i64> = tokens.iter().map(|&t| i64::from(t)).collect();
+    Ok(Tensor::from_data(
+        TensorData::new(data, [grid.batch, grid.steps, grid.latent_joints]),
+        device,
+    ))
+}
+
+fn logits_vec(t: Tensor<4>) -> Result<Vec<f32>, ModelError> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| ModelError::TensorShape {
+            what: "logits data",
+            expected: "f32 values".into(),
+            got: format!("{e:?}"),
+        })
+}
+
+impl LogitsModel for InterMDenoiser<'_> {
+    fn logits(&mut self, x_t: &[u32], t: f32, want_uncond: bool) -> Result<StepLogits, ModelError> {
+        let x = tokens_tensor(x_t, self.grid, &self.device)?;
+        let b = self.grid.batch;
+        let times = Tensor::<1>::from_data(TensorData::new(vec![t; b], [b]), &self.device);
+        if want_uncond {
+            let g = self
+                .model
+                .forward_guided(x, self.z_cond.clone(), self.text.clone(), times)?;
+            Ok(StepLogits {
+                cond: logits_vec(g.cond)?,
+                uncond: Some(logits_vec(g.uncond)?),
+            })
+        } else {
+            let out = self.model.forward(InterMInput {
+                x_t: x,
+                z_cond: self.z_cond.clone(),
+                text: self.text.clone(),
+                text_keep: Tensor::ones([b, 1], &self.device),
+                t: times,
+            })?;
+            Ok(StepLogits {
+                cond: logits_vec(out.logits)?,
+                uncond: None,
+            })
+        }
+    }
+}
+
+/// Infilling: generate the unclamped positions of `z0` given the condition person `z_cond`.
+#[allow(clippy::too_many_arguments)] // the sampler's inputs, each distinct
+pub fn infill(
+    model: &InterM,
+    grid: TokenGrid,
+    z0: Vec<u32>,
+    clamp: Option<&[bool]>,
+    z_cond: &[u32],
+    text: Tensor<2>,
+    options: &SamplerOptions,
+    rng: &mut Rng,
+) -> Result<Vec<u32>, ModelError> {
+    let device = text.device();
+    let mut denoiser = InterMDenoiser {
+        model,
+        grid,
+        z_cond: tokens_tensor(z_cond, grid, &device)?,
+        text,
+        device,
+    };
+    sample(&mut denoiser, z0, clamp, model.codebook_size(), options, rng)
+}
+
+/// Reaction: B's tokens given A's (`partner`): B's path starts from A's tokens and
+/// `z_cond = A` (paper section 3.4).
+pub fn generate_reaction(
+    model: &InterM,
+    grid: TokenGrid,
+    partner: &[u32],
+    text: Tensor<2>,
+    options: &SamplerOptions,
+    rng: &mut Rng,
+) -> Result<Vec<u32>, ModelError> {
+    infill(model, grid, partner.to_vec(), None, partner, text, options, rng)
+}
+
+/// Interaction: A from uniform noise with a noise condition, then B as A's reaction.
+/// Returns `(A, B)`.
+pub fn generate_interaction(
+    model: &InterM,
+    grid: TokenGrid,
+    text: Tensor<2>,
+    options: &SamplerOptions,
+    rng: &mut Rng,
+) -> Result<(Vec<u32>, Vec<u32>), ModelError> {
+    let vocab = model.codebook_size();
+    let z0 = sample_source(Source::Uniform, grid.len(), vocab, rng)?;
+    let noise_cond = sample_source(Source::Uniform, grid.len(), vocab, rng)?;
+    let a = infill(model, grid, z0, None, &noise_cond, text.clone(), options, rng)?;
+    let b = generate_reaction(model, grid, &a, text, options, rng)?;
+    Ok((a, b))
+}

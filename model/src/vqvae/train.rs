@@ -1,0 +1,46 @@
+//! One VQ-VAE training step: forward, loss, backward, optimiser step, codebook EMA.
+
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::Tensor;
+use symoflow_motion::rng::Rng;
+
+use crate::config::VqVaeConfig;
+use crate::error::ModelError;
+use crate::vqvae::loss::{JointNorm, VqLossValues, vq_loss};
+use crate::vqvae::model::VqVae;
+
+/// The module after the step and the losses of the batch before it.
+#[derive(Debug)]
+pub struct VqTrainStep {
+    pub model: VqVae,
+    pub loss: VqLossValues,
+}
+
+/// One step on a batch `(B, 12, 22, T)`; `model` and `batch` live on an autodiff device.
+/// `rng` drives the dead-code reset.
+pub fn vq_train_step(
+    model: VqVae,
+    optim: &mut ModuleOptimizer,
+    config: &VqVaeConfig,
+    batch: Tensor<4>,
+    norm: &JointNorm,
+    lr: f64,
+    rng: &mut Rng,
+) -> Result<VqTrainStep, ModelError> {
+    let out = model.forward(batch.clone())?;
+    let loss = vq_loss(
+        config,
+        batch,
+        out.reconstruction.clone(),
+        out.commitment_loss.clone(),
+        norm,
+    );
+    let values = loss.values();
+    if !values.total.is_finite() {
+        return Err(ModelError::NonFiniteInput { what: "VQ-VAE training loss" });
+    }
+    let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+    let model = optim.step(lr, model, grads);
+    let model = model.ema_update(&out, rng);
+    Ok(VqTrainStep { model, loss: values })
+}

@@ -1,0 +1,233 @@
+//! VQ-VAE: shapes per module (tiny config), token range, training lowers the loss, checkpoint
+//! round trip and mismatch errors.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use burn::optim::AdamConfig;
+use burn::tensor::{Device, Distribution, Int, Tensor};
+use symoflow_model::backend::{default_device, training_device};
+use symoflow_model::vqvae::{
+    JointNorm, VqVae, geometric_losses, layouts_to_tensor, motion_to_layout, tensor_to_layouts,
+    vq_train_step,
+};
+use symoflow_model::{ModelConfig, ModelError, VqVaeConfig};
+use symoflow_motion::features::{JointFeatures, encode_person};
+use symoflow_motion::rng::Rng;
+use symoflow_motion::stats::NormStats;
+use symoflow_motion::testing::random_motion;
+
+fn tiny() -> VqVaeConfig {
+    ModelConfig::tiny().vq
+}
+
+fn device() -> Device {
+    default_device().unwrap()
+}
+
+fn random_batch(b: usize, t: usize, device: &Device) -> Tensor<4> {
+    Tensor::random([b, 12, 22, t], Distribution::Normal(0.0, 1.0), device)
+}
+
+/// `n` random clips of `frames` feature frames, normalised with their own statistics.
+fn clips(n: usize, frames: usize) -> (Vec<Vec<JointFeatures>>, NormStats) {
+    let motions: Vec<_> = (0..n).map(|i| random_motion(100 + i as u64, frames + 1)).collect();
+    let feats: Vec<_> = motions.iter().map(|m| encode_person(m).unwrap().0).collect();
+    let stats = NormStats::compute(feats.iter().map(|f| f.as_slice()));
+    let layouts = motions.iter().map(|m| motion_to_layout(m, Some(&stats)).unwrap()).collect();
+    (layouts, stats)
+}
+
+#[test]
+fn module_shapes_for_the_tiny_config() {
+    let dev = device();
+    let cfg = tiny();
+    let vq = cfg.init(&dev).unwrap();
+    let x = random_batch(2, 16, &dev);
+    let z = vq.encoder.forward(x.clone());
+    assert_eq!(z.dims(), [2, cfg.code_dim, 5, 4]);
+    let q = vq.quantizer.forward(z);
+    assert_eq!(q.quantized.dims(), [2, cfg.code_dim, 5, 4]);
+    assert_eq!(q.tokens.dims(), [2, 4, 5]);
+    assert_eq!(q.flat_latents.dims(), [40, cfg.code_dim]);
+    assert_eq!(vq.decoder.forward(q.quantized).dims(), [2, 12, 22, 16]);
+
+    let out = vq.forward(x.clone()).unwrap();
+    assert_eq!(out.reconstruction.dims(), [2, 12, 22, 16]);
+    assert_eq!(out.commitment_loss.dims(), [1]);
+
+    let tokens = vq.encode(x).unwrap();
+    assert_eq!(tokens.dims(), [2, 4, 5]);
+    let ids: Vec<i64> = tokens.clone().into_data().convert::<i64>().try_to_vec().unwrap();
+    assert!(ids.iter().all(|&t| (0..cfg.codebook_size as i64).contains(&t)));
+    assert_eq!(vq.decode_tokens(tokens).unwrap().dims(), [2, 12, 22, 16]);
+
+    let probs = Tensor::<4>::random([2, 4, 5, cfg.codebook_size], Distribution::Default, &dev);
+    assert_eq!(vq.decode_probabilities(probs).dims(), [2, 12, 22, 16]);
+}
+
+#[test]
+fn paper_config_latent_grid_is_t_over_4_by_5() {
+    // Only the geometry: the paper's widths are too slow for a debug test, so the width is cut.
+    let cfg = VqVaeConfig { width: 8, code_dim: 8, codebook_size: 16, ..ModelConfig::paper().vq };
+    let vq = cfg.init(&device()).unwrap();
+    let tokens = vq.encode(random_batch(1, 64, &device())).unwrap();
+    assert_eq!(tokens.dims(), [1, 16, 5]);
+}
+
+#[test]
+fn bad_input_shapes_are_errors() {
+    let dev = device();
+    let vq = tiny().init(&dev).unwrap();
+    assert!(matches!(vq.forward(random_batch(1, 18, &dev)), Err(ModelError::TensorShape { .. })));
+    let wrong_joints = Tensor::<4>::zeros([1, 12, 21, 16], &dev);
+    assert!(vq.encode(wrong_joints).is_err());
+    let bad_tokens = Tensor::<3, Int>::zeros([1, 4, 6], &dev);
+    assert!(vq.decode_tokens(bad_tokens).is_err());
+}
+
+#[test]
+fn layout_tensor_round_trip() {
+    let (layouts, _) = clips(2, 8);
+    let refs: Vec<&[JointFeatures]> = layouts.iter().map(|c| c.as_slice()).collect();
+    let x = layouts_to_tensor(&refs, &device()).unwrap();
+    assert_eq!(x.dims(), [2, 12, 22, 8]);
+    assert_eq!(tensor_to_layouts(x).unwrap(), layouts);
+    let mut bad = layouts[0].clone();
+    bad[3][4][2] = f32::NAN;
+    assert!(matches!(
+        layouts_to_tensor(&[bad.as_slice()], &device()),
+        Err(ModelError::NonFiniteInput { .. })
+    ));
+}
+
+#[test]
+fn geometric_losses_vanish_on_identical_motion_and_grow_with_error() {
+    let (layouts, stats) = clips(2, 16);
+    let refs: Vec<&[JointFeatures]> = layouts.iter().map(|c| c.as_slice()).collect();
+    let x = layouts_to_tensor(&refs, &device()).unwrap();
+    let norm = JointNorm::from_stats(&stats).unwrap();
+    let (v, fc, bl) = geometric_losses(x.clone(), x.clone(), &norm);
+    assert!(v.into_scalar::<f32>().abs() < 1e-6);
+    assert!(bl.into_scalar::<f32>().abs() < 1e-5);
+    // Foot contact only penalises the prediction's own foot motion: identical motion can
+    // still slide a little, but a noisy prediction slides more.
+    let fc0 = fc.into_scalar::<f32>();
+    let noisy = x.clone() + Tensor::random(x.dims(), Distribution::Normal(0.0, 0.3), &device());
+    let (v1, fc1, bl1) = geometric_losses(x, noisy, &norm);
+    assert!(v1.into_scalar::<f32>() > 1e-3);
+    assert!(bl1.into_scalar::<f32>() > 1e-3);
+    assert!(fc1.into_scalar::<f32>() >= fc0);
+}
+
+#[test]
+fn first_ema_update_seeds_the_codebook_from_data() {
+    let dev = device();
+    let vq = tiny().init(&dev).unwrap();
+    assert_eq!(vq.quantizer.live_codes(), 0);
+    let out = vq.forward(random_batch(2, 16, &dev)).unwrap();
+    let latents: Vec<f32> = out.flat_latents.clone().into_data().try_to_vec().unwrap();
+    let vq = vq.ema_update(&out, &mut Rng::new(1));
+    assert_eq!(vq.quantizer.live_codes(), vq.codebook_size());
+    let d = tiny().code_dim;
+    let code0: Vec<f32> = vq.quantizer.codebook().narrow(0, 0, 1).into_data().try_to_vec().unwrap();
+    let is_a_latent = latents.chunks(d).any(|row| row.iter().zip(&code0).all(|(a, b)| a == b));
+    assert!(is_a_latent, "code 0 should be a copy of one of the batch's latents");
+}
+
+#[test]
+fn tiny_vq_training_lowers_the_loss() {
+    let (layouts, stats) = clips(4, 32);
+    let refs: Vec<&[JointFeatures]> = layouts.iter().map(|c| c.as_slice()).collect();
+    let dev = training_device(&device());
+    let batch = layouts_to_tensor(&refs, &dev).unwrap();
+    let norm = JointNorm::from_stats(&stats).unwrap();
+    let cfg = tiny();
+    let mut model = cfg.init(&dev).unwrap();
+    let mut optim = AdamConfig::new().init();
+    let mut rng = Rng::new(7);
+    let mut losses = Vec::new();
+    for _ in 0..200 {
+        let step = vq_train_step(model, &mut optim, &cfg, batch.clone(), &norm, 2e-3, &mut rng).unwrap();
+        model = step.model;
+        losses.push(step.loss);
+    }
+    let mean = |s: &[symoflow_model::vqvae::VqLossValues]| s.iter().map(|l| l.total).sum::<f32>() / s.len() as f32;
+    let first = mean(&losses[..10]);
+    let last = mean(&losses[190..]);
+    let recon_first = losses[..10].iter().map(|l| l.recon).sum::<f32>() / 10.0;
+    let recon_last = losses[190..].iter().map(|l| l.recon).sum::<f32>() / 10.0;
+    eprintln!("vq tiny: total {first} -> {last}, recon {recon_first} -> {recon_last}");
+    assert!(last < 0.5 * first, "loss {first} -> {last}");
+    assert!(recon_last < recon_first, "recon {recon_first} -> {recon_last}");
+}
+
+#[test]
+fn checkpoint_round_trip_gives_identical_outputs() {
+    let dev = device();
+    let cfg = tiny();
+    let (_, stats) = clips(2, 8);
+    let vq = cfg.init(&dev).unwrap();
+    // Seed the codebook so that the saved state is not the initial one.
+    let out = vq.forward(random_batch(2, 16, &dev)).unwrap();
+    let vq = vq.ema_update(&out, &mut Rng::new(3));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("vq.ckpt");
+    vq.save_checkpoint(&path, &cfg, Some(&stats)).unwrap();
+
+    let loaded = VqVae::load_checkpoint(&path, &dev).unwrap();
+    assert_eq!(loaded.config, cfg);
+    assert_eq!(loaded.stats.as_ref(), Some(&stats));
+    let x = random_batch(2, 16, &dev);
+    let a = vq.forward(x.clone()).unwrap();
+    let b = loaded.model.forward(x).unwrap();
+    let bits = |t: Tensor<4>| -> Vec<u32> {
+        t.into_data().try_to_vec::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
+    };
+    assert_eq!(bits(a.reconstruction), bits(b.reconstruction));
+    let ids = |t: Tensor<3, Int>| t.into_data().convert::<i64>().try_to_vec::<i64>().unwrap();
+    assert_eq!(ids(a.tokens), ids(b.tokens));
+    assert_eq!(loaded.model.quantizer.live_codes(), vq.quantizer.live_codes());
+}
+
+#[test]
+fn mismatched_or_damaged_checkpoints_are_clear_errors() {
+    let dev = device();
+    let cfg = tiny();
+    let vq = cfg.init(&dev).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("vq.ckpt");
+    vq.clone().save_checkpoint(&path, &cfg, None).unwrap();
+
+    let other = VqVaeConfig { codebook_size: 128, ..cfg.clone() };
+    let err = VqVae::load_checkpoint_expecting(&path, &other, &dev).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, ModelError::CheckpointConfigMismatch { .. }), "{msg}");
+    assert!(msg.contains("codebook_size") && msg.contains("64") && msg.contains("128"), "{msg}");
+
+    // Weights of one shape do not load into a module of another.
+    let wrong = symoflow_model::checkpoint::Checkpoint::read(&path).unwrap();
+    let err = wrong.load_into(other.init(&dev).unwrap()).unwrap_err();
+    assert!(matches!(err, ModelError::CheckpointWeights { .. }), "{err}");
+
+    let junk = dir.path().join("junk.ckpt");
+    std::fs::write(&junk, b"not a checkpoint at all").unwrap();
+    assert!(matches!(VqVae::load_checkpoint(&junk, &dev), Err(ModelError::CheckpointFormat { .. })));
+
+    // Another format version.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let text = String::from_utf8_lossy(&bytes).into_owned();
+    let at = text.find("\"version\":1").unwrap();
+    bytes[at + "\"version\":".len()] = b'7';
+    let v7 = dir.path().join("v7.ckpt");
+    std::fs::write(&v7, &bytes).unwrap();
+    let err = VqVae::load_checkpoint(&v7, &dev).unwrap_err();
+    assert!(matches!(err, ModelError::CheckpointVersion { found: 7, expected: 1, .. }), "{err}");
+
+    // Another kind of model.
+    symoflow_model::checkpoint::save(&path, "transformer", &cfg, serde_json::Value::Null, vq).unwrap();
+    let err = VqVae::load_checkpoint(&path, &dev).unwrap_err();
+    assert!(matches!(err, ModelError::CheckpointKind { .. }), "{err}");
+    assert!(matches!(
+        VqVae::load_checkpoint(&dir.path().join("missing.ckpt"), &dev),
+        Err(ModelError::CheckpointIo { .. })
+    ));
+}
