@@ -9,7 +9,11 @@ use clap::{Parser, Subcommand};
 mod cli;
 
 #[derive(Debug, Parser)]
-#[command(name = "symoflow", version, about = "React to a person with a robot: SyMoFlow motion generation, retargeting and actuator drivers")]
+#[command(
+    name = "symoflow",
+    version,
+    about = "React to a person with a robot: SyMoFlow motion generation, retargeting and actuator drivers"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

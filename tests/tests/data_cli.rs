@@ -5,11 +5,14 @@
 use std::process::Command;
 
 use symoflow_motion::testing::random_motion;
-use symoflow_motion::{InteractionClip, InterHumanDir};
+use symoflow_motion::{InterHumanDir, InteractionClip};
 use symoflow_tests::symoflow_bin;
 
 fn symoflow(args: &[&str]) -> std::process::Output {
-    Command::new(symoflow_bin()).args(args).output().expect("the symoflow binary runs (build it with cargo build -p symoflow-daemon)")
+    Command::new(symoflow_bin())
+        .args(args)
+        .output()
+        .expect("the symoflow binary runs (build it with cargo build -p symoflow-daemon)")
 }
 
 #[test]
@@ -19,7 +22,15 @@ fn inspect_dataset_reports_clips_and_names_the_broken_file() {
     let ids: Vec<String> = (0..4).map(|i| format!("{i}")).collect();
     for (i, id) in ids.iter().enumerate() {
         let len = 10 + i;
-        let clip = InteractionClip::new(id.clone(), [random_motion(i as u64, len), random_motion(100 + i as u64, len)], vec![format!("caption {i}")]).unwrap();
+        let clip = InteractionClip::new(
+            id.clone(),
+            [
+                random_motion(i as u64, len),
+                random_motion(100 + i as u64, len),
+            ],
+            vec![format!("caption {i}")],
+        )
+        .unwrap();
         ds.write_clip(&clip).unwrap();
     }
     ds.write_splits(&ids[..2], &ids[2..3], &ids[3..]).unwrap();
@@ -29,7 +40,11 @@ fn inspect_dataset_reports_clips_and_names_the_broken_file() {
     std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
 
     let out = symoflow(&["data", "inspect", "--json", dir.path().to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["clips"], 4);
     assert_eq!(v["clips_read"], 3);
@@ -40,22 +55,37 @@ fn inspect_dataset_reports_clips_and_names_the_broken_file() {
     assert_eq!(failures.len(), 1);
     assert_eq!(failures[0]["id"], "3");
     let err = failures[0]["error"].as_str().unwrap();
-    assert!(err.contains("person2/3.npy") && err.contains("truncated"), "{err}");
+    assert!(
+        err.contains("person2/3.npy") && err.contains("truncated"),
+        "{err}"
+    );
     let ex = &v["examples"][0];
     assert_eq!(ex["persons"].as_array().unwrap().len(), 2);
     assert_eq!(ex["captions"][0], "caption 0");
-    assert!(ex["persons"][0]["max_bone_length_deviation_m"].as_f64().unwrap() < 1e-4);
+    assert!(
+        ex["persons"][0]["max_bone_length_deviation_m"]
+            .as_f64()
+            .unwrap()
+            < 1e-4
+    );
 
     // Text output names the same facts.
     let out = symoflow(&["data", "inspect", dir.path().to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("4 clips (3 read)") && text.contains("1 clips failed"), "{text}");
+    assert!(
+        text.contains("4 clips (3 read)") && text.contains("1 clips failed"),
+        "{text}"
+    );
 }
 
 #[test]
 fn inspect_bad_paths_fail_with_a_message() {
     let dir = tempfile::tempdir().unwrap();
-    let out = symoflow(&["data", "inspect", dir.path().join("nope.npy").to_str().unwrap()]);
+    let out = symoflow(&[
+        "data",
+        "inspect",
+        dir.path().join("nope.npy").to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no such file"));
     let out = symoflow(&["data", "inspect", dir.path().to_str().unwrap()]);
@@ -67,4 +97,53 @@ fn inspect_bad_paths_fail_with_a_message() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("x.npy") && err.contains("NUMPY"), "{err}");
+}
+
+fn fixture(rel: &str) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap();
+    root.join("motion/tests/data")
+        .join(rel)
+        .to_string_lossy()
+        .into_owned()
+}
+
+#[test]
+fn inspect_bvh_shows_source_joints_preset_and_mapping() {
+    let out = symoflow(&["data", "inspect", "--json", &fixture("bvh/cmu_bvh_zyx.bvh")]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let facts = v["source"].as_array().unwrap();
+    let fact = |name: &str| {
+        facts.iter().find(|f| f["name"] == name).unwrap()["value"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    assert!(fact("mapping onto SMPL-22").contains("left_wrist      <- LeftHand"));
+    assert!(fact("source joints").starts_with("27 "));
+    let p = &v["persons"][0];
+    assert_eq!(p["joints"], 22);
+    assert_eq!(p["frames"], 3);
+    assert!(p["max_bone_length_deviation_m"].as_f64().unwrap() < 1e-4);
+}
+
+#[test]
+fn inspect_deepmimic_clip() {
+    let out = symoflow(&["data", "inspect", "--json", &fixture("deepmimic/step.txt")]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p = &v["persons"][0];
+    assert_eq!(p["joints"], 22);
+    let head = p["head_height_m"].as_f64().unwrap();
+    assert!((1.2..1.8).contains(&head), "head height {head}");
 }

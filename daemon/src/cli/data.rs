@@ -69,7 +69,11 @@ fn summarise(m: &Motion) -> PersonSummary {
         head_height_m: m.frames()[0].positions[symoflow_motion::Joint::Head.index()].y - floor,
         floor_y_m: floor,
         bone_lengths: (1..NUM_JOINTS)
-            .map(|j| BoneLength { joint: JOINT_NAMES[j], parent: JOINT_NAMES[PARENTS[j].unwrap_or(0)], length_m: stats.mean_m[j] })
+            .map(|j| BoneLength {
+                joint: JOINT_NAMES[j],
+                parent: JOINT_NAMES[PARENTS[j].unwrap_or(0)],
+                length_m: stats.mean_m[j],
+            })
             .collect(),
         max_bone_length_deviation_m: stats.max_deviation_m,
     }
@@ -82,8 +86,14 @@ struct FileSummary {
     persons: Vec<PersonSummary>,
     captions: Vec<String>,
     /// Source-format details (e.g. the BVH joints and which SMPL joint each maps to).
-    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
-    source: BTreeMap<String, String>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    source: Vec<SourceFact>,
+}
+
+#[derive(Debug, Serialize)]
+struct SourceFact {
+    name: &'static str,
+    value: String,
 }
 
 #[derive(Debug, Serialize)]
@@ -113,7 +123,10 @@ fn inspect(path: &Path, json: bool, show: usize) -> Result<()> {
     if path.is_dir() {
         let ds = InterHumanDir::new(path);
         if !ds.looks_valid() {
-            bail!("{}: not a dataset folder (expected motions_processed/person1/ inside, the InterHuman layout)", path.display());
+            bail!(
+                "{}: not a dataset folder (expected motions_processed/person1/ inside, the InterHuman layout)",
+                path.display()
+            );
         }
         let s = inspect_dataset(&ds, show)?;
         print_out(json, &s, || dataset_text(&s))
@@ -136,22 +149,85 @@ fn print_out<T: Serialize>(json: bool, value: &T, text: impl FnOnce() -> String)
 }
 
 fn inspect_file(path: &Path) -> Result<FileSummary> {
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     match ext.as_str() {
         "npy" => {
             let m = interhuman::read_person(path)?;
-            Ok(FileSummary { path: path.into(), format: "InterHuman processed person (T, 492)", persons: vec![summarise(&m)], captions: vec![], source: BTreeMap::new() })
+            Ok(FileSummary {
+                path: path.into(),
+                format: "InterHuman processed person (T, 492)",
+                persons: vec![summarise(&m)],
+                captions: vec![],
+                source: vec![],
+            })
+        }
+        "bvh" => {
+            let raw = symoflow_motion::bvh::read_bvh_raw(path)?;
+            let opts = symoflow_motion::bvh::BvhReadOptions::default();
+            let (m, mapping) = raw
+                .to_motion(&opts)
+                .map_err(|k| symoflow_motion::ReadError::new(path, k))?;
+            let names: Vec<&str> = raw.joints().iter().map(|j| j.name.as_str()).collect();
+            let scores: Vec<String> = raw
+                .preset_scores()
+                .iter()
+                .map(|(p, n)| format!("{p} {n}"))
+                .collect();
+            let source = vec![
+                SourceFact {
+                    name: "source joints",
+                    value: format!("{} ({})", names.len(), names.join(", ")),
+                },
+                SourceFact {
+                    name: "source frames",
+                    value: format!("{} at {:.3} fps", raw.num_frames(), raw.fps()),
+                },
+                SourceFact {
+                    name: "unit",
+                    value: format!("{:?} (detected)", raw.detect_unit()),
+                },
+                SourceFact {
+                    name: "preset scores (joints mapped)",
+                    value: scores.join(", "),
+                },
+                SourceFact {
+                    name: "mapping onto SMPL-22",
+                    value: format!("\n{mapping}"),
+                },
+            ];
+            Ok(FileSummary {
+                path: path.into(),
+                format: "BVH (mapped onto SMPL-22)",
+                persons: vec![summarise(&m)],
+                captions: vec![],
+                source,
+            })
         }
         "txt" | "json" => {
             let m = symoflow_motion::deepmimic::read_deepmimic_file(path)?;
-            Ok(FileSummary { path: path.into(), format: "DeepMimic clip (mapped onto SMPL-22)", persons: vec![summarise(&m)], captions: vec![], source: BTreeMap::new() })
+            Ok(FileSummary {
+                path: path.into(),
+                format: "DeepMimic clip (mapped onto SMPL-22)",
+                persons: vec![summarise(&m)],
+                captions: vec![],
+                source: vec![],
+            })
         }
-        _ => bail!("{}: unknown motion file type {ext:?} (expected .npy, .bvh or a DeepMimic .txt)", path.display()),
+        _ => bail!(
+            "{}: unknown motion file type {ext:?} (expected .npy, .bvh or a DeepMimic .txt)",
+            path.display()
+        ),
     }
 }
 
 fn inspect_dataset(ds: &InterHumanDir, show: usize) -> Result<DatasetSummary> {
-    let ids = ds.all_ids().with_context(|| format!("listing clips in {}", ds.root().display()))?;
+    let ids = ds
+        .all_ids()
+        .with_context(|| format!("listing clips in {}", ds.root().display()))?;
     let mut splits = BTreeMap::new();
     for split in Split::ALL {
         let name = match split {
@@ -179,18 +255,27 @@ fn inspect_dataset(ds: &InterHumanDir, show: usize) -> Result<DatasetSummary> {
                 }
                 captions += clip.captions.len();
                 let persons: Vec<PersonSummary> = clip.persons.iter().map(summarise).collect();
-                max_dev = persons.iter().map(|p| p.max_bone_length_deviation_m).fold(max_dev, f32::max);
+                max_dev = persons
+                    .iter()
+                    .map(|p| p.max_bone_length_deviation_m)
+                    .fold(max_dev, f32::max);
                 if examples.len() < show {
                     examples.push(FileSummary {
                         path: ds.person_path(1, id),
                         format: "InterHuman clip",
                         persons,
                         captions: clip.captions.clone(),
-                        source: BTreeMap::from([("id".to_string(), id.clone())]),
+                        source: vec![SourceFact {
+                            name: "id",
+                            value: id.clone(),
+                        }],
                     });
                 }
             }
-            Err(e) => failures.push(ClipFailure { id: id.clone(), error: e.to_string() }),
+            Err(e) => failures.push(ClipFailure {
+                id: id.clone(),
+                error: e.to_string(),
+            }),
         }
     }
     frames.sort_unstable();
@@ -204,7 +289,11 @@ fn inspect_dataset(ds: &InterHumanDir, show: usize) -> Result<DatasetSummary> {
         frames_median: if n == 0 { 0 } else { frames[n / 2] },
         frames_max: frames.last().copied().unwrap_or(0),
         fps,
-        captions_per_clip_mean: if n == 0 { 0.0 } else { captions as f32 / n as f32 },
+        captions_per_clip_mean: if n == 0 {
+            0.0
+        } else {
+            captions as f32 / n as f32
+        },
         max_bone_length_deviation_m: max_dev,
         examples,
         failures,
@@ -223,8 +312,16 @@ fn person_text(out: &mut String, i: usize, p: &PersonSummary) {
         p.head_height_m,
         p.floor_y_m
     );
-    let _ = writeln!(out, "    bone lengths (m), max change over the clip {:.2e} m:", p.max_bone_length_deviation_m);
-    let items: Vec<String> = p.bone_lengths.iter().map(|b| format!("{} {:.4}", b.joint, b.length_m)).collect();
+    let _ = writeln!(
+        out,
+        "    bone lengths (m), max change over the clip {:.2e} m:",
+        p.max_bone_length_deviation_m
+    );
+    let items: Vec<String> = p
+        .bone_lengths
+        .iter()
+        .map(|b| format!("{} {:.4}", b.joint, b.length_m))
+        .collect();
     for chunk in items.chunks(4) {
         let _ = writeln!(out, "      {}", chunk.join(", "));
     }
@@ -233,8 +330,13 @@ fn person_text(out: &mut String, i: usize, p: &PersonSummary) {
 fn file_text(s: &FileSummary) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "{} ({})", s.path.display(), s.format);
-    for (k, v) in &s.source {
-        let _ = writeln!(out, "  {k}: {v}");
+    for f in &s.source {
+        let _ = writeln!(
+            out,
+            "  {}: {}",
+            f.name,
+            f.value.trim_end().replace('\n', "\n    ")
+        );
     }
     let _ = writeln!(out, "  persons: {}", s.persons.len());
     for (i, p) in s.persons.iter().enumerate() {
@@ -251,11 +353,33 @@ fn file_text(s: &FileSummary) -> String {
 
 fn dataset_text(s: &DatasetSummary) -> String {
     let mut out = String::new();
-    let _ = writeln!(out, "{}: InterHuman layout, {} clips ({} read)", s.root.display(), s.clips, s.clips_read);
+    let _ = writeln!(
+        out,
+        "{}: InterHuman layout, {} clips ({} read)",
+        s.root.display(),
+        s.clips,
+        s.clips_read
+    );
     let splits: Vec<String> = s.splits.iter().map(|(k, v)| format!("{k} {v}")).collect();
-    let _ = writeln!(out, "  splits: {}", if splits.is_empty() { "none".to_string() } else { splits.join(", ") });
-    let _ = writeln!(out, "  frames per clip: min {}, median {}, max {}; fps {:?}", s.frames_min, s.frames_median, s.frames_max, s.fps);
-    let _ = writeln!(out, "  captions per clip: {:.1}; max bone-length change within a clip: {:.2e} m", s.captions_per_clip_mean, s.max_bone_length_deviation_m);
+    let _ = writeln!(
+        out,
+        "  splits: {}",
+        if splits.is_empty() {
+            "none".to_string()
+        } else {
+            splits.join(", ")
+        }
+    );
+    let _ = writeln!(
+        out,
+        "  frames per clip: min {}, median {}, max {}; fps {:?}",
+        s.frames_min, s.frames_median, s.frames_max, s.fps
+    );
+    let _ = writeln!(
+        out,
+        "  captions per clip: {:.1}; max bone-length change within a clip: {:.2e} m",
+        s.captions_per_clip_mean, s.max_bone_length_deviation_m
+    );
     for e in &s.examples {
         out.push_str(&file_text(e));
     }
