@@ -91,9 +91,11 @@ fn clips_are_alive_not_frozen() {
 
 #[test]
 fn motion_is_smooth() {
-    // No joint jumps: frame-to-frame speed stays under 6 m/s (0.2 m a frame) and the
-    // acceleration under 0.08 m/frame^2.
-    for c in clips(5, 48) {
+    // No joint jumps: frame-to-frame speed stays under 10.5 m/s (0.35 m a frame, a fast
+    // punch) and the
+    // acceleration under 0.15 m/frame^2 (135 m/s^2, above a fast punch or a slap, far below a
+    // pose discontinuity, which moves a joint by a bone length in one frame).
+    for c in clips(5, 120) {
         for m in &c.clip.persons {
             let f = m.frames();
             for t in 1..f.len() - 1 {
@@ -101,13 +103,13 @@ fn motion_is_smooth() {
                     let v = f[t].positions[j] - f[t - 1].positions[j];
                     let a = f[t + 1].positions[j] - 2.0 * f[t].positions[j] + f[t - 1].positions[j];
                     assert!(
-                        v.length() < 0.2,
+                        v.length() < 0.35,
                         "clip {} ({}) joint {j} frame {t} v {v}",
                         c.meta.id,
                         c.meta.class
                     );
                     assert!(
-                        a.length() < 0.08,
+                        a.length() < 0.15,
                         "clip {} ({}) joint {j} frame {t} a {a}",
                         c.meta.id,
                         c.meta.class

@@ -27,6 +27,8 @@ pub(crate) fn side_sign(side: usize) -> f32 {
 
 /// Knee extension of a standing leg: slightly bent, as people stand.
 const LEG_EXTENSION: f32 = 0.993;
+/// Forward detour (m) of a hand halfway between hanging and its target.
+const ARM_BULGE_M: f32 = 0.18;
 /// Fraction of the full arm length a relaxed, hanging arm spans.
 const RELAXED_ARM_EXTENSION: f32 = 0.95;
 
@@ -34,6 +36,12 @@ const RELAXED_ARM_EXTENSION: f32 = 0.95;
 pub(crate) fn minjerk(u: f32) -> f32 {
     let u = u.clamp(0.0, 1.0);
     u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+}
+
+/// Cubic smoothstep on [0, 1].
+fn smoothstep(u: f32) -> f32 {
+    let u = u.clamp(0.0, 1.0);
+    u * u * (3.0 - 2.0 * u)
 }
 
 /// 0 before `t0`, 1 after `t0 + dur`, minimum-jerk in between.
@@ -158,7 +166,14 @@ impl Body {
                 + Vec3::new(0.0, -RELAXED_ARM_EXTENSION * self.arm_len[k], 0.0);
             let relaxed_pole = heading * Vec3::new(sg * 0.3, 0.0, -1.0);
             let w = arm.weight.clamp(0.0, 1.0);
-            let target = relaxed.lerp(arm.target, w);
+            // Bulge forward mid-blend where the straight path would pass close to the
+            // shoulder (a hand rising from the hip to above the head), so the elbow does not
+            // swing round; far paths keep their line, so reaching never overshoots the arm.
+            let straight = relaxed.lerp(arm.target, w);
+            let near = (straight - p_shoulder).length() / self.arm_len[k];
+            let room = 1.0 - smoothstep((near - 0.55) / 0.3);
+            let bulge = heading * Vec3::Z * (4.0 * w * (1.0 - w) * ARM_BULGE_M * self.scale * room);
+            let target = straight + bulge;
             let pole = relaxed_pole
                 .lerp(arm.pole, w)
                 .try_normalize()

@@ -562,8 +562,11 @@ fn meet_hands(
             let fall = rng.range(0.55, 0.8) * k;
             let n = frames_for(t_rel + fall, p);
             let pump = move |t: f32| {
-                if t > t_meet && t < t_meet + pumps / hz {
-                    Vec3::Y * pump_amp * (TAU * hz * (t - t_meet)).sin()
+                let t_end = t_meet + pumps / hz;
+                if t > t_meet && t < t_end {
+                    // Enveloped, so the hands start and stop pumping without a jolt.
+                    let env = ramp(t, t_meet, 0.15) * (1.0 - ramp(t, t_end - 0.15, 0.15));
+                    Vec3::Y * pump_amp * env * (TAU * hz * (t - t_meet)).sin()
                 } else {
                     Vec3::ZERO
                 }
@@ -658,7 +661,7 @@ fn high_five(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -
     let (tc, tr) = (p.t_cue(), p.t_onset());
     let ready = |who: &Person, side: usize, scale: f32| {
         who.shoulders(0.0, |_| {})[side]
-            + who.dir(Vec3::new(side_sign(side) * 0.12, 0.28, 0.08) * scale)
+            + who.dir(Vec3::new(side_sign(side) * 0.12, 0.26, 0.14) * scale)
     };
     let (ra, rb) = (
         ready(&a, sa, bodies[0].scale),
@@ -666,7 +669,7 @@ fn high_five(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -
     );
     let pole_a = a.dir(Vec3::new(side_sign(sa), -0.6, -0.8));
     let pole_b = b.dir(Vec3::new(side_sign(sb), -0.6, -0.8));
-    let (up_a, up_b) = (rng.range(0.4, 0.6) * k, rng.range(0.35, 0.55) * k);
+    let (up_a, up_b) = (rng.range(0.55, 0.75) * k, rng.range(0.5, 0.7) * k);
     let t_slap = (tc + up_a).max(tr + up_b) + rng.range(0.05, 0.2);
     let t_hit = t_slap + 0.2;
     let down = rng.range(0.6, 0.8) * k;
@@ -717,7 +720,7 @@ fn wave_back(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -
     let hz = rng.range(1.5, 2.5);
     let wa = Wave {
         t0: tc,
-        up: rng.range(0.4, 0.6) * k,
+        up: rng.range(0.6, 0.8) * k,
         hz,
         cycles: 2.0 + rng.below(3) as f32,
         amp: rng.range(0.06, 0.1) * p.amp,
@@ -725,7 +728,7 @@ fn wave_back(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -
     };
     let wb = Wave {
         t0: tr,
-        up: rng.range(0.4, 0.6) * k,
+        up: rng.range(0.6, 0.8) * k,
         hz: hz * rng.range(0.85, 1.15),
         cycles: 2.0 + rng.below(3) as f32,
         amp: rng.range(0.06, 0.1) * p.amp,
@@ -744,7 +747,8 @@ fn wave_back(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -
         move |t: f32, s: &mut PoseSpec| {
             let weight = ramp(t, w.t0, w.up) * (1.0 - ramp(t, t_end, w.down));
             let osc = if t > t_wave && t < t_end {
-                (TAU * w.hz * (t - t_wave)).sin()
+                let env = ramp(t, t_wave, 0.2) * (1.0 - ramp(t, t_end - 0.2, 0.2));
+                env * (TAU * w.hz * (t - t_wave)).sin()
             } else {
                 0.0
             };
@@ -921,11 +925,14 @@ fn push(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sce
         h => vec![side_of(h)],
     };
     let (tc, tr) = (p.t_cue(), p.t_onset());
+    // B sees the push coming and braces at the onset; the hands land a little later and the
+    // stumble starts at the contact.
+    let tx = tc + (rng.range(0.35, 0.5) * k).max(tr - tc + 0.1);
     let sb = bodies[1].scale;
     let chest_reach = 0.12 * sb + 0.04 + 0.06;
     let hand_x = |side: usize| scene_x(0, side) * if sides.len() == 2 { 0.1 } else { 0.04 };
     let (a0, b0) = pair(bodies, idles, 0.0);
-    let chest0 = b0.body.pose(&b0.base(tr)).positions[9];
+    let chest0 = b0.body.pose(&b0.base(tx)).positions[9];
     let d = fit_reach(&a0, &b0, (lean, 0.0), p.distance, 0.45, |d, _, _| {
         sides
             .iter()
@@ -934,43 +941,46 @@ fn push(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sce
     }) + p.extra_gap;
     let (a, mut b) = pair(bodies, idles, d);
 
-    // B: recoil, arms out for balance, stumble back in three steps, recover.
+    // B: brace, recoil, arms out for balance, stumble back in three steps, recover.
     let back = rng.range(0.3, 0.55) * p.amp;
     let step_dur = rng.range(0.28, 0.36) * k;
     let first = if rng.bool(0.5) { LEFT } else { RIGHT };
     b.loco.walk(
         &bodies[1],
-        tr + 0.06,
+        tx + 0.06,
         step_dur,
         3,
         Vec3::new(0.0, 0.0, back),
         first,
     );
     let recoil = rng.range(0.18, 0.3) * p.amp;
+    let b_start = b.loco.at(0.0).0;
     let recover = rng.range(0.8, 1.1) * k;
-    let t_steady = tr + 0.06 + 3.0 * step_dur;
+    let t_steady = tx + 0.06 + 3.0 * step_dur;
     let n = frames_for(t_steady + recover, p);
     let flail: Vec<ArmPath> = [LEFT, RIGHT]
         .iter()
         .map(|&side| {
             let t = b.shoulders(0.0, |_| {})[side]
-                + b.dir(Vec3::new(side_sign(side) * 0.3, -0.2, 0.2) * sb)
-                + Vec3::Z * back;
+                + b.dir(Vec3::new(side_sign(side) * 0.3, -0.2, 0.2) * sb);
             let pole = b.dir(Vec3::new(side_sign(side), -0.5, -0.5));
             ArmPath::default()
-                .rest(tr + 0.05)
-                .to(tr + 0.35, t, pole)
+                .rest(tr)
+                .to(tx + 0.3, t, pole)
                 .rest(t_steady + 0.3)
                 .done()
         })
         .collect();
     let fb = b.render(n, |t, s| {
-        let w = pulse(t, tr, 0.15, 0.25, recover);
-        s.spine.x -= recoil * w;
+        let w = pulse(t, tx, 0.25, 0.2, recover);
+        s.spine.x -= recoil * w + 0.05 * (ramp(t, tr, 0.25) - ramp(t, tx, 0.15));
         s.hip_tilt.x -= 0.3 * recoil * w;
         s.neck.x -= 0.4 * recoil * w;
+        // The balancing hands move with the stumbling body, staying in front of it.
+        let shift = b.loco.at(t).0 - b_start;
         for side in [LEFT, RIGHT] {
             flail[side].apply(t, &mut s.arms[side]);
+            s.arms[side].target += shift;
         }
     });
 
@@ -980,7 +990,7 @@ fn push(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sce
     let fall = rng.range(0.5, 0.7) * k;
     let fa = a.render(n, |t, s| {
         let i = ((t * FPS).round() as usize).min(n - 1);
-        let w = ramp(t, tc, tr - tc) * (1.0 - ramp(t, tr + follow, fall));
+        let w = ramp(t, tc, tx - tc) * (1.0 - ramp(t, tx + follow, fall));
         for &side in &sides {
             let target = chest[i] + Vec3::new(hand_x(side), -0.05, -chest_reach);
             s.arms[side] = ArmPose {
@@ -995,7 +1005,7 @@ fn push(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sce
     Scene {
         a: fa,
         b: fb,
-        key_frame: frame_of(tr),
+        key_frame: frame_of(tx),
         rule: ContactRule::Push,
     }
 }
@@ -1007,20 +1017,21 @@ fn punch(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sc
     let sa = side_of(p.hand);
     let (tc, tr) = (p.t_cue(), p.t_onset());
     let sc = bodies[0].scale;
-    let chamber = rng.range(0.12, 0.2);
-    let t_ext = tr + rng.range(0.02, 0.08);
-    let t_hit = t_ext + rng.range(0.2, 0.26);
+    let chamber = rng.range(0.3, 0.4) * k;
+    let t_ext = (tr + rng.range(0.02, 0.08)).max(tc + chamber);
+    let t_hit = t_ext + rng.range(0.25, 0.3);
     let hold = rng.range(0.1, 0.2);
     let retract = rng.range(0.3, 0.4) * k;
     let down = rng.range(0.4, 0.6) * k;
     let head_b = b.body.pose(&b.base(tc)).positions[15];
     let strike = head_b - Vec3::Z * 0.24;
     let sh = a.shoulders(0.0, |_| {})[sa];
-    let guard = sh + a.dir(Vec3::new(-side_sign(sa) * 0.05, 0.02, 0.2) * sc);
+    let guard = sh + a.dir(Vec3::new(-side_sign(sa) * 0.05, -0.04, 0.28) * sc);
     let pole = a.dir(Vec3::new(side_sign(sa) * 0.7, -0.6, -0.6));
     let path = ArmPath::default()
         .rest(tc)
-        .to(tc + chamber.max(t_ext - tc), guard, pole)
+        .to(tc + chamber, guard, pole)
+        .to(t_ext, guard, pole)
         .to(t_hit, strike, pole)
         .to(t_hit + hold, strike, pole)
         .to(t_hit + hold + retract, guard, pole)
