@@ -97,7 +97,9 @@ fn run_mujoco(cases: &[Case]) -> serde_json::Value {
     });
     std::fs::write(&input, serde_json::to_string(&request).unwrap()).unwrap();
     let script = repo_root().join("retarget/tests/mujoco_fk.py");
+    // MuJoCo writes MUJOCO_LOG.TXT into its working directory: keep it out of the tree.
     let out = Command::new(venv_python())
+        .current_dir(&dir)
         .arg(&script)
         .arg(&input)
         .arg(&output)
@@ -251,7 +253,11 @@ fn forward_kinematics_matches_mujoco() {
 #[test]
 fn robot_models_load_in_mujoco_without_rest_self_collision() {
     let script = repo_root().join("robots/check_models.py");
-    let out = Command::new(venv_python()).arg(&script).output().unwrap();
+    let out = Command::new(venv_python())
+        .current_dir(std::env::temp_dir())
+        .arg(&script)
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
