@@ -2,6 +2,8 @@
 //! written layout.
 
 #![allow(clippy::unwrap_used)]
+// The validity test prints per-class worst cases for the record (`-- --nocapture`).
+#![allow(clippy::print_stdout)]
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -328,8 +330,8 @@ fn wave_back_follows_the_wave() {
                 .iter()
                 .position(|f| f.positions[w].y > f.positions[Joint::Neck.index()].y)
         };
-        let ta = raised(a, c.meta.handedness).expect("A raises the hand");
-        let tb = raised(b, c.meta.reactor_handedness).expect("B raises the hand");
+        let ta = raised(a, c.meta.handedness).unwrap();
+        let tb = raised(b, c.meta.reactor_handedness).unwrap();
         assert!(tb > ta, "clip {}: B raised at {tb}, A at {ta}", c.meta.id);
         assert!(tb >= c.meta.reaction_onset_frame);
         n += 1;

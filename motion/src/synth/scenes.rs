@@ -895,20 +895,26 @@ fn hug(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Scen
         );
     }
     let rock_hz = rng.range(0.4, 0.7);
-    let script = |paths: Vec<ArmPath>| {
+    // Both lean to their own left while close (from A's first step in to A's step back) so
+    // that the heads pass beside each other; B starts no earlier than the onset.
+    let lean_from_a = t_walk + 0.5 * step_dur;
+    let lean_from_b = lean_from_a.max(tr);
+    let lean_off = t_back + 0.5 * step_dur;
+    let script = |paths: Vec<ArmPath>, lean_from: f32| {
         move |t: f32, s: &mut PoseSpec| {
             for side in [LEFT, RIGHT] {
                 paths[side].apply(t, &mut s.arms[side]);
             }
-            let w = pulse(t, t_wrap, wrap, hold, unwrap);
-            // Lean to the own left so that the heads pass beside each other.
-            s.spine.z += -0.12 * w + 0.03 * w * (TAU * rock_hz * (t - t_wrap)).sin();
-            s.neck.z += -0.3 * w;
-            s.neck.y += 0.25 * w;
+            let hugging = pulse(t, t_wrap, wrap, hold, unwrap);
+            let close = ramp(t, lean_from, (t_arrive - lean_from).max(0.25))
+                * (1.0 - ramp(t, lean_off, step_dur));
+            s.spine.z += -0.12 * close + 0.03 * hugging * (TAU * rock_hz * (t - t_wrap)).sin();
+            s.neck.z += -0.3 * close;
+            s.neck.y += 0.25 * close;
         }
     };
-    let fa = a.render(n, script(paths_a));
-    let fb = b.render(n, script(paths_b));
+    let fa = a.render(n, script(paths_a, lean_from_a));
+    let fb = b.render(n, script(paths_b, lean_from_b));
     Scene {
         a: fa,
         b: fb,
