@@ -1,0 +1,826 @@
+//! A group of MIT-mode CAN motors (Damiao-style) over any [`CanTransport`].
+//!
+//! Every command frame is answered by one feedback frame, so each cycle sends one command
+//! per motor and then collects one reply per motor within `feedback_timeout_ms`. A motor
+//! that stays silent, or reports a fault code, is a typed error and the whole group goes to
+//! its stop action (disable by default).
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use super::frame::{CanFrame, CanId};
+use super::mit::{self, MitCommand, MitFeedback, MitLimits, MitModel};
+use super::transport::CanTransport;
+use crate::error::{DriverError, GroupState};
+use crate::joint::{
+    Clock, JointGroup, JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction,
+    SystemClock, apply_limits, check_targets,
+};
+
+/// Default wait for one round of feedback.
+pub const DEFAULT_FEEDBACK_TIMEOUT_MS: u64 = 20;
+/// Default position gain.
+pub const DEFAULT_KP: f64 = 20.0;
+/// Default velocity gain.
+pub const DEFAULT_KD: f64 = 1.0;
+/// Default damping gain of `damp`.
+pub const DEFAULT_DAMP_KD: f64 = 2.0;
+
+fn default_kp() -> f64 {
+    DEFAULT_KP
+}
+fn default_kd() -> f64 {
+    DEFAULT_KD
+}
+fn default_damp_kd() -> f64 {
+    DEFAULT_DAMP_KD
+}
+fn default_min() -> f64 {
+    -std::f64::consts::PI
+}
+fn default_max() -> f64 {
+    std::f64::consts::PI
+}
+fn default_timeout() -> u64 {
+    DEFAULT_FEEDBACK_TIMEOUT_MS
+}
+
+/// One MIT-mode motor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MitMotorConfig {
+    pub name: String,
+    /// CAN id of the motor's commands (1..=0x7FF); its feedback carries the low 4 bits.
+    pub motor_id: u16,
+    pub model: MitModel,
+    #[serde(default)]
+    pub reversed: bool,
+    /// Motor angle at joint zero, rad.
+    #[serde(default)]
+    pub zero_offset_rad: f64,
+    #[serde(default = "default_min")]
+    pub min_position_rad: f64,
+    #[serde(default = "default_max")]
+    pub max_position_rad: f64,
+    #[serde(default = "default_kp")]
+    pub kp: f64,
+    #[serde(default = "default_kd")]
+    pub kd: f64,
+    /// kd of `damp` (kp = 0).
+    #[serde(default = "default_damp_kd")]
+    pub damp_kd: f64,
+}
+
+impl MitMotorConfig {
+    /// A motor with the default gains and a range of +-pi.
+    pub fn new(name: impl Into<String>, motor_id: u16, model: MitModel) -> Self {
+        Self {
+            name: name.into(),
+            motor_id,
+            model,
+            reversed: false,
+            zero_offset_rad: 0.0,
+            min_position_rad: default_min(),
+            max_position_rad: default_max(),
+            kp: DEFAULT_KP,
+            kd: DEFAULT_KD,
+            damp_kd: DEFAULT_DAMP_KD,
+        }
+    }
+
+    fn sign(&self) -> f64 {
+        if self.reversed { -1.0 } else { 1.0 }
+    }
+}
+
+/// A group of MIT-mode motors on one bus.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MitGroupConfig {
+    pub motors: Vec<MitMotorConfig>,
+    #[serde(default = "default_timeout")]
+    pub feedback_timeout_ms: u64,
+    #[serde(default)]
+    pub stop_action: StopAction,
+    #[serde(default)]
+    pub limit_policy: LimitPolicy,
+}
+
+impl MitGroupConfig {
+    /// Defaults for these motors.
+    pub fn new(motors: Vec<MitMotorConfig>) -> Self {
+        Self {
+            motors,
+            feedback_timeout_ms: DEFAULT_FEEDBACK_TIMEOUT_MS,
+            stop_action: StopAction::DisableTorque,
+            limit_policy: LimitPolicy::Clamp,
+        }
+    }
+
+    /// Static validation, naming the offending key.
+    pub fn validate(&self) -> Result<(), DriverError> {
+        let err = |key: String, message: String| DriverError::Config { key, message };
+        if self.motors.is_empty() {
+            return Err(err("motors".into(), "at least one motor is needed".into()));
+        }
+        if self.feedback_timeout_ms == 0 || self.feedback_timeout_ms > 10_000 {
+            return Err(err(
+                "feedback_timeout_ms".into(),
+                format!("must be in 1..=10000, got {}", self.feedback_timeout_ms),
+            ));
+        }
+        for (i, m) in self.motors.iter().enumerate() {
+            let key = |f: &str| format!("motors[{i}].{f}");
+            if m.motor_id == 0 || m.motor_id > 0x7FF {
+                return Err(err(
+                    key("motor_id"),
+                    format!("must be in 1..=0x7FF, got {}", m.motor_id),
+                ));
+            }
+            let limits = m.model.limits();
+            let (lo, hi) = (m.min_position_rad, m.max_position_rad);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(err(
+                    key("min_position_rad"),
+                    format!("need finite min < max, got [{lo}, {hi}]"),
+                ));
+            }
+            for v in [lo, hi] {
+                let motor = m.sign() * v + m.zero_offset_rad;
+                if !motor.is_finite() || motor.abs() > limits.position_max_rad {
+                    return Err(err(
+                        key("max_position_rad"),
+                        format!(
+                            "{v} rad is beyond the model's +-{} rad",
+                            limits.position_max_rad
+                        ),
+                    ));
+                }
+            }
+            for (f, v, max) in [
+                ("kp", m.kp, mit::KP_MAX),
+                ("kd", m.kd, mit::KD_MAX),
+                ("damp_kd", m.damp_kd, mit::KD_MAX),
+            ] {
+                if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                    return Err(err(key(f), format!("must be in [0, {max}], got {v}")));
+                }
+            }
+            for (k, other) in self.motors.iter().enumerate().take(i) {
+                if other.motor_id & 0xF == m.motor_id & 0xF {
+                    return Err(err(
+                        key("motor_id"),
+                        format!(
+                            "feedback carries 4 id bits: {} collides with motors[{k}]",
+                            m.motor_id
+                        ),
+                    ));
+                }
+                if other.name == m.name {
+                    return Err(err(
+                        key("name"),
+                        format!("`{}` is already used by motors[{k}]", m.name),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// MIT-mode motors behind the [`JointGroup`] trait.
+#[derive(Debug)]
+pub struct MitMotorGroup<T: CanTransport> {
+    config: MitGroupConfig,
+    names: Vec<String>,
+    ranges: Vec<JointRange>,
+    limits: Vec<MitLimits>,
+    transport: T,
+    state: GroupState,
+    clock: Arc<dyn Clock>,
+    feedback: Vec<Option<MitFeedback>>,
+    clamp_count: u64,
+}
+
+impl<T: CanTransport> MitMotorGroup<T> {
+    /// A group on `transport` (already started, e.g. `SlcanTransport::start`).
+    pub fn new(config: MitGroupConfig, transport: T) -> Result<Self, DriverError> {
+        config.validate()?;
+        let n = config.motors.len();
+        Ok(Self {
+            names: config.motors.iter().map(|m| m.name.clone()).collect(),
+            ranges: config
+                .motors
+                .iter()
+                .map(|m| JointRange {
+                    min_rad: m.min_position_rad,
+                    max_rad: m.max_position_rad,
+                })
+                .collect(),
+            limits: config.motors.iter().map(|m| m.model.limits()).collect(),
+            config,
+            transport,
+            state: GroupState::Disconnected,
+            clock: Arc::new(SystemClock),
+            feedback: vec![None; n],
+            clamp_count: 0,
+        })
+    }
+
+    /// Uses `clock` for soft-start waits.
+    pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
+        self.clock = clock;
+        self
+    }
+
+    /// The transport (e.g. to inspect a fake's record).
+    pub fn transport(&self) -> &T {
+        &self.transport
+    }
+
+    /// How many goals were clamped to a joint range so far.
+    pub fn clamp_count(&self) -> u64 {
+        self.clamp_count
+    }
+
+    /// The last feedback of every motor (motor-side units, as received).
+    pub fn last_feedback(&self) -> &[Option<MitFeedback>] {
+        &self.feedback
+    }
+
+    /// Makes the present position every motor's zero (torque must be off: `Connected`).
+    pub fn set_zero(&mut self) -> Result<(), DriverError> {
+        self.require("set zero", &[GroupState::Connected])?;
+        self.broadcast_special(mit::SET_ZERO, true)
+            .map_err(|e| self.fault(e))
+    }
+
+    /// Clears latched motor faults (then `enable` again).
+    pub fn clear_faults(&mut self) -> Result<(), DriverError> {
+        self.broadcast_special(mit::CLEAR_FAULT, true)
+            .map_err(|e| self.fault(e))?;
+        if self.state == GroupState::Faulted {
+            self.state = GroupState::Connected;
+        }
+        Ok(())
+    }
+
+    fn require(&self, operation: &'static str, allowed: &[GroupState]) -> Result<(), DriverError> {
+        if allowed.contains(&self.state) {
+            Ok(())
+        } else {
+            Err(DriverError::NotEnabled {
+                operation,
+                state: self.state,
+            })
+        }
+    }
+
+    fn id(&self, i: usize) -> CanId {
+        // validate() keeps motor ids within 11 bits.
+        CanId::Standard(self.config.motors[i].motor_id)
+    }
+
+    /// Sends one frame per motor, then collects one reply per motor.
+    fn exchange(&mut self, frames: &[CanFrame]) -> Result<(), DriverError> {
+        for f in frames {
+            self.transport.send(f)?;
+        }
+        self.collect()
+    }
+
+    fn collect(&mut self) -> Result<(), DriverError> {
+        let n = self.config.motors.len();
+        let mut got = vec![false; n];
+        let timeout = Duration::from_millis(self.config.feedback_timeout_ms);
+        let deadline = Instant::now() + timeout;
+        while got.iter().any(|g| !g) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(frame) = self.transport.receive(left)? else {
+                break;
+            };
+            if frame.data().len() != 8 {
+                continue;
+            }
+            let nibble = frame.data()[0] & 0xF;
+            let Some(i) = self
+                .config
+                .motors
+                .iter()
+                .position(|m| (m.motor_id & 0xF) as u8 == nibble)
+            else {
+                continue;
+            };
+            let fb = mit::decode_feedback(frame.data(), &self.limits[i])?;
+            self.feedback[i] = Some(fb);
+            got[i] = true;
+            if fb.is_fault() {
+                return Err(DriverError::MotorFault {
+                    joint: self.names[i].clone(),
+                    motor_id: (self.config.motors[i].motor_id & 0xFF) as u8,
+                    code: fb.error,
+                });
+            }
+        }
+        if let Some(i) = got.iter().position(|g| !g) {
+            return Err(DriverError::MotorNotResponding {
+                joint: self.names[i].clone(),
+                motor_id: (self.config.motors[i].motor_id & 0xFF) as u8,
+                timeout_ms: self.config.feedback_timeout_ms,
+            });
+        }
+        Ok(())
+    }
+
+    fn broadcast_special(&mut self, data: [u8; 8], wait: bool) -> Result<(), DriverError> {
+        let frames: Vec<CanFrame> = (0..self.names.len())
+            .map(|i| CanFrame::new8(self.id(i), data))
+            .collect();
+        if wait {
+            self.exchange(&frames)
+        } else {
+            for f in &frames {
+                self.transport.send(f)?;
+            }
+            Ok(())
+        }
+    }
+
+    fn joint_position(&self, i: usize) -> Option<f64> {
+        let m = &self.config.motors[i];
+        self.feedback[i].map(|fb| m.sign() * (fb.position_rad - m.zero_offset_rad))
+    }
+
+    /// MIT frames for joint-space targets (positions already limited).
+    fn command_frames(
+        &self,
+        positions_rad: &[f64],
+        velocities_rad_s: Option<&[f64]>,
+        torques_nm: Option<&[f64]>,
+        gains: impl Fn(&MitMotorConfig) -> (f64, f64),
+    ) -> Result<Vec<CanFrame>, DriverError> {
+        let mut frames = Vec::with_capacity(positions_rad.len());
+        for (i, m) in self.config.motors.iter().enumerate() {
+            let (kp, kd) = gains(m);
+            let cmd = MitCommand {
+                position_rad: m.sign() * positions_rad[i] + m.zero_offset_rad,
+                velocity_rad_s: m.sign() * velocities_rad_s.map_or(0.0, |v| v[i]),
+                kp,
+                kd,
+                torque_nm: m.sign() * torques_nm.map_or(0.0, |t| t[i]),
+            };
+            frames.push(CanFrame::new8(
+                self.id(i),
+                mit::encode_command(&cmd, &self.limits[i])?,
+            ));
+        }
+        Ok(frames)
+    }
+
+    fn send_positions(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
+        let (limited, clamped) = apply_limits(
+            &self.names,
+            &self.ranges,
+            self.config.limit_policy,
+            &targets.positions_rad,
+        )?;
+        self.clamp_count += clamped as u64;
+        let frames = self.command_frames(
+            &limited,
+            targets.velocities_rad_s.as_deref(),
+            targets.torques_nm.as_deref(),
+            |m| (m.kp, m.kd),
+        )?;
+        self.exchange(&frames)
+    }
+
+    fn present_positions(&self) -> Vec<f64> {
+        (0..self.names.len())
+            .map(|i| {
+                let p = self.joint_position(i).unwrap_or(0.0);
+                p.clamp(self.ranges[i].min_rad, self.ranges[i].max_rad)
+            })
+            .collect()
+    }
+
+    fn hold_frames(&self) -> Result<Vec<CanFrame>, DriverError> {
+        let p = self.present_positions();
+        self.command_frames(&p, None, None, |m| (m.kp, m.kd))
+    }
+
+    fn damp_frames(&self) -> Result<Vec<CanFrame>, DriverError> {
+        let p = self.present_positions();
+        self.command_frames(&p, None, None, |m| (0.0, m.damp_kd))
+    }
+
+    fn enter_safe_state(&mut self) {
+        let was_on = matches!(
+            self.state,
+            GroupState::Enabled | GroupState::Holding | GroupState::Damping
+        );
+        let action = if was_on {
+            self.config.stop_action
+        } else {
+            StopAction::DisableTorque
+        };
+        let frames = match action {
+            StopAction::DisableTorque => Ok((0..self.names.len())
+                .map(|i| CanFrame::new8(self.id(i), mit::DISABLE))
+                .collect()),
+            StopAction::Hold => self.hold_frames(),
+            StopAction::Damp => self.damp_frames(),
+        };
+        if let Ok(frames) = frames {
+            for f in &frames {
+                let _ = self.transport.send(f);
+            }
+        }
+        self.state = GroupState::Faulted;
+    }
+
+    fn fault(&mut self, err: DriverError) -> DriverError {
+        if matches!(
+            err,
+            DriverError::InvalidTarget { .. }
+                | DriverError::TargetOutOfRange { .. }
+                | DriverError::TargetCount { .. }
+                | DriverError::NotEnabled { .. }
+                | DriverError::Config { .. }
+        ) {
+            return err;
+        }
+        self.enter_safe_state();
+        err
+    }
+
+    fn enable_inner(
+        &mut self,
+        first_target: &JointTargets,
+        soft_start: &SoftStart,
+    ) -> Result<(), DriverError> {
+        self.broadcast_special(mit::ENABLE, true)?;
+        // Hold where the motors are before ramping, so torque comes on without a jump.
+        let hold = self.hold_frames()?;
+        self.exchange(&hold)?;
+        self.state = GroupState::Enabled;
+        let from = self.present_positions();
+        let period = soft_start.period();
+        let waypoints = soft_start.waypoints(&from, &first_target.positions_rad);
+        let last = waypoints.len().saturating_sub(1);
+        for (k, wp) in waypoints.into_iter().enumerate() {
+            let t = JointTargets {
+                positions_rad: wp,
+                velocities_rad_s: None,
+                torques_nm: None,
+            };
+            self.send_positions(&t)?;
+            if k < last {
+                self.clock.sleep(period);
+            }
+        }
+        Ok(())
+    }
+}
+
+const CONNECTED_STATES: [GroupState; 4] = [
+    GroupState::Connected,
+    GroupState::Enabled,
+    GroupState::Holding,
+    GroupState::Damping,
+];
+
+impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
+    fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    fn state(&self) -> GroupState {
+        self.state
+    }
+
+    fn stop_action(&self) -> StopAction {
+        self.config.stop_action
+    }
+
+    /// Sends disable to every motor and requires an answer from each.
+    fn connect(&mut self) -> Result<(), DriverError> {
+        self.state = GroupState::Disconnected;
+        match self.broadcast_special(mit::DISABLE, true) {
+            Ok(()) => {
+                self.state = GroupState::Connected;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    fn enable(
+        &mut self,
+        first_target: &JointTargets,
+        soft_start: &SoftStart,
+    ) -> Result<(), DriverError> {
+        check_targets(&self.names, first_target)?;
+        soft_start.validate()?;
+        apply_limits(
+            &self.names,
+            &self.ranges,
+            self.config.limit_policy,
+            &first_target.positions_rad,
+        )?;
+        self.require("enable", &CONNECTED_STATES)?;
+        self.enable_inner(first_target, soft_start)
+            .map_err(|e| self.fault(e))
+    }
+
+    fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
+        check_targets(&self.names, targets)?;
+        self.require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
+        match self.send_positions(targets) {
+            Ok(()) => {
+                self.state = GroupState::Enabled;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    /// The state from the latest feedback round (every command is answered).
+    fn read_state(&mut self) -> Result<JointState, DriverError> {
+        self.require("read state", &CONNECTED_STATES)?;
+        let mut s = JointState::default();
+        for (i, m) in self.config.motors.iter().enumerate() {
+            let Some(fb) = self.feedback[i] else {
+                return Err(DriverError::MotorNotResponding {
+                    joint: self.names[i].clone(),
+                    motor_id: (m.motor_id & 0xFF) as u8,
+                    timeout_ms: self.config.feedback_timeout_ms,
+                });
+            };
+            s.positions_rad
+                .push(m.sign() * (fb.position_rad - m.zero_offset_rad));
+            s.velocities_rad_s.push(m.sign() * fb.velocity_rad_s);
+            s.efforts_nm.push(m.sign() * fb.torque_nm);
+        }
+        Ok(s)
+    }
+
+    fn hold(&mut self) -> Result<(), DriverError> {
+        self.require("hold", &CONNECTED_STATES)?;
+        let result = (|| {
+            if self.state == GroupState::Connected {
+                self.broadcast_special(mit::ENABLE, true)?;
+            }
+            let frames = self.hold_frames()?;
+            self.exchange(&frames)
+        })();
+        match result {
+            Ok(()) => {
+                self.state = GroupState::Holding;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    fn damp(&mut self) -> Result<(), DriverError> {
+        self.require("damp", &CONNECTED_STATES)?;
+        let result = (|| {
+            if self.state == GroupState::Connected {
+                self.broadcast_special(mit::ENABLE, true)?;
+            }
+            let frames = self.damp_frames()?;
+            self.exchange(&frames)
+        })();
+        match result {
+            Ok(()) => {
+                self.state = GroupState::Damping;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    fn disable(&mut self) -> Result<(), DriverError> {
+        match self.broadcast_special(mit::DISABLE, true) {
+            Ok(()) => {
+                self.state = GroupState::Connected;
+                Ok(())
+            }
+            Err(e) => {
+                // Every motor was still sent its disable frame before the wait failed.
+                self.state = GroupState::Faulted;
+                Err(e)
+            }
+        }
+    }
+}
+
+impl<T: CanTransport> Drop for MitMotorGroup<T> {
+    /// Dropping the driver is a stop: the configured stop action, best effort.
+    fn drop(&mut self) {
+        if matches!(
+            self.state,
+            GroupState::Enabled | GroupState::Holding | GroupState::Damping
+        ) {
+            let _ = self.stop();
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    use super::*;
+    use crate::can::transport::FakeCanTransport;
+    use crate::joint::ManualClock;
+
+    /// Ideal MIT motors: they go where commanded and answer every frame.
+    fn motors_peer(ids: &[u16], silent: Arc<AtomicBool>) -> FakeCanTransport {
+        let ids = ids.to_vec();
+        let pos = Arc::new(Mutex::new(vec![0.3f64; ids.len()]));
+        let enabled = Arc::new(Mutex::new(vec![false; ids.len()]));
+        let limits = MitModel::Dm4310.limits();
+        FakeCanTransport::new(Box::new(move |f: &CanFrame| {
+            let raw = f.id().raw() as u16;
+            let Some(i) = ids.iter().position(|&m| m == raw) else {
+                return vec![];
+            };
+            if i == 1 && silent.load(Ordering::Relaxed) {
+                return vec![];
+            }
+            let data: [u8; 8] = f.data().try_into().unwrap();
+            let mut p = pos.lock().unwrap();
+            let mut e = enabled.lock().unwrap();
+            match data {
+                mit::ENABLE => e[i] = true,
+                mit::DISABLE => e[i] = false,
+                mit::SET_ZERO => p[i] = 0.0,
+                mit::CLEAR_FAULT => {}
+                _ => {
+                    if e[i] {
+                        let c = mit::decode_command(&data, &limits).unwrap();
+                        if c.kp > 0.0 {
+                            p[i] = c.position_rad;
+                        }
+                    }
+                }
+            }
+            let fb = MitFeedback {
+                motor_id: (raw & 0xF) as u8,
+                error: u8::from(e[i]),
+                position_rad: p[i],
+                velocity_rad_s: 0.0,
+                torque_nm: 0.0,
+                mosfet_temp_c: 30,
+                rotor_temp_c: 30,
+            };
+            vec![CanFrame::new8(
+                CanId::Standard(0),
+                mit::encode_feedback(&fb, &limits).unwrap(),
+            )]
+        }))
+    }
+
+    fn group(silent: Arc<AtomicBool>) -> MitMotorGroup<FakeCanTransport> {
+        let cfg = MitGroupConfig::new(vec![
+            MitMotorConfig::new("hip", 1, MitModel::Dm4310),
+            MitMotorConfig::new("knee", 2, MitModel::Dm4310),
+        ]);
+        MitMotorGroup::new(cfg, motors_peer(&[1, 2], silent))
+            .unwrap()
+            .with_clock(Arc::new(ManualClock::new()))
+    }
+
+    #[test]
+    fn enable_soft_starts_from_the_measured_pose() {
+        let mut g = group(Arc::new(AtomicBool::new(false)));
+        g.connect().unwrap();
+        let s = g.read_state().unwrap();
+        assert!((s.positions_rad[0] - 0.3).abs() < 1e-3);
+        let soft = SoftStart {
+            duration_s: 0.1,
+            rate_hz: 100.0,
+        };
+        g.enable(&JointTargets::positions(vec![1.0, -1.0]), &soft)
+            .unwrap();
+        let s = g.read_state().unwrap();
+        assert!((s.positions_rad[0] - 1.0).abs() < 1e-3);
+        assert!((s.positions_rad[1] + 1.0).abs() < 1e-3);
+        let sent = g.transport().sent_frames();
+        let sent = sent.lock().unwrap();
+        // 2 disable + 2 enable + 2 hold + 10 waypoints x 2.
+        assert_eq!(sent.len(), 2 + 2 + 2 + 20);
+        // The first waypoint of motor 1 is close to its measured 0.3 rad, not the target.
+        let first = mit::decode_command(sent[6].data(), &MitModel::Dm4310.limits()).unwrap();
+        assert!(first.position_rad < 0.4, "{}", first.position_rad);
+    }
+
+    #[test]
+    fn silent_motor_is_a_typed_error_and_disables_the_group() {
+        let silent = Arc::new(AtomicBool::new(false));
+        let mut g = group(Arc::clone(&silent));
+        g.connect().unwrap();
+        g.enable(
+            &JointTargets::positions(vec![0.0, 0.0]),
+            &SoftStart::IMMEDIATE,
+        )
+        .unwrap();
+        silent.store(true, Ordering::Relaxed);
+        match g.send_targets(&JointTargets::positions(vec![0.1, 0.1])) {
+            Err(DriverError::MotorNotResponding {
+                joint, motor_id, ..
+            }) => {
+                assert_eq!(joint, "knee");
+                assert_eq!(motor_id, 2);
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(g.state(), GroupState::Faulted);
+        let sent = g.transport().sent_frames();
+        let sent = sent.lock().unwrap();
+        let tail: Vec<_> = sent[sent.len() - 2..]
+            .iter()
+            .map(|f| f.data().to_vec())
+            .collect();
+        assert_eq!(tail, vec![mit::DISABLE.to_vec(), mit::DISABLE.to_vec()]);
+    }
+
+    #[test]
+    fn nan_and_range() {
+        let mut g = group(Arc::new(AtomicBool::new(false)));
+        g.connect().unwrap();
+        g.enable(
+            &JointTargets::positions(vec![0.0, 0.0]),
+            &SoftStart::IMMEDIATE,
+        )
+        .unwrap();
+        let before = g.transport().sent_frames().lock().unwrap().len();
+        let mut t = JointTargets::positions(vec![0.0, 0.0]);
+        t.velocities_rad_s = Some(vec![f64::NAN, 0.0]);
+        assert!(matches!(
+            g.send_targets(&t),
+            Err(DriverError::InvalidTarget { .. })
+        ));
+        assert_eq!(g.transport().sent_frames().lock().unwrap().len(), before);
+        assert_eq!(g.state(), GroupState::Enabled);
+        g.send_targets(&JointTargets::positions(vec![10.0, -10.0]))
+            .unwrap();
+        assert_eq!(g.clamp_count(), 2);
+        let s = g.read_state().unwrap();
+        assert!((s.positions_rad[0] - std::f64::consts::PI).abs() < 1e-3);
+    }
+
+    #[test]
+    fn set_zero_needs_torque_off() {
+        let mut g = group(Arc::new(AtomicBool::new(false)));
+        g.connect().unwrap();
+        g.set_zero().unwrap();
+        assert!(g.read_state().unwrap().positions_rad[0].abs() < 1e-3);
+        g.enable(
+            &JointTargets::positions(vec![0.0, 0.0]),
+            &SoftStart::IMMEDIATE,
+        )
+        .unwrap();
+        assert!(matches!(g.set_zero(), Err(DriverError::NotEnabled { .. })));
+    }
+
+    #[test]
+    fn damp_sends_kd_only() {
+        let mut g = group(Arc::new(AtomicBool::new(false)));
+        g.connect().unwrap();
+        g.damp().unwrap();
+        let sent = g.transport().sent_frames();
+        let last = *sent.lock().unwrap().last().unwrap();
+        let c = mit::decode_command(last.data(), &MitModel::Dm4310.limits()).unwrap();
+        assert_eq!(c.kp, 0.0);
+        assert!((c.kd - DEFAULT_DAMP_KD).abs() < 0.01);
+        assert_eq!(g.state(), GroupState::Damping);
+    }
+
+    #[test]
+    fn config_validation() {
+        let mut c = MitGroupConfig::new(vec![
+            MitMotorConfig::new("a", 1, MitModel::Dm4310),
+            MitMotorConfig::new("b", 17, MitModel::Dm4310),
+        ]);
+        assert!(
+            matches!(c.validate(), Err(DriverError::Config { key, .. }) if key == "motors[1].motor_id")
+        );
+        c.motors[1].motor_id = 2;
+        assert!(c.validate().is_ok());
+        c.motors[1].kp = 600.0;
+        assert!(c.validate().is_err());
+        c.motors[1].kp = 10.0;
+        c.motors[1].max_position_rad = 20.0;
+        assert!(c.validate().is_err());
+        let parsed: MitGroupConfig =
+            toml::from_str("[[motors]]\nname = \"hip\"\nmotor_id = 1\nmodel = \"dm8009\"\n")
+                .unwrap();
+        assert_eq!(parsed.motors[0].model, MitModel::Dm8009);
+    }
+}

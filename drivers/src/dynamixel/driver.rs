@@ -1,0 +1,956 @@
+//! The Dynamixel X-series joint group over the `dynamixel2` crate's `Bus` on a serial port.
+//!
+//! Start-up: ping every id (model number must match the config), Hardware_Error_Status must
+//! be 0, torque off, Operating_Mode = position, Bus_Watchdog cleared. Enable: read the present
+//! position, write goal = present, torque on, arm the Bus_Watchdog (so the servos stop by
+//! themselves if the daemon dies), then ramp to the first target. Each cycle: one sync write
+//! of goals (optionally with profile acceleration / velocity) and one sync read of present
+//! current, velocity and position. Any bus fault puts the group into its stop action (torque
+//! off by default) and returns a typed error; nothing in here panics on bus data.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use dynamixel2::instructions::SyncWriteData;
+use dynamixel2::serial2::SerialPort;
+use dynamixel2::{Bus, InvalidMessage, ReadError, TransferError, WriteError};
+use serde::{Deserialize, Serialize};
+
+use super::control_table::x_series;
+use super::units::DynamixelJointConfig;
+use crate::error::{DriverError, GroupState};
+use crate::joint::{
+    Clock, JointGroup, JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction,
+    SystemClock, apply_limits, check_targets,
+};
+
+/// Default baud rate of an OP3-class bus.
+pub const DEFAULT_BAUD_RATE: u32 = 1_000_000;
+/// Default Bus_Watchdog: 100 ms (5 units) without a packet and the servos stop.
+pub const DEFAULT_WATCHDOG_MS: u32 = 100;
+/// Read and write buffer of the bus: room for 20+ servos with profiles and byte stuffing.
+const BUS_BUFFER_BYTES: usize = 2048;
+
+fn default_baud_rate() -> u32 {
+    DEFAULT_BAUD_RATE
+}
+fn default_watchdog_ms() -> u32 {
+    DEFAULT_WATCHDOG_MS
+}
+
+/// A Dynamixel joint group: one serial bus, its servos and its safety behaviour.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DynamixelConfig {
+    /// Serial baud rate (used when the driver opens the port by path).
+    #[serde(default = "default_baud_rate")]
+    pub baud_rate: u32,
+    /// The servos, in joint order.
+    pub joints: Vec<DynamixelJointConfig>,
+    /// Bus_Watchdog period, ms: a multiple of 20 in 20..=2540, or 0 to leave it off.
+    #[serde(default = "default_watchdog_ms")]
+    pub watchdog_ms: u32,
+    /// Profile_Velocity sent with every goal, rad/s (none = the servo's own setting).
+    #[serde(default)]
+    pub profile_velocity_rad_s: Option<f64>,
+    /// Profile_Acceleration sent with every goal, rad/s^2.
+    #[serde(default)]
+    pub profile_acceleration_rad_s2: Option<f64>,
+    /// What stop, a fault and dropping the driver do.
+    #[serde(default)]
+    pub stop_action: StopAction,
+    /// What happens to goals outside a joint's range.
+    #[serde(default)]
+    pub limit_policy: LimitPolicy,
+}
+
+impl DynamixelConfig {
+    /// A config with the defaults for these joints.
+    pub fn new(joints: Vec<DynamixelJointConfig>) -> Self {
+        Self {
+            baud_rate: DEFAULT_BAUD_RATE,
+            joints,
+            watchdog_ms: DEFAULT_WATCHDOG_MS,
+            profile_velocity_rad_s: None,
+            profile_acceleration_rad_s2: None,
+            stop_action: StopAction::DisableTorque,
+            limit_policy: LimitPolicy::Clamp,
+        }
+    }
+
+    /// Static validation: every key that is wrong is named.
+    pub fn validate(&self) -> Result<(), DriverError> {
+        let err = |key: &str, message: String| DriverError::Config {
+            key: key.into(),
+            message,
+        };
+        if self.joints.is_empty() {
+            return Err(err("joints", "at least one joint is needed".into()));
+        }
+        for (i, j) in self.joints.iter().enumerate() {
+            j.validate(i)?;
+            for (k, other) in self.joints.iter().enumerate().take(i) {
+                if other.id == j.id {
+                    return Err(err(
+                        &format!("joints[{i}].id"),
+                        format!("id {} is already used by joints[{k}]", j.id),
+                    ));
+                }
+                if other.name == j.name {
+                    return Err(err(
+                        &format!("joints[{i}].name"),
+                        format!("`{}` is already used by joints[{k}]", j.name),
+                    ));
+                }
+            }
+        }
+        if self.baud_rate == 0 {
+            return Err(err("baud_rate", "must be > 0".into()));
+        }
+        let w = self.watchdog_ms;
+        let unit = x_series::WATCHDOG_UNIT_MS;
+        if w != 0 && (w % unit != 0 || w / unit > x_series::WATCHDOG_MAX_UNITS) {
+            return Err(err(
+                "watchdog_ms",
+                format!("must be 0 or a multiple of {unit} in {unit}..=2540, got {w}"),
+            ));
+        }
+        for (key, v) in [
+            ("profile_velocity_rad_s", self.profile_velocity_rad_s),
+            (
+                "profile_acceleration_rad_s2",
+                self.profile_acceleration_rad_s2,
+            ),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(err(key, format!("must be finite and > 0, got {v}")));
+            }
+        }
+        Ok(())
+    }
+
+    fn watchdog_units(&self) -> u8 {
+        // validate() bounds this to 0..=127.
+        u8::try_from(self.watchdog_ms / x_series::WATCHDOG_UNIT_MS).unwrap_or(0)
+    }
+}
+
+type DxlBus = Bus<Vec<u8>, Vec<u8>>;
+
+#[derive(Debug)]
+enum PortSource {
+    Path(PathBuf),
+    Port(Option<SerialPort>),
+}
+
+/// One servo's present block, decoded.
+#[derive(Debug, Clone, Copy)]
+struct Present {
+    current: i16,
+    velocity: i32,
+    position: i32,
+}
+
+/// A Dynamixel X-series joint group (see the module doc for the sequence of every operation).
+#[derive(Debug)]
+pub struct DynamixelJointGroup {
+    config: DynamixelConfig,
+    names: Vec<String>,
+    ranges: Vec<JointRange>,
+    ids: Vec<u8>,
+    source: PortSource,
+    bus: Option<DxlBus>,
+    state: GroupState,
+    clock: Arc<dyn Clock>,
+    last_present: Option<Vec<i32>>,
+    clamp_count: u64,
+}
+
+fn guarded<T>(operation: &'static str, f: impl FnOnce() -> T) -> Result<T, DriverError> {
+    // dynamixel2 0.9.1 subtracts from the length field of a status packet without checking
+    // it, so line noise can panic inside it; the daemon must get an error instead.
+    catch_unwind(AssertUnwindSafe(f)).map_err(|_| DriverError::ProtocolPanic { operation })
+}
+
+fn map_write(operation: &'static str, e: WriteError) -> DriverError {
+    match e {
+        WriteError::BufferTooSmall(b) => DriverError::Config {
+            key: "joints".into(),
+            message: format!(
+                "a {operation} packet needs {} bytes, the bus buffer holds {}",
+                b.required_size, b.total_size
+            ),
+        },
+        WriteError::DiscardBuffer(source) | WriteError::Write(source) => {
+            DriverError::Port { operation, source }
+        }
+    }
+}
+
+impl DynamixelJointGroup {
+    /// A group on an already open serial port (e.g. one end of `SerialPort::pair()`).
+    pub fn new(config: DynamixelConfig, port: SerialPort) -> Result<Self, DriverError> {
+        Self::build(config, PortSource::Port(Some(port)))
+    }
+
+    /// A group on the serial device at `path`, opened at `config.baud_rate` by `connect`.
+    pub fn open(config: DynamixelConfig, path: impl Into<PathBuf>) -> Result<Self, DriverError> {
+        Self::build(config, PortSource::Path(path.into()))
+    }
+
+    fn build(config: DynamixelConfig, source: PortSource) -> Result<Self, DriverError> {
+        config.validate()?;
+        Ok(Self {
+            names: config.joints.iter().map(|j| j.name.clone()).collect(),
+            ranges: config.joints.iter().map(|j| j.range()).collect(),
+            ids: config.joints.iter().map(|j| j.id).collect(),
+            config,
+            source,
+            bus: None,
+            state: GroupState::Disconnected,
+            clock: Arc::new(SystemClock),
+            last_present: None,
+            clamp_count: 0,
+        })
+    }
+
+    /// Uses `clock` for the soft-start waits.
+    pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
+        self.clock = clock;
+        self
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DynamixelConfig {
+        &self.config
+    }
+
+    /// How many goals were clamped to a joint range so far.
+    pub fn clamp_count(&self) -> u64 {
+        self.clamp_count
+    }
+
+    fn require(&self, operation: &'static str, allowed: &[GroupState]) -> Result<(), DriverError> {
+        if allowed.contains(&self.state) {
+            Ok(())
+        } else {
+            Err(DriverError::NotEnabled {
+                operation,
+                state: self.state,
+            })
+        }
+    }
+
+    fn bus(&mut self, operation: &'static str) -> Result<&mut DxlBus, DriverError> {
+        let state = self.state;
+        self.bus
+            .as_mut()
+            .ok_or(DriverError::NotEnabled { operation, state })
+    }
+
+    fn open_bus(&mut self) -> Result<(), DriverError> {
+        if self.bus.is_some() {
+            return Ok(());
+        }
+        let bus = match &mut self.source {
+            PortSource::Path(path) => DxlBus::open_with_buffers(
+                path.as_path(),
+                self.config.baud_rate,
+                vec![0; BUS_BUFFER_BYTES],
+                vec![0; BUS_BUFFER_BYTES],
+            )
+            .map_err(|source| DriverError::Port {
+                operation: "open",
+                source,
+            })?,
+            PortSource::Port(port) => {
+                let port = port.take().ok_or_else(|| DriverError::Port {
+                    operation: "open",
+                    source: std::io::Error::other("the serial port was lost by an earlier failure"),
+                })?;
+                DxlBus::with_buffers(port, vec![0; BUS_BUFFER_BYTES], vec![0; BUS_BUFFER_BYTES])
+                    .map_err(|e| DriverError::Port {
+                        operation: "open",
+                        source: match e {
+                            dynamixel2::InitializeError::GetConfiguration(e)
+                            | dynamixel2::InitializeError::GetBaudRate(e) => e,
+                        },
+                    })?
+            }
+        };
+        self.bus = Some(bus);
+        Ok(())
+    }
+
+    fn map_read(&self, index: usize, operation: &'static str, e: ReadError) -> DriverError {
+        let joint = self.names[index].clone();
+        let servo_id = self.ids[index];
+        match e {
+            ReadError::Io(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                DriverError::ServoNotResponding {
+                    joint,
+                    servo_id,
+                    operation,
+                }
+            }
+            ReadError::Io(source) => DriverError::Port { operation, source },
+            ReadError::BufferFull(b) => DriverError::MalformedReply {
+                joint,
+                servo_id,
+                operation,
+                detail: format!("reply of {} bytes overflows the buffer", b.required_size),
+            },
+            ReadError::InvalidMessage(InvalidMessage::InvalidChecksum(c)) => {
+                DriverError::Checksum {
+                    joint,
+                    servo_id,
+                    received: c.message,
+                    computed: c.computed,
+                }
+            }
+            // Another servo's reply in this servo's slot: this one did not answer.
+            ReadError::InvalidMessage(InvalidMessage::InvalidPacketId(_)) => {
+                DriverError::ServoNotResponding {
+                    joint,
+                    servo_id,
+                    operation,
+                }
+            }
+            ReadError::InvalidMessage(m) => DriverError::MalformedReply {
+                joint,
+                servo_id,
+                operation,
+                detail: format!("{m:?}"),
+            },
+            ReadError::MotorError(m) => DriverError::ServoRefused {
+                joint,
+                servo_id,
+                error_number: m.error_number(),
+                operation,
+            },
+        }
+    }
+
+    fn map_transfer(&self, index: usize, operation: &'static str, e: TransferError) -> DriverError {
+        match e {
+            TransferError::WriteError(w) => map_write(operation, w),
+            TransferError::ReadError(r) => self.map_read(index, operation, r),
+        }
+    }
+
+    /// Reads Hardware_Error_Status of one servo and turns a non-zero value into an error.
+    fn check_hardware(&mut self, index: usize, operation: &'static str) -> Result<(), DriverError> {
+        let id = self.ids[index];
+        let bus = self.bus(operation)?;
+        let r = guarded(operation, || {
+            bus.read_u8(id, x_series::HARDWARE_ERROR_STATUS.address)
+        })?;
+        match r {
+            Ok(resp) if resp.data == 0 && !resp.alert => Ok(()),
+            Ok(resp) => Err(DriverError::HardwareError {
+                joint: self.names[index].clone(),
+                servo_id: id,
+                status: resp.data,
+                operation,
+            }),
+            Err(e) => Err(self.map_transfer(index, operation, e)),
+        }
+    }
+
+    /// Writes one byte to one servo and waits for its status.
+    fn write_u8_checked(
+        &mut self,
+        index: usize,
+        address: u16,
+        value: u8,
+        operation: &'static str,
+    ) -> Result<(), DriverError> {
+        let id = self.ids[index];
+        let bus = self.bus(operation)?;
+        match guarded(operation, || bus.write_u8(id, address, value))? {
+            Ok(resp) if resp.alert => self.check_hardware(index, operation).and_then(|_| {
+                // The alert bit was set but the status reads 0: still a hardware alert.
+                Err(DriverError::HardwareError {
+                    joint: self.names[index].clone(),
+                    servo_id: id,
+                    status: 0,
+                    operation,
+                })
+            }),
+            Ok(_) => Ok(()),
+            Err(e) => Err(self.map_transfer(index, operation, e)),
+        }
+    }
+
+    fn write_u8_each(
+        &mut self,
+        address: u16,
+        value: u8,
+        operation: &'static str,
+    ) -> Result<(), DriverError> {
+        for i in 0..self.ids.len() {
+            self.write_u8_checked(i, address, value, operation)?;
+        }
+        Ok(())
+    }
+
+    /// Broadcast: reaches every servo that still listens, needs no reply.
+    fn sync_write_u8_all(
+        &mut self,
+        address: u16,
+        value: u8,
+        operation: &'static str,
+    ) -> Result<(), DriverError> {
+        let data: Vec<SyncWriteData<u8>> = self
+            .ids
+            .iter()
+            .map(|&motor_id| SyncWriteData {
+                motor_id,
+                data: value,
+            })
+            .collect();
+        let bus = self.bus(operation)?;
+        guarded(operation, || bus.sync_write_u8(address, &data))?
+            .map_err(|e| map_write(operation, e))
+    }
+
+    fn sync_write_u32_all(
+        &mut self,
+        address: u16,
+        values: &[u32],
+        operation: &'static str,
+    ) -> Result<(), DriverError> {
+        let data: Vec<SyncWriteData<u32>> = self
+            .ids
+            .iter()
+            .zip(values)
+            .map(|(&motor_id, &data)| SyncWriteData { motor_id, data })
+            .collect();
+        let bus = self.bus(operation)?;
+        guarded(operation, || bus.sync_write_u32(address, &data))?
+            .map_err(|e| map_write(operation, e))
+    }
+
+    /// One sync write of goal ticks, with the profile registers when configured.
+    fn sync_write_goal_ticks(&mut self, ticks: &[i32]) -> Result<(), DriverError> {
+        const OP: &str = "sync write of goal positions";
+        let profile = self.config.profile_velocity_rad_s.is_some()
+            || self.config.profile_acceleration_rad_s2.is_some();
+        if !profile {
+            // The register is a two's-complement i32.
+            let raw: Vec<u32> = ticks.iter().map(|&t| t as u32).collect();
+            return self.sync_write_u32_all(x_series::GOAL_POSITION.address, &raw, OP);
+        }
+        let units = |v: Option<f64>, unit: f64| -> u32 {
+            // 0 means "no limit" to the servo, so a configured limit is at least 1 unit.
+            v.map_or(0, |v| {
+                (v / unit).round().clamp(1.0, f64::from(i32::MAX)) as u32
+            })
+        };
+        let acc = units(
+            self.config.profile_acceleration_rad_s2,
+            x_series::ACCELERATION_UNIT_RAD_S2,
+        );
+        let vel = units(
+            self.config.profile_velocity_rad_s,
+            x_series::VELOCITY_UNIT_RAD_S,
+        );
+        let data: Vec<SyncWriteData<[u8; 12]>> = self
+            .ids
+            .iter()
+            .zip(ticks)
+            .map(|(&motor_id, &t)| {
+                let mut d = [0u8; 12];
+                d[0..4].copy_from_slice(&acc.to_le_bytes());
+                d[4..8].copy_from_slice(&vel.to_le_bytes());
+                d[8..12].copy_from_slice(&t.to_le_bytes());
+                SyncWriteData { motor_id, data: d }
+            })
+            .collect();
+        let bus = self.bus(OP)?;
+        guarded(OP, || {
+            bus.sync_write(x_series::PROFILE_ACCELERATION.address, 12, &data)
+        })?
+        .map_err(|e| map_write(OP, e))
+    }
+
+    /// One sync read of the present block of every servo.
+    fn sync_read_present(&mut self, operation: &'static str) -> Result<Vec<Present>, DriverError> {
+        let ids = self.ids.clone();
+        let block = x_series::PRESENT_BLOCK;
+        let bus = self.bus(operation)?;
+        let mut replies: Vec<Result<(bool, Vec<u8>), ReadError>> = Vec::with_capacity(ids.len());
+        guarded(operation, || {
+            bus.sync_read_cb(&ids, block.address, block.size, |r| {
+                replies.push(r.map(|resp| (resp.alert, resp.data.to_vec())));
+            })
+        })?
+        .map_err(|e| map_write(operation, e))?;
+        let mut out = Vec::with_capacity(ids.len());
+        let mut alert = None;
+        for (i, reply) in replies.into_iter().enumerate() {
+            let (a, data) = reply.map_err(|e| self.map_read(i, operation, e))?;
+            if a && alert.is_none() {
+                alert = Some(i);
+            }
+            if data.len() != usize::from(block.size) {
+                return Err(DriverError::MalformedReply {
+                    joint: self.names[i].clone(),
+                    servo_id: ids[i],
+                    operation,
+                    detail: format!("{} bytes, expected {}", data.len(), block.size),
+                });
+            }
+            out.push(Present {
+                current: i16::from_le_bytes([data[0], data[1]]),
+                velocity: i32::from_le_bytes([data[2], data[3], data[4], data[5]]),
+                position: i32::from_le_bytes([data[6], data[7], data[8], data[9]]),
+            });
+        }
+        if out.len() != ids.len() {
+            // dynamixel2 reports one result per id; fewer means a reply went missing.
+            let i = out.len();
+            return Err(DriverError::ServoNotResponding {
+                joint: self.names[i].clone(),
+                servo_id: ids[i],
+                operation,
+            });
+        }
+        if let Some(i) = alert {
+            self.check_hardware(i, operation)?;
+            return Err(DriverError::HardwareError {
+                joint: self.names[i].clone(),
+                servo_id: ids[i],
+                status: 0,
+                operation,
+            });
+        }
+        self.last_present = Some(out.iter().map(|p| p.position).collect());
+        Ok(out)
+    }
+
+    fn goal_ticks(&self, positions_rad: &[f64]) -> Vec<i32> {
+        self.config
+            .joints
+            .iter()
+            .zip(positions_rad)
+            .map(|(j, &rad)| j.rad_to_ticks(rad))
+            .collect()
+    }
+
+    /// Checked, limited goals; the only path by which goals reach the bus.
+    fn write_goals(&mut self, positions_rad: &[f64]) -> Result<(), DriverError> {
+        let (limited, clamped) = apply_limits(
+            &self.names,
+            &self.ranges,
+            self.config.limit_policy,
+            positions_rad,
+        )?;
+        self.clamp_count += clamped as u64;
+        let ticks = self.goal_ticks(&limited);
+        self.sync_write_goal_ticks(&ticks)
+    }
+
+    /// Goals = the present position as ticks (no conversion round trip).
+    fn write_goals_at_present(&mut self, operation: &'static str) -> Result<(), DriverError> {
+        let present = self.sync_read_present(operation)?;
+        // Stay inside the configured range even if the joint was pushed outside it.
+        let ticks: Vec<i32> = present
+            .iter()
+            .zip(&self.config.joints)
+            .map(|(p, j)| {
+                let (lo, hi) = (
+                    j.rad_to_ticks(j.min_position_rad),
+                    j.rad_to_ticks(j.max_position_rad),
+                );
+                p.position.clamp(lo.min(hi), lo.max(hi))
+            })
+            .collect();
+        self.sync_write_goal_ticks(&ticks)
+    }
+
+    /// Torque off, position mode, goal = present, torque on, watchdog armed.
+    fn torque_on_at_present(&mut self, operation: &'static str) -> Result<(), DriverError> {
+        if matches!(self.state, GroupState::Damping | GroupState::Connected) {
+            self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, operation)?;
+            self.write_u8_each(
+                x_series::OPERATING_MODE.address,
+                x_series::operating_mode::POSITION,
+                operation,
+            )?;
+        }
+        self.write_goals_at_present(operation)?;
+        self.write_u8_each(x_series::TORQUE_ENABLE.address, 1, operation)?;
+        let units = self.config.watchdog_units();
+        if units > 0 {
+            // 0 first: a tripped watchdog (0xFF) only clears through 0.
+            self.write_u8_each(x_series::BUS_WATCHDOG.address, 0, operation)?;
+            self.write_u8_each(x_series::BUS_WATCHDOG.address, units, operation)?;
+        }
+        Ok(())
+    }
+
+    /// Best-effort safe state after a fault; the caller returns the original error.
+    fn enter_safe_state(&mut self) {
+        let was_on = matches!(
+            self.state,
+            GroupState::Enabled | GroupState::Holding | GroupState::Damping
+        );
+        let action = if was_on {
+            self.config.stop_action
+        } else {
+            StopAction::DisableTorque
+        };
+        if self.bus.is_some() {
+            let _ = match action {
+                StopAction::DisableTorque => {
+                    self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, "fault torque off")
+                }
+                StopAction::Hold => match self.last_present.clone() {
+                    Some(ticks) => self.sync_write_goal_ticks(&ticks),
+                    None => self.sync_write_u8_all(
+                        x_series::TORQUE_ENABLE.address,
+                        0,
+                        "fault torque off",
+                    ),
+                },
+                StopAction::Damp => self.damp_broadcast(),
+            };
+        }
+        self.state = GroupState::Faulted;
+    }
+
+    fn fault(&mut self, err: DriverError) -> DriverError {
+        // Refusals are not faults: nothing was sent, the previous goal still stands.
+        if matches!(
+            err,
+            DriverError::InvalidTarget { .. }
+                | DriverError::TargetOutOfRange { .. }
+                | DriverError::TargetCount { .. }
+                | DriverError::NotEnabled { .. }
+                | DriverError::Config { .. }
+        ) {
+            return err;
+        }
+        self.enter_safe_state();
+        err
+    }
+
+    /// Damping with broadcasts only, for use when some servo may not answer.
+    fn damp_broadcast(&mut self) -> Result<(), DriverError> {
+        const OP: &str = "damp";
+        self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, OP)?;
+        self.sync_write_u8_all(
+            x_series::OPERATING_MODE.address,
+            x_series::operating_mode::VELOCITY,
+            OP,
+        )?;
+        let zeros = vec![0u32; self.ids.len()];
+        self.sync_write_u32_all(x_series::GOAL_VELOCITY.address, &zeros, OP)?;
+        self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 1, OP)
+    }
+
+    fn connect_inner(&mut self) -> Result<(), DriverError> {
+        const OP: &str = "start-up checks";
+        self.open_bus()?;
+        for i in 0..self.ids.len() {
+            let id = self.ids[i];
+            let bus = self.bus(OP)?;
+            let ping = guarded(OP, || bus.ping(id))?.map_err(|e| self.map_transfer(i, OP, e))?;
+            let expected = self.config.joints[i].model_number;
+            if ping.data.model != expected {
+                return Err(DriverError::WrongModel {
+                    joint: self.names[i].clone(),
+                    servo_id: id,
+                    expected,
+                    found: ping.data.model,
+                });
+            }
+            self.check_hardware(i, OP)?;
+        }
+        self.write_u8_each(x_series::TORQUE_ENABLE.address, 0, OP)?;
+        self.write_u8_each(
+            x_series::OPERATING_MODE.address,
+            x_series::operating_mode::POSITION,
+            OP,
+        )?;
+        self.write_u8_each(x_series::BUS_WATCHDOG.address, 0, OP)?;
+        Ok(())
+    }
+
+    fn enable_inner(
+        &mut self,
+        first_target: &JointTargets,
+        soft_start: &SoftStart,
+    ) -> Result<(), DriverError> {
+        const OP: &str = "enable";
+        self.torque_on_at_present(OP)?;
+        self.state = GroupState::Enabled;
+        let from: Vec<f64> = match &self.last_present {
+            Some(ticks) => self
+                .config
+                .joints
+                .iter()
+                .zip(ticks)
+                .map(|(j, &t)| j.ticks_to_rad(t))
+                .collect(),
+            None => first_target.positions_rad.clone(),
+        };
+        let period = soft_start.period();
+        let waypoints = soft_start.waypoints(&from, &first_target.positions_rad);
+        let last = waypoints.len().saturating_sub(1);
+        for (k, wp) in waypoints.iter().enumerate() {
+            self.write_goals(wp)?;
+            if k < last {
+                self.clock.sleep(period);
+            }
+        }
+        Ok(())
+    }
+
+    fn damp_inner(&mut self) -> Result<(), DriverError> {
+        const OP: &str = "damp";
+        self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, OP)?;
+        self.write_u8_each(
+            x_series::OPERATING_MODE.address,
+            x_series::operating_mode::VELOCITY,
+            OP,
+        )?;
+        let zeros = vec![0u32; self.ids.len()];
+        self.sync_write_u32_all(x_series::GOAL_VELOCITY.address, &zeros, OP)?;
+        self.write_u8_each(x_series::TORQUE_ENABLE.address, 1, OP)
+    }
+
+    fn read_state_inner(&mut self) -> Result<JointState, DriverError> {
+        let present = self.sync_read_present("sync read of present state")?;
+        let mut s = JointState {
+            positions_rad: Vec::with_capacity(present.len()),
+            velocities_rad_s: Vec::with_capacity(present.len()),
+            efforts_nm: Vec::with_capacity(present.len()),
+        };
+        for (p, j) in present.iter().zip(&self.config.joints) {
+            s.positions_rad.push(j.ticks_to_rad(p.position));
+            s.velocities_rad_s.push(j.velocity_to_rad_s(p.velocity));
+            s.efforts_nm.push(j.current_to_nm(p.current));
+        }
+        Ok(s)
+    }
+}
+
+const CONNECTED_STATES: [GroupState; 4] = [
+    GroupState::Connected,
+    GroupState::Enabled,
+    GroupState::Holding,
+    GroupState::Damping,
+];
+
+impl JointGroup for DynamixelJointGroup {
+    fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    fn state(&self) -> GroupState {
+        self.state
+    }
+
+    fn stop_action(&self) -> StopAction {
+        self.config.stop_action
+    }
+
+    /// Runs the start-up checks again after a fault (same port).
+    fn connect(&mut self) -> Result<(), DriverError> {
+        self.state = GroupState::Disconnected;
+        match self.connect_inner() {
+            Ok(()) => {
+                self.state = GroupState::Connected;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    fn enable(
+        &mut self,
+        first_target: &JointTargets,
+        soft_start: &SoftStart,
+    ) -> Result<(), DriverError> {
+        check_targets(&self.names, first_target)?;
+        soft_start.validate()?;
+        if self.config.watchdog_ms > 0
+            && soft_start.duration_s > 0.0
+            && 1000.0 / soft_start.rate_hz >= f64::from(self.config.watchdog_ms)
+        {
+            return Err(DriverError::Config {
+                key: "soft_start.rate_hz".into(),
+                message: format!(
+                    "waypoints every {:.0} ms would trip the {} ms bus watchdog",
+                    1000.0 / soft_start.rate_hz,
+                    self.config.watchdog_ms
+                ),
+            });
+        }
+        // Refuse an out-of-range first target before torque comes on.
+        apply_limits(
+            &self.names,
+            &self.ranges,
+            self.config.limit_policy,
+            &first_target.positions_rad,
+        )?;
+        self.require("enable", &CONNECTED_STATES)?;
+        self.enable_inner(first_target, soft_start)
+            .map_err(|e| self.fault(e))
+    }
+
+    fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
+        check_targets(&self.names, targets)?;
+        self.require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
+        match self.write_goals(&targets.positions_rad) {
+            Ok(()) => {
+                self.state = GroupState::Enabled;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    fn read_state(&mut self) -> Result<JointState, DriverError> {
+        self.require("read state", &CONNECTED_STATES)?;
+        self.read_state_inner().map_err(|e| self.fault(e))
+    }
+
+    fn hold(&mut self) -> Result<(), DriverError> {
+        self.require("hold", &CONNECTED_STATES)?;
+        let result = if matches!(self.state, GroupState::Enabled | GroupState::Holding) {
+            self.write_goals_at_present("hold")
+        } else {
+            self.torque_on_at_present("hold")
+        };
+        match result {
+            Ok(()) => {
+                self.state = GroupState::Holding;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    fn damp(&mut self) -> Result<(), DriverError> {
+        self.require("damp", &CONNECTED_STATES)?;
+        match self.damp_inner() {
+            Ok(()) => {
+                self.state = GroupState::Damping;
+                Ok(())
+            }
+            Err(e) => Err(self.fault(e)),
+        }
+    }
+
+    fn disable(&mut self) -> Result<(), DriverError> {
+        if self.bus.is_none() {
+            return Ok(());
+        }
+        match self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, "torque off") {
+            Ok(()) => {
+                if self.state != GroupState::Faulted {
+                    self.state = GroupState::Connected;
+                }
+                Ok(())
+            }
+            Err(e) => {
+                self.state = GroupState::Faulted;
+                Err(e)
+            }
+        }
+    }
+}
+
+impl Drop for DynamixelJointGroup {
+    /// Dropping the driver is a stop: the configured stop action, best effort.
+    fn drop(&mut self) {
+        if matches!(
+            self.state,
+            GroupState::Enabled | GroupState::Holding | GroupState::Damping
+        ) {
+            let _ = self.stop();
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn joints(n: u8) -> Vec<DynamixelJointConfig> {
+        (1..=n)
+            .map(|i| DynamixelJointConfig::new(format!("j{i}"), i))
+            .collect()
+    }
+
+    #[test]
+    fn config_validation_names_keys() {
+        let mut c = DynamixelConfig::new(joints(3));
+        assert!(c.validate().is_ok());
+        c.watchdog_ms = 30;
+        assert!(
+            matches!(c.validate(), Err(DriverError::Config { key, .. }) if key == "watchdog_ms")
+        );
+        c.watchdog_ms = 2560;
+        assert!(c.validate().is_err());
+        c.watchdog_ms = 2540;
+        assert!(c.validate().is_ok());
+        c.joints[2].id = 1;
+        assert!(
+            matches!(c.validate(), Err(DriverError::Config { key, .. }) if key == "joints[2].id")
+        );
+        let mut c = DynamixelConfig::new(joints(2));
+        c.profile_velocity_rad_s = Some(f64::NAN);
+        assert!(c.validate().is_err());
+        assert!(DynamixelConfig::new(vec![]).validate().is_err());
+    }
+
+    #[test]
+    fn config_parses_from_toml() {
+        let text = r#"
+            watchdog_ms = 200
+            stop_action = "hold"
+            [[joints]]
+            name = "head_pan"
+            id = 19
+            [[joints]]
+            name = "head_tilt"
+            id = 20
+            reversed = true
+        "#;
+        let c: DynamixelConfig = toml::from_str(text).unwrap();
+        assert_eq!(c.joints.len(), 2);
+        assert_eq!(c.stop_action, StopAction::Hold);
+        assert_eq!(c.watchdog_units(), 10);
+        assert!(c.joints[1].reversed);
+        assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn a_group_is_send() {
+        fn assert_send<T: Send>() {}
+        assert_send::<DynamixelJointGroup>();
+    }
+
+    #[test]
+    fn opening_a_missing_device_is_a_port_error() {
+        let mut g =
+            DynamixelJointGroup::open(DynamixelConfig::new(joints(1)), "/dev/symoflow-missing")
+                .unwrap();
+        assert!(matches!(
+            g.connect(),
+            Err(DriverError::Port {
+                operation: "open",
+                ..
+            })
+        ));
+        assert_eq!(g.state(), GroupState::Faulted);
+    }
+}
