@@ -1,6 +1,56 @@
-//! symoflow-retarget: the robot side of symoflow.
+//! symoflow-retarget: the robot side of symoflow. Reads a robot's kinematics from the same MJCF
+//! file MuJoCo loads, computes forward kinematics and Jacobians, and retargets an SMPL-22 human
+//! [`symoflow_motion::Motion`] onto robot joint trajectories.
 //!
-//! TODO module doc (filled at the end).
+//! Units and frames: SI (m, rad, s); robot frame Z up, x forward, y left (MuJoCo's); quaternions
+//! `w x y z` in MJCF and qpos; kinematics in f64 (`glam::DVec3` / `DQuat`), cross-checked
+//! against MuJoCo's `mj_kinematics` to about 1e-15 m (`tests/mujoco_crosscheck.rs`).
+//!
+//! Safety: bad input is an error, never a panic: MJCF problems are [`MjcfError`]s naming the
+//! file, line, element and attribute; anything that would change the kinematics but is not
+//! implemented (`<frame>`, `<replicate>`, `<attach>`, `<composite>`, `<flexcomp>`, unknown
+//! elements or joint types, `fusestatic`, `alignfree`, nested free joints) is
+//! [`MjcfError::Unsupported`]; NaN joint vectors are [`KinematicsError`]s. Retargeted
+//! trajectories respect the model's joint ranges (shrunk by the preset's margin) and the preset's
+//! velocity limits by construction; the daemon's safety supervisor still checks them.
+//!
+//! # Kinematics
+//! - [`RobotModel::from_file`] / [`RobotModel::from_xml_str`]: MJCF subset -> kinematic tree
+//!   (`<compiler angle eulerseq autolimits>`, nested `<default>` classes with `class` /
+//!   `childclass`, `<include file>` relative to the including file, several `<worldbody>`s,
+//!   bodies with `pos` and `quat` / `axisangle` / `euler` / `xyaxes` / `zaxis`, hinge / slide /
+//!   ball / free joints with `axis`, `pos`, `range`, `limited`, `ref`, sites and geoms with
+//!   `fromto`). Degrees (MuJoCo's default) and radians are both supported.
+//! - Accessors: [`RobotModel::bodies`] ([`Body`], index 0 = world), [`RobotModel::joints`]
+//!   ([`Joint`], [`JointKind`], `qpos_adr`, `dof_adr`, `range`), [`RobotModel::sites`] ([`Site`]),
+//!   [`RobotModel::geoms`] ([`Geom`], [`GeomType`]), `nq`, `nv`, `qpos0`, `body_id`,
+//!   `joint_id`, `site_id`, `frame(name) -> FrameRef`, `scalar_joints`, `free_joint`.
+//! - [`RobotModel::forward`]`(&qpos) -> ForwardKinematics` (world [`Pose`] of every body and
+//!   site; a free joint's qpos is the base pose in the world).
+//! - Jacobians (3 x nv position and rotation, [`Jacobian`]): [`RobotModel::jacobian_body`],
+//!   [`RobotModel::jacobian_site`], [`RobotModel::jacobian_point`],
+//!   [`RobotModel::jacobian_frame`]; columns follow MuJoCo's qvel (ball / free rotations in the
+//!   child frame). [`RobotModel::integrate`] is MuJoCo's `mj_integratePos`.
+//!
+//! # Retargeting
+//! - [`RetargetPreset::from_file`]: `robots/<robot>/retarget.toml` (tracked frames and weights,
+//!   bone scale table, posture reference, velocity limits, IK and filter settings, upper-body
+//!   joints); `deny_unknown_fields`, messages name the key.
+//! - [`Retargeter::from_preset_file`]`(path, RetargetMode)` or [`Retargeter::new`]; then
+//!   [`Retargeter::retarget`]`(&motion) -> JointTrajectory` for a whole motion, or
+//!   [`Retargeter::begin`]`(HumanCalibration)` + [`Retargeter::step`]`(&frame, dt_s) -> qpos`
+//!   for streaming. [`HumanCalibration::from_motion`] / [`HumanCalibration::from_frame`] measure
+//!   the human (size from bone lengths, floor height, first-frame heading and position).
+//! - Per frame: human joints to the robot frame (`symoflow_motion::frames::model_to_robot`), onto
+//!   the human's floor, turned so the first frame faces +x, rebuilt bone by bone with the scale
+//!   table; then damped-least-squares IK (warm-started from the previous frame, more iterations on
+//!   the first) on position and orientation targets with posture regularisation; joint ranges and
+//!   velocity limits are enforced after every iteration and after the [`OneEuroFilter`].
+//! - [`RetargetMode::FullBody`] moves the free base and every joint;
+//!   [`RetargetMode::UpperBody`] moves only the preset's `upper_body_joints`, the rest hold the
+//!   posture reference and the base stays.
+//! - [`Retargeter::check_limits`] counts range and velocity violations ([`LimitReport`]);
+//!   [`Retargeter::tracking_errors`] gives the per-target position errors.
 
 mod error;
 mod filter;

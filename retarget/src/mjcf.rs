@@ -353,13 +353,13 @@ impl Reader {
             ));
         }
         let body = &self.model.bodies[joint.body];
-        if let Some(&first) = body.joints.first() {
-            if self.model.joints[first].kind == JointKind::Free || joint.kind == JointKind::Free {
-                return Err(unsupported(
-                    el,
-                    "a free joint must be the only joint of its body",
-                ));
-            }
+        if let Some(&first) = body.joints.first()
+            && (self.model.joints[first].kind == JointKind::Free || joint.kind == JointKind::Free)
+        {
+            return Err(unsupported(
+                el,
+                "a free joint must be the only joint of its body",
+            ));
         }
         if joint.kind == JointKind::Free && body.parent != 0 {
             return Err(unsupported(

@@ -522,12 +522,10 @@ impl Retargeter {
             let y = self.filters[k].filter(q[a.qpos], dt_s);
             q[a.qpos] = self.limit(a, y, dt_s);
         }
-        if !self.base_dofs.is_empty() {
-            if let Some(f) = self.model.free_joint() {
-                let adr = self.model.joints()[f].qpos_adr;
-                for k in 0..3 {
-                    q[adr + k] = self.filters[self.active.len() + k].filter(q[adr + k], dt_s);
-                }
+        if let (false, Some(f)) = (self.base_dofs.is_empty(), self.model.free_joint()) {
+            let adr = self.model.joints()[f].qpos_adr;
+            for k in 0..3 {
+                q[adr + k] = self.filters[self.active.len() + k].filter(q[adr + k], dt_s);
             }
         }
         self.previous = Some(q.clone());
@@ -580,10 +578,11 @@ impl Retargeter {
             }
         };
         for t in &self.targets {
-            let pose = fk
-                .frame(t.frame)
-                .ok_or(RetargetError::BadInput("frame".to_string()))?;
+            // The Jacobian call checks the frame index and reports a bad one.
             let jac = self.model.jacobian_frame(&fk, t.frame)?;
+            let Some(pose) = fk.frame(t.frame) else {
+                continue;
+            };
             if t.position_weight > 0.0 {
                 let err = tp[t.human] - pose.pos;
                 add_rows(err, &|d| jac.pos_column(d), t.position_weight);
@@ -638,10 +637,10 @@ impl Retargeter {
         for (i, q) in traj.qpos.iter().enumerate() {
             for (_, j) in self.model.scalar_joints() {
                 let v = q[j.qpos_adr];
-                if let Some((lo, hi)) = j.range {
-                    if v < lo - 1e-9 || v > hi + 1e-9 {
-                        report.range_violations += 1;
-                    }
+                if let Some((lo, hi)) = j.range
+                    && (v < lo - 1e-9 || v > hi + 1e-9)
+                {
+                    report.range_violations += 1;
                 }
             }
             if i == 0 {

@@ -143,7 +143,7 @@ fn the_humans_heading_and_place_do_not_change_the_robot_joints() {
 fn bad_human_input_is_an_error() {
     let mut r = Retargeter::from_preset_file(preset_path("op3"), RetargetMode::FullBody).unwrap();
     let motion = random_motion(4, 2);
-    let mut frame = motion.frames()[0].clone();
+    let mut frame = motion.frames()[0];
     r.retarget(&motion).unwrap();
     frame.positions[5].x = f32::NAN;
     assert!(r.step(&frame, 1.0 / 30.0).is_err());
