@@ -1,5 +1,6 @@
-"""Check every robot model under robots/: it loads in MuJoCo, and the fixed-base variant in its
-rest pose has no contacts (no self-collision; the fixed-base robots float above the floor).
+"""Check every robot model under robots/: it loads in MuJoCo, every hinge joint has exactly one
+actuator, and the fixed-base variant in its rest pose has no contacts (no self-collision; the
+fixed-base robots float above the floor).
 
 Usage: python robots/check_models.py   (exit status 1 on any failure; one line per file)
 """
@@ -34,6 +35,12 @@ def main() -> int:
             f"{path.relative_to(ROBOTS)}: nbody={model.nbody} njnt={model.njnt} nq={model.nq} "
             f"nu={model.nu} mass={model.body_subtreemass[0]:.3f} rest_contacts={len(contacts)}"
         )
+        hinge = {model.joint(j).name for j in range(model.njnt) if model.jnt_type[j] == 3}
+        driven = [model.joint(model.actuator_trnid[a][0]).name for a in range(model.nu)]
+        if sorted(driven) != sorted(hinge):
+            print(f"FAIL {path.relative_to(ROBOTS)}: actuators {sorted(driven)} != joints {sorted(hinge)}")
+            failures += 1
+            continue
         if "fixed" in path.name and contacts:
             print(f"FAIL {line} {contacts}")
             failures += 1
