@@ -259,12 +259,12 @@ fn hand_over_and_high_five_and_clap_hands_meet() {
                 let wa = c.meta.handedness.wrist_joint().unwrap();
                 let wb = c.meta.reactor_handedness.wrist_joint().unwrap();
                 let d = (fa[wa] - fb[wb]).length();
-                assert!(d < 0.13, "{} {}: {d}", c.meta.class, c.meta.id);
+                assert!(d < 0.14, "{} {}: {d}", c.meta.class, c.meta.id);
             }
             "clap_together" => {
                 // A's left meets B's right and vice versa.
-                assert!((fa[lw] - fb[rw]).length() < 0.13);
-                assert!((fa[rw] - fb[lw]).length() < 0.13);
+                assert!((fa[lw] - fb[rw]).length() < 0.14);
+                assert!((fa[rw] - fb[lw]).length() < 0.14);
             }
             _ => {}
         }

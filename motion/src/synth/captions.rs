@@ -1,7 +1,7 @@
 //! InterHuman-style captions: several paraphrases per class, three lines per clip.
 //!
 //! Templates name the actor `{A}` and the reactor `{B}`. Each line picks one of two reference
-//! styles: neutral ("one person" / "the other person", only where `{A}` comes first) or by file
+//! styles: neutral ("one person" / "the other person", only where a single `{A}` comes first) or by file
 //! order ("the first person" / "the second person"), which follows the persons' order in the
 //! files, so swapping roles swaps the wording. `{hand}` / `{bhand}` are the actor's / reactor's
 //! hand ("left", "right"), `{hands}` is "the left hand", "the right hand" or "both hands",
@@ -148,11 +148,13 @@ pub(crate) fn captions(facts: &CaptionFacts, rng: &mut Rng, lines: usize) -> Vec
 pub(crate) fn render(template: &str, facts: &CaptionFacts, neutral: bool) -> String {
     let a_pos = template.find("{A}");
     let b_pos = template.find("{B}");
-    let neutral_ok = match (a_pos, b_pos) {
-        (Some(a), Some(b)) => a < b,
-        (Some(_), None) => true,
-        _ => false,
-    };
+    // "One person" reads well only as the first mention and only once.
+    let neutral_ok = template.matches("{A}").count() == 1
+        && match (a_pos, b_pos) {
+            (Some(a), Some(b)) => a < b,
+            (Some(_), None) => true,
+            _ => false,
+        };
     let (a, b) = if neutral && neutral_ok {
         ("one person", "the other person")
     } else if facts.actor == 0 {

@@ -647,7 +647,7 @@ fn high_five(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -
     let meet = move |sa_: [Vec3; 2], sb_: [Vec3; 2]| {
         let mut m = 0.5 * (sa_[sa] + sb_[sb]);
         m.y += 0.22 * s_avg * p.amp;
-        (m - Vec3::Z * 0.05, m + Vec3::Z * 0.05)
+        (m - Vec3::Z * 0.06, m + Vec3::Z * 0.06)
     };
     let d = fit_reach(&a0, &b0, (lean, lean), p.distance, 0.55, |_, x, y| {
         let (ta, tb) = meet(x, y);
@@ -1190,7 +1190,7 @@ fn clap(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sce
                 0.5 * (s1.y + s2.y) - 0.14 * s_avg,
                 0.5 * (s1.z + s2.z),
             );
-            (m - Vec3::Z * 0.05, m + Vec3::Z * 0.05)
+            (m - Vec3::Z * 0.06, m + Vec3::Z * 0.06)
         })
     };
     let d = fit_reach(&a0, &b0, (lean, lean), p.distance, 0.45, |_, x, y| {
