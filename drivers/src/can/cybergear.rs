@@ -2,10 +2,10 @@
 //!
 //! Id = comm type (bits 28-24) | data 2 (bits 23-8) | motor id (bits 7-0). Type 1 motion:
 //! data 2 = torque u16 over [-12, 12] N m, data = big-endian u16 angle [-4 pi, 4 pi] rad,
-//! velocity [-30, 30] rad/s, kp [0, 500], kd [0, 5]. Type 2 feedback: data 2 = motor id
-//! (bits 15-8 of data 2... see [`CyberGearFeedback`]), data = angle, velocity, torque and
-//! temperature x10. Types 3 enable, 4 stop (data[0] = 1 also clears a fault), 6 set zero
-//! (data[0] = 1); their data 2 is the host id.
+//! velocity [-30, 30] rad/s, kp [0, 500], kd [0, 5]. Type 2 feedback: data 2 = mode (2 bits),
+//! fault bits (6), motor id (8); the id's low byte is the host id; data = big-endian u16
+//! angle, velocity, torque, then temperature x 10. Types 3 enable, 4 stop (first data byte 1
+//! also clears a fault), 6 set zero (first data byte 1); their data 2 is the host id.
 
 use std::f64::consts::PI;
 

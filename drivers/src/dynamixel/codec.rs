@@ -420,7 +420,7 @@ pub fn parse_sync_write_params(params: &[u8]) -> Result<SyncWriteRequest, Packet
     let length = u16::from_le_bytes([params[2], params[3]]);
     let stride = 1 + usize::from(length);
     let rest = &params[4..];
-    if length == 0 || rest.is_empty() || rest.len() % stride != 0 {
+    if length == 0 || rest.is_empty() || !rest.len().is_multiple_of(stride) {
         return Err(bad("entries are not whole [id, data(len)] records"));
     }
     let entries = rest

@@ -150,6 +150,6 @@ mod tests {
         assert_eq!(GOAL_POSITION.address, 116);
         assert_eq!(PRESENT_POSITION.address, 132);
         assert_eq!(PRESENT_TEMPERATURE.address, 146);
-        assert!(PRESENT_TEMPERATURE.address < TABLE_END);
+        const { assert!(PRESENT_TEMPERATURE.address < TABLE_END) };
     }
 }

@@ -110,7 +110,7 @@ impl DynamixelConfig {
         }
         let w = self.watchdog_ms;
         let unit = x_series::WATCHDOG_UNIT_MS;
-        if w != 0 && (w % unit != 0 || w / unit > x_series::WATCHDOG_MAX_UNITS) {
+        if w != 0 && (!w.is_multiple_of(unit) || w / unit > x_series::WATCHDOG_MAX_UNITS) {
             return Err(err(
                 "watchdog_ms",
                 format!("must be 0 or a multiple of {unit} in {unit}..=2540, got {w}"),
