@@ -3,10 +3,9 @@
 //! Read: `<compiler angle eulerseq autolimits>`, `<default>` classes (nested, `class=`,
 //! `childclass=`), `<include file>` (relative to the including file; MuJoCo's rule for nested
 //! includes in other folders may differ, so a robot's files stay in one folder, where both
-//! agree), `<worldbody>` (several are
-//! merged in order), `<body pos quat|axisangle|euler|xyaxes|zaxis childclass>`, `<joint type
-//! axis pos range limited ref>`, `<freejoint>`, `<site>` and `<geom>` (type, size, pos,
-//! orientation, `fromto`). Ignored because they do not move frames: `<inertial>`, `<camera>`,
+//! agree), `<worldbody>` (several are merged in order), `<body pos quat|axisangle|euler|
+//! xyaxes|zaxis childclass>`, `<joint type axis pos range limited ref>`, `<freejoint>`,
+//! `<site>` and `<geom>` (type, size, pos, orientation, `fromto`). Ignored because they do not move frames: `<inertial>`, `<camera>`,
 //! `<light>`, `<plugin>` inside bodies and the other top-level sections (assets, actuators,
 //! contact, ...). Everything else that could change the kinematics (`<frame>`, `<replicate>`,
 //! `<attach>`, `<composite>`, `<flexcomp>`, unknown elements or joint types, `fusestatic`,

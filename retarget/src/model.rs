@@ -45,7 +45,8 @@ impl Pose {
 /// Joint types (MuJoCo's `type` attribute).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JointKind {
-    /// 6 DoF: position and orientation in the world frame. Only on bodies whose parent is the world.
+    /// 6 DoF: position and orientation in the world frame; only on bodies whose parent is the
+    /// world.
     Free,
     /// 3 rotational DoF about the joint's anchor.
     Ball,
