@@ -5,12 +5,14 @@
 //! includes in other folders may differ, so a robot's files stay in one folder, where both
 //! agree), `<worldbody>` (several are merged in order), `<body pos quat|axisangle|euler|
 //! xyaxes|zaxis childclass>`, `<joint type axis pos range limited ref>`, `<freejoint>`,
-//! `<site>` and `<geom>` (type, size, pos, orientation, `fromto`). Ignored because they do not
-//! move frames: `<inertial>`, `<camera>`, `<light>`, `<plugin>` inside bodies and the other
-//! top-level sections (assets, actuators, contact, ...). Everything else that could change the kinematics (`<frame>`, `<replicate>`,
-//! `<attach>`, `<composite>`, `<flexcomp>`, unknown elements or joint types, `fusestatic`,
-//! `alignfree`, a free joint below another body) is an error naming the element, never silently
-//! wrong kinematics.
+//! `<site>` and `<geom>` (type, size, pos, orientation, `fromto`).
+//!
+//! Ignored because they do not move frames: `<inertial>`, `<camera>`, `<light>`, `<plugin>`
+//! inside bodies, and the other top-level sections (assets, actuators, contact, ...).
+//! Everything else that could change the kinematics (`<frame>`, `<replicate>`, `<attach>`,
+//! `<composite>`, `<flexcomp>`, unknown elements or joint types, `fusestatic`, `alignfree`, a
+//! free joint below another body) is an error naming the element, never silently wrong
+//! kinematics.
 
 use std::collections::HashMap;
 use std::path::Path;
