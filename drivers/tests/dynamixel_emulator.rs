@@ -286,6 +286,27 @@ fn crc_error_during_motion_faults() {
 }
 
 #[test]
+fn impossible_length_field_is_an_error_not_a_panic() {
+    let (mut g, emu) = enabled(3, |_| {});
+    emu.set_misbehaviour(2, Some(Misbehaviour::ShortLength));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| g.read_state()));
+    let Ok(r) = r else {
+        panic!("the driver must not panic on a bad length field");
+    };
+    assert!(
+        matches!(
+            r,
+            Err(DriverError::ProtocolPanic { .. })
+                | Err(DriverError::MalformedReply { servo_id: 2, .. })
+                | Err(DriverError::ServoNotResponding { servo_id: 2, .. })
+        ),
+        "{r:?}"
+    );
+    assert_eq!(g.state(), GroupState::Faulted);
+    eventually("torque off", || emu.torque_enabled(1) == Some(false));
+}
+
+#[test]
 fn unplugged_port_is_a_port_error_not_a_panic() {
     let (mut g, emu) = enabled(3, |_| {});
     emu.unplug();

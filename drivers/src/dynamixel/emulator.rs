@@ -33,6 +33,9 @@ pub enum Misbehaviour {
     HardwareError(u8),
     /// Every status packet it sends has a corrupt CRC.
     CorruptCrc,
+    /// Every status packet it sends has a length field of 1 (below the minimum of 4): line
+    /// noise that a careless parser underflows on.
+    ShortLength,
 }
 
 /// Counters of what the emulator received.
@@ -416,6 +419,10 @@ fn reply(s: &mut Shared, id: u8, error: u8, params: &[u8], out: &mut Vec<u8>) {
         && let Some(last) = packet.last_mut()
     {
         *last ^= 0x5A;
+    }
+    if misbehaviour == Some(Misbehaviour::ShortLength) && packet.len() > 6 {
+        packet[5] = 1;
+        packet[6] = 0;
     }
     s.counters.replies += 1;
     out.extend_from_slice(&packet);
