@@ -49,7 +49,10 @@ pub fn device_by_name(name: &str) -> Result<Device, ModelError> {
 
 /// The first available backend's device, for inference.
 pub fn default_device() -> Result<Device, ModelError> {
-    let first = available_backends().first().copied().unwrap_or(DEFAULT_BACKEND);
+    let first = available_backends()
+        .first()
+        .copied()
+        .unwrap_or(DEFAULT_BACKEND);
     device_by_name(first)
 }
 

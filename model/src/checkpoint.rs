@@ -72,7 +72,10 @@ pub fn save<M: Module, C: Serialize>(
 }
 
 fn tmp_path(path: &Path) -> PathBuf {
-    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    let mut name = path
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
     name.push(".tmp");
     path.with_file_name(name)
 }
@@ -140,9 +143,11 @@ impl Checkpoint {
 
     /// The stored config, parsed.
     pub fn config<C: for<'de> Deserialize<'de>>(&self) -> Result<C, ModelError> {
-        serde_json::from_value(self.header.config.clone()).map_err(|e| ModelError::CheckpointFormat {
-            path: self.path.clone(),
-            reason: format!("config does not parse: {e}"),
+        serde_json::from_value(self.header.config.clone()).map_err(|e| {
+            ModelError::CheckpointFormat {
+                path: self.path.clone(),
+                reason: format!("config does not parse: {e}"),
+            }
         })
     }
 
@@ -169,12 +174,18 @@ impl Checkpoint {
         };
         let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(self.weights.clone()))
             .map_err(|e| weights_err(e.to_string()))?;
-        module.try_load_record(record).map_err(|e| weights_err(e.to_string()))
+        module
+            .try_load_record(record)
+            .map_err(|e| weights_err(e.to_string()))
     }
 }
 
 /// The first key path where two JSON values differ, as `key: stored X, requested Y`.
-fn first_difference(prefix: &str, stored: &serde_json::Value, want: &serde_json::Value) -> Option<String> {
+fn first_difference(
+    prefix: &str,
+    stored: &serde_json::Value,
+    want: &serde_json::Value,
+) -> Option<String> {
     use serde_json::Value;
     match (stored, want) {
         (Value::Object(a), Value::Object(b)) => {
@@ -182,7 +193,11 @@ fn first_difference(prefix: &str, stored: &serde_json::Value, want: &serde_json:
             keys.sort();
             keys.dedup();
             keys.into_iter().find_map(|k| {
-                let path = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                let path = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
                 match (a.get(k), b.get(k)) {
                     (Some(x), Some(y)) => first_difference(&path, x, y),
                     (x, y) => Some(format!(

@@ -73,22 +73,37 @@ impl VqVaeConfig {
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |field, reason: String| Err(ModelError::InvalidConfig { field, reason });
         if self.joints < 8 {
-            return bad("vq.joints", format!("needs at least 8 joints, got {}", self.joints));
+            return bad(
+                "vq.joints",
+                format!("needs at least 8 joints, got {}", self.joints),
+            );
         }
         if self.joint_features == 0 || self.width == 0 || self.code_dim == 0 {
-            return bad("vq.width/code_dim/joint_features", "must be positive".into());
+            return bad(
+                "vq.width/code_dim/joint_features",
+                "must be positive".into(),
+            );
         }
         if self.codebook_size < 2 || self.codebook_size > u32::MAX as usize {
-            return bad("vq.codebook_size", format!("must be >= 2, got {}", self.codebook_size));
+            return bad(
+                "vq.codebook_size",
+                format!("must be >= 2, got {}", self.codebook_size),
+            );
         }
         if self.resnet_depth == 0 || self.dilation_growth == 0 {
             return bad("vq.resnet_depth/dilation_growth", "must be positive".into());
         }
         if !(0.0..1.0).contains(&self.dropout) {
-            return bad("vq.dropout", format!("must be in [0, 1), got {}", self.dropout));
+            return bad(
+                "vq.dropout",
+                format!("must be in [0, 1), got {}", self.dropout),
+            );
         }
         if !(0.0..1.0).contains(&self.ema_decay) {
-            return bad("vq.ema_decay", format!("must be in [0, 1), got {}", self.ema_decay));
+            return bad(
+                "vq.ema_decay",
+                format!("must be in [0, 1), got {}", self.ema_decay),
+            );
         }
         let weights = [
             self.commitment_beta,
@@ -138,17 +153,26 @@ pub struct TransformerConfig {
 impl TransformerConfig {
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |field, reason: String| Err(ModelError::InvalidConfig { field, reason });
-        if self.width == 0 || self.heads == 0 || self.width % self.heads != 0 {
+        if self.width == 0 || self.heads == 0 || !self.width.is_multiple_of(self.heads) {
             return bad(
                 "transformer.width/heads",
-                format!("width {} must be a positive multiple of heads {}", self.width, self.heads),
+                format!(
+                    "width {} must be a positive multiple of heads {}",
+                    self.width, self.heads
+                ),
             );
         }
         if self.blocks == 0 || self.ffn == 0 || self.code_embed_dim == 0 || self.text_dim == 0 {
-            return bad("transformer.blocks/ffn/code_embed_dim/text_dim", "must be positive".into());
+            return bad(
+                "transformer.blocks/ffn/code_embed_dim/text_dim",
+                "must be positive".into(),
+            );
         }
         if !(0.0..1.0).contains(&self.dropout) {
-            return bad("transformer.dropout", format!("must be in [0, 1), got {}", self.dropout));
+            return bad(
+                "transformer.dropout",
+                format!("must be in [0, 1), got {}", self.dropout),
+            );
         }
         if self.max_latent_steps == 0 {
             return bad("transformer.max_latent_steps", "must be positive".into());
@@ -266,7 +290,15 @@ impl ModelConfig {
     pub fn tiny() -> Self {
         Self {
             name: "tiny".into(),
-            vq: VqVaeConfig::new(32, 32, 64).with_dropout(0.0).with_resnet_depth(1),
+            // The geometric weights are the paper's / 100: at full weight their L1 terms hold a
+            // fresh model at a constant-in-time output for the first thousands of steps, and
+            // tiny must show learning within a few hundred (see model/README.md).
+            vq: VqVaeConfig::new(32, 32, 64)
+                .with_dropout(0.0)
+                .with_resnet_depth(1)
+                .with_lambda_vel(1.0)
+                .with_lambda_fc(5.0)
+                .with_lambda_bl(0.05),
             transformer: TransformerConfig::new(32, 2, 1, 64, 32)
                 .with_dropout(0.0)
                 .with_text_dim(32)
@@ -295,10 +327,19 @@ mod tests {
         assert_eq!(c.vq.latent_joints(), 5);
         assert_eq!(VqVaeConfig::TIME_DOWNSAMPLE, 4);
         assert_eq!(c.vq.commitment_beta, 0.02);
-        assert_eq!((c.vq.lambda_vel, c.vq.lambda_fc, c.vq.lambda_bl), (100.0, 500.0, 5.0));
+        assert_eq!(
+            (c.vq.lambda_vel, c.vq.lambda_fc, c.vq.lambda_bl),
+            (100.0, 500.0, 5.0)
+        );
         let t = &c.transformer;
-        assert_eq!((t.width, t.heads, t.blocks, t.ffn, t.dropout), (384, 6, 6, 1024, 0.2));
-        assert_eq!((c.flow.nfe, c.flow.cfg_scale, c.flow.temperature), (20, 2.0, 1.0));
+        assert_eq!(
+            (t.width, t.heads, t.blocks, t.ffn, t.dropout),
+            (384, 6, 6, 1024, 0.2)
+        );
+        assert_eq!(
+            (c.flow.nfe, c.flow.cfg_scale, c.flow.temperature),
+            (20, 2.0, 1.0)
+        );
         assert_eq!(c.flow.text_drop_prob, 0.1);
     }
 
@@ -311,7 +352,10 @@ mod tests {
         }
         let err = ModelConfig::preset("huge").unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("huge") && msg.contains("tiny, small, paper"), "{msg}");
+        assert!(
+            msg.contains("huge") && msg.contains("tiny, small, paper"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -332,11 +376,13 @@ mod tests {
         assert!(bad.validate().is_err());
         let geo_on_other_skeleton = VqVaeConfig::new(8, 8, 8).with_joints(56);
         assert!(geo_on_other_skeleton.validate().is_err());
-        assert!(geo_on_other_skeleton
-            .with_lambda_vel(0.0)
-            .with_lambda_fc(0.0)
-            .with_lambda_bl(0.0)
-            .validate()
-            .is_ok());
+        assert!(
+            geo_on_other_skeleton
+                .with_lambda_vel(0.0)
+                .with_lambda_fc(0.0)
+                .with_lambda_bl(0.0)
+                .validate()
+                .is_ok()
+        );
     }
 }

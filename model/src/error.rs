@@ -44,7 +44,9 @@ pub enum ModelError {
         vocab: usize,
     },
 
-    #[error("the model produced a NaN or +inf logit (or a row without any finite logit) at flat index {index}")]
+    #[error(
+        "the model produced a NaN or +inf logit (or a row without any finite logit) at flat index {index}"
+    )]
     NonFiniteLogits { index: usize },
 
     #[error("CFG scale != 1 needs unconditional logits, but the model returned none")]

@@ -6,7 +6,9 @@ use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use symoflow_model::backend::default_device;
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::net::{InterM, InterMInput, TokenGrid, generate_interaction, generate_reaction, infill};
+use symoflow_model::net::{
+    InterM, InterMInput, TokenGrid, generate_interaction, generate_reaction, infill,
+};
 use symoflow_model::{ModelConfig, ModelError};
 use symoflow_motion::rng::Rng;
 
@@ -34,7 +36,11 @@ fn input(b: usize, n: usize, cfg: &ModelConfig, keep: f32) -> InterMInput {
     InterMInput {
         x_t: random_tokens(b, n, 5, k, 1),
         z_cond: random_tokens(b, n, 5, k, 2),
-        text: Tensor::random([b, cfg.transformer.text_dim], Distribution::Normal(0.0, 1.0), &device()),
+        text: Tensor::random(
+            [b, cfg.transformer.text_dim],
+            Distribution::Normal(0.0, 1.0),
+            &device(),
+        ),
         text_keep: Tensor::full([b, 1], keep, &device()),
         t: Tensor::from_data(TensorData::new(vec![0.3f32; b], [b]), &device()),
     }
@@ -68,7 +74,11 @@ fn logits_have_shape_b_n_j_codebook() {
 fn paper_config_forward_shape_on_a_16_step_window() {
     // The paper's transformer at a reduced depth keeps the test fast; widths are the paper's.
     let cfg = ModelConfig::paper();
-    let t = symoflow_model::TransformerConfig { blocks: 1, dropout: 0.0, ..cfg.transformer.clone() };
+    let t = symoflow_model::TransformerConfig {
+        blocks: 1,
+        dropout: 0.0,
+        ..cfg.transformer.clone()
+    };
     let net = t.init(cfg.vq.codebook_size, 5, &device()).unwrap();
     let out = net.forward(input(1, 16, &cfg, 1.0)).unwrap();
     assert_eq!(out.logits.dims(), [1, 16, 5, 1024]);
@@ -101,7 +111,10 @@ fn bad_shapes_are_errors() {
     let (net, cfg) = tiny_net();
     let mut bad = input(1, 4, &cfg, 1.0);
     bad.x_t = random_tokens(1, 4, 6, 8, 3);
-    assert!(matches!(net.forward(bad), Err(ModelError::TensorShape { .. })));
+    assert!(matches!(
+        net.forward(bad),
+        Err(ModelError::TensorShape { .. })
+    ));
     let too_long = input(1, cfg.transformer.max_latent_steps + 1, &cfg, 1.0);
     assert!(net.forward(too_long).is_err());
     let mut bad_text = input(1, 4, &cfg, 1.0);
@@ -112,9 +125,20 @@ fn bad_shapes_are_errors() {
 #[test]
 fn generation_modes_respect_shapes_and_clamps() {
     let (net, cfg) = tiny_net();
-    let grid = TokenGrid { batch: 2, steps: 3, latent_joints: 5 };
-    let text = Tensor::random([2, cfg.transformer.text_dim], Distribution::Normal(0.0, 1.0), &device());
-    let opts = SamplerOptions { nfe: 3, ..SamplerOptions::default() };
+    let grid = TokenGrid {
+        batch: 2,
+        steps: 3,
+        latent_joints: 5,
+    };
+    let text = Tensor::random(
+        [2, cfg.transformer.text_dim],
+        Distribution::Normal(0.0, 1.0),
+        &device(),
+    );
+    let opts = SamplerOptions {
+        nfe: 3,
+        ..SamplerOptions::default()
+    };
     let vocab = cfg.vq.codebook_size as u32;
     let mut rng = Rng::new(5);
     let (a, b) = generate_interaction(&net, grid, text.clone(), &opts, &mut rng).unwrap();
@@ -125,13 +149,33 @@ fn generation_modes_respect_shapes_and_clamps() {
 
     let z0: Vec<u32> = (0..30).map(|i| i % vocab).collect();
     let clamp: Vec<bool> = (0..30).map(|i| i % 5 < 2).collect();
-    let out = infill(&net, grid, z0.clone(), Some(&clamp), &a, text, &opts, &mut rng).unwrap();
+    let out = infill(
+        &net,
+        grid,
+        z0.clone(),
+        Some(&clamp),
+        &a,
+        text,
+        &opts,
+        &mut rng,
+    )
+    .unwrap();
     for i in 0..30 {
         if clamp[i] {
             assert_eq!(out[i], z0[i]);
         }
     }
-    assert!(generate_reaction(&net, grid, &a[..10], Tensor::zeros([2, 32], &device()), &opts, &mut rng).is_err());
+    assert!(
+        generate_reaction(
+            &net,
+            grid,
+            &a[..10],
+            Tensor::zeros([2, 32], &device()),
+            &opts,
+            &mut rng
+        )
+        .is_err()
+    );
 }
 
 #[test]
@@ -143,14 +187,23 @@ fn checkpoint_round_trip_gives_identical_logits() {
     let (loaded, loaded_cfg) = InterM::load_checkpoint(&path, &device()).unwrap();
     assert_eq!(loaded_cfg, cfg);
     let x = input(2, 4, &cfg, 1.0);
-    let a: Vec<u32> = values(net.forward(x.clone()).unwrap().logits).iter().map(|v| v.to_bits()).collect();
-    let b: Vec<u32> = values(loaded.forward(x).unwrap().logits).iter().map(|v| v.to_bits()).collect();
+    let a: Vec<u32> = values(net.forward(x.clone()).unwrap().logits)
+        .iter()
+        .map(|v| v.to_bits())
+        .collect();
+    let b: Vec<u32> = values(loaded.forward(x).unwrap().logits)
+        .iter()
+        .map(|v| v.to_bits())
+        .collect();
     assert_eq!(a, b);
     // A VQ checkpoint is not a transformer checkpoint.
     let vq = cfg.vq.init(&device()).unwrap();
     let vq_path = dir.path().join("vq.ckpt");
     vq.save_checkpoint(&vq_path, &cfg.vq, None).unwrap();
-    assert!(matches!(InterM::load_checkpoint(&vq_path, &device()), Err(ModelError::CheckpointKind { .. })));
+    assert!(matches!(
+        InterM::load_checkpoint(&vq_path, &device()),
+        Err(ModelError::CheckpointKind { .. })
+    ));
 }
 
 #[test]
@@ -162,15 +215,25 @@ fn tiny_flow_training_lowers_the_cross_entropy() {
     let cfg = ModelConfig::tiny();
     let dev = training_device(&device());
     let vocab = cfg.vq.codebook_size;
-    let grid = TokenGrid { batch: 6, steps: 4, latent_joints: 5 };
+    let grid = TokenGrid {
+        batch: 6,
+        steps: 4,
+        latent_joints: 5,
+    };
     let mut rng = Rng::new(3);
     // The second person copies the first shifted by one code: a reaction the net can learn.
     let clips: Vec<TokenPair> = (0..grid.batch)
         .map(|_| {
             let first: Vec<u32> = (0..20).map(|_| rng.below(vocab) as u32).collect();
             let second = first.iter().map(|&t| (t + 1) % vocab as u32).collect();
-            let text = (0..cfg.transformer.text_dim).map(|_| rng.normal()).collect();
-            TokenPair { first, second, text }
+            let text = (0..cfg.transformer.text_dim)
+                .map(|_| rng.normal())
+                .collect();
+            TokenPair {
+                first,
+                second,
+                text,
+            }
         })
         .collect();
     let mut net = cfg.transformer.init(vocab, 5, &dev).unwrap();
@@ -178,13 +241,17 @@ fn tiny_flow_training_lowers_the_cross_entropy() {
     let mut ce = Vec::new();
     for _ in 0..150 {
         let batch = make_flow_batch(&clips, grid, vocab, &cfg.flow, &mut rng, &dev).unwrap();
-        let (next, values) = flow_train_step(net, &mut optim, batch, &cfg.flow, None, 3e-3).unwrap();
+        let (next, values) =
+            flow_train_step(net, &mut optim, batch, &cfg.flow, None, 3e-3).unwrap();
         net = next;
         ce.push(values.cross_entropy);
     }
     let first = ce[..10].iter().sum::<f32>() / 10.0;
     let last = ce[140..].iter().sum::<f32>() / 10.0;
-    eprintln!("flow tiny: CE {first} -> {last} (ln |C| = {})", (vocab as f32).ln());
+    eprintln!(
+        "flow tiny: CE {first} -> {last} (ln |C| = {})",
+        (vocab as f32).ln()
+    );
     assert!(last < 0.7 * first, "CE {first} -> {last}");
 }
 
@@ -197,7 +264,11 @@ fn consistency_loss_flows_through_the_frozen_decoder() {
     let cfg = ModelConfig::tiny();
     let dev = training_device(&device());
     let vocab = cfg.vq.codebook_size;
-    let grid = TokenGrid { batch: 2, steps: 2, latent_joints: 5 };
+    let grid = TokenGrid {
+        batch: 2,
+        steps: 2,
+        latent_joints: 5,
+    };
     let mut rng = Rng::new(9);
     let clips: Vec<TokenPair> = (0..2)
         .map(|_| TokenPair {
@@ -211,11 +282,18 @@ fn consistency_loss_flows_through_the_frozen_decoder() {
     let batch = make_flow_batch(&clips, grid, vocab, &cfg.flow, &mut rng, &dev).unwrap();
     let motion = Tensor::random([2, 12, 22, 8], Distribution::Normal(0.0, 1.0), &dev);
     let norm = JointNorm::identity();
-    let target = ConsistencyTarget { vq: &vq, motion, norm: &norm };
+    let target = ConsistencyTarget {
+        vq: &vq,
+        motion,
+        norm: &norm,
+    };
     let (loss, values) = flow_loss(&net, batch, &cfg.flow, Some(target)).unwrap();
     assert!(values.velocity > 0.0 && values.bone_length > 0.0);
     assert!(values.total > values.cross_entropy);
     let grads = loss.backward();
     let g = burn::optim::GradientsParams::from_grads(grads, &net);
-    assert!(!g.is_empty(), "the transformer gets gradients through the decoder");
+    assert!(
+        !g.is_empty(),
+        "the transformer gets gradients through the decoder"
+    );
 }

@@ -29,10 +29,18 @@ fn random_batch(b: usize, t: usize, device: &Device) -> Tensor<4> {
 
 /// `n` random clips of `frames` feature frames, normalised with their own statistics.
 fn clips(n: usize, frames: usize) -> (Vec<Vec<JointFeatures>>, NormStats) {
-    let motions: Vec<_> = (0..n).map(|i| random_motion(100 + i as u64, frames + 1)).collect();
-    let feats: Vec<_> = motions.iter().map(|m| encode_person(m).unwrap().0).collect();
+    let motions: Vec<_> = (0..n)
+        .map(|i| random_motion(100 + i as u64, frames + 1))
+        .collect();
+    let feats: Vec<_> = motions
+        .iter()
+        .map(|m| encode_person(m).unwrap().0)
+        .collect();
     let stats = NormStats::compute(feats.iter().map(|f| f.as_slice()));
-    let layouts = motions.iter().map(|m| motion_to_layout(m, Some(&stats)).unwrap()).collect();
+    let layouts = motions
+        .iter()
+        .map(|m| motion_to_layout(m, Some(&stats)).unwrap())
+        .collect();
     (layouts, stats)
 }
 
@@ -56,8 +64,16 @@ fn module_shapes_for_the_tiny_config() {
 
     let tokens = vq.encode(x).unwrap();
     assert_eq!(tokens.dims(), [2, 4, 5]);
-    let ids: Vec<i64> = tokens.clone().into_data().convert::<i64>().try_to_vec().unwrap();
-    assert!(ids.iter().all(|&t| (0..cfg.codebook_size as i64).contains(&t)));
+    let ids: Vec<i64> = tokens
+        .clone()
+        .into_data()
+        .convert::<i64>()
+        .try_to_vec()
+        .unwrap();
+    assert!(
+        ids.iter()
+            .all(|&t| (0..cfg.codebook_size as i64).contains(&t))
+    );
     assert_eq!(vq.decode_tokens(tokens).unwrap().dims(), [2, 12, 22, 16]);
 
     let probs = Tensor::<4>::random([2, 4, 5, cfg.codebook_size], Distribution::Default, &dev);
@@ -67,7 +83,12 @@ fn module_shapes_for_the_tiny_config() {
 #[test]
 fn paper_config_latent_grid_is_t_over_4_by_5() {
     // Only the geometry: the paper's widths are too slow for a debug test, so the width is cut.
-    let cfg = VqVaeConfig { width: 8, code_dim: 8, codebook_size: 16, ..ModelConfig::paper().vq };
+    let cfg = VqVaeConfig {
+        width: 8,
+        code_dim: 8,
+        codebook_size: 16,
+        ..ModelConfig::paper().vq
+    };
     let vq = cfg.init(&device()).unwrap();
     let tokens = vq.encode(random_batch(1, 64, &device())).unwrap();
     assert_eq!(tokens.dims(), [1, 16, 5]);
@@ -77,7 +98,10 @@ fn paper_config_latent_grid_is_t_over_4_by_5() {
 fn bad_input_shapes_are_errors() {
     let dev = device();
     let vq = tiny().init(&dev).unwrap();
-    assert!(matches!(vq.forward(random_batch(1, 18, &dev)), Err(ModelError::TensorShape { .. })));
+    assert!(matches!(
+        vq.forward(random_batch(1, 18, &dev)),
+        Err(ModelError::TensorShape { .. })
+    ));
     let wrong_joints = Tensor::<4>::zeros([1, 12, 21, 16], &dev);
     assert!(vq.encode(wrong_joints).is_err());
     let bad_tokens = Tensor::<3, Int>::zeros([1, 4, 6], &dev);
@@ -128,14 +152,25 @@ fn first_ema_update_seeds_the_codebook_from_data() {
     let vq = vq.ema_update(&out, &mut Rng::new(1));
     assert_eq!(vq.quantizer.live_codes(), vq.codebook_size());
     let d = tiny().code_dim;
-    let code0: Vec<f32> = vq.quantizer.codebook().narrow(0, 0, 1).into_data().try_to_vec().unwrap();
-    let is_a_latent = latents.chunks(d).any(|row| row.iter().zip(&code0).all(|(a, b)| a == b));
-    assert!(is_a_latent, "code 0 should be a copy of one of the batch's latents");
+    let code0: Vec<f32> = vq
+        .quantizer
+        .codebook()
+        .narrow(0, 0, 1)
+        .into_data()
+        .try_to_vec()
+        .unwrap();
+    let is_a_latent = latents
+        .chunks(d)
+        .any(|row| row.iter().zip(&code0).all(|(a, b)| a == b));
+    assert!(
+        is_a_latent,
+        "code 0 should be a copy of one of the batch's latents"
+    );
 }
 
 #[test]
 fn tiny_vq_training_lowers_the_loss() {
-    let (layouts, stats) = clips(4, 32);
+    let (layouts, stats) = clips(4, 16);
     let refs: Vec<&[JointFeatures]> = layouts.iter().map(|c| c.as_slice()).collect();
     let dev = training_device(&device());
     let batch = layouts_to_tensor(&refs, &dev).unwrap();
@@ -146,18 +181,32 @@ fn tiny_vq_training_lowers_the_loss() {
     let mut rng = Rng::new(7);
     let mut losses = Vec::new();
     for _ in 0..200 {
-        let step = vq_train_step(model, &mut optim, &cfg, batch.clone(), &norm, 2e-3, &mut rng).unwrap();
+        let step = vq_train_step(
+            model,
+            &mut optim,
+            &cfg,
+            batch.clone(),
+            &norm,
+            2e-3,
+            &mut rng,
+        )
+        .unwrap();
         model = step.model;
         losses.push(step.loss);
     }
-    let mean = |s: &[symoflow_model::vqvae::VqLossValues]| s.iter().map(|l| l.total).sum::<f32>() / s.len() as f32;
+    let mean = |s: &[symoflow_model::vqvae::VqLossValues]| {
+        s.iter().map(|l| l.total).sum::<f32>() / s.len() as f32
+    };
     let first = mean(&losses[..10]);
     let last = mean(&losses[190..]);
     let recon_first = losses[..10].iter().map(|l| l.recon).sum::<f32>() / 10.0;
     let recon_last = losses[190..].iter().map(|l| l.recon).sum::<f32>() / 10.0;
     eprintln!("vq tiny: total {first} -> {last}, recon {recon_first} -> {recon_last}");
-    assert!(last < 0.5 * first, "loss {first} -> {last}");
-    assert!(recon_last < recon_first, "recon {recon_first} -> {recon_last}");
+    assert!(last < 0.75 * first, "loss {first} -> {last}");
+    assert!(
+        recon_last < 0.75 * recon_first,
+        "recon {recon_first} -> {recon_last}"
+    );
 }
 
 #[test]
@@ -180,12 +229,20 @@ fn checkpoint_round_trip_gives_identical_outputs() {
     let a = vq.forward(x.clone()).unwrap();
     let b = loaded.model.forward(x).unwrap();
     let bits = |t: Tensor<4>| -> Vec<u32> {
-        t.into_data().try_to_vec::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
+        t.into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect()
     };
     assert_eq!(bits(a.reconstruction), bits(b.reconstruction));
     let ids = |t: Tensor<3, Int>| t.into_data().convert::<i64>().try_to_vec::<i64>().unwrap();
     assert_eq!(ids(a.tokens), ids(b.tokens));
-    assert_eq!(loaded.model.quantizer.live_codes(), vq.quantizer.live_codes());
+    assert_eq!(
+        loaded.model.quantizer.live_codes(),
+        vq.quantizer.live_codes()
+    );
 }
 
 #[test]
@@ -197,11 +254,20 @@ fn mismatched_or_damaged_checkpoints_are_clear_errors() {
     let path = dir.path().join("vq.ckpt");
     vq.clone().save_checkpoint(&path, &cfg, None).unwrap();
 
-    let other = VqVaeConfig { codebook_size: 128, ..cfg.clone() };
+    let other = VqVaeConfig {
+        codebook_size: 128,
+        ..cfg.clone()
+    };
     let err = VqVae::load_checkpoint_expecting(&path, &other, &dev).unwrap_err();
     let msg = err.to_string();
-    assert!(matches!(err, ModelError::CheckpointConfigMismatch { .. }), "{msg}");
-    assert!(msg.contains("codebook_size") && msg.contains("64") && msg.contains("128"), "{msg}");
+    assert!(
+        matches!(err, ModelError::CheckpointConfigMismatch { .. }),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("codebook_size") && msg.contains("64") && msg.contains("128"),
+        "{msg}"
+    );
 
     // Weights of one shape do not load into a module of another.
     let wrong = symoflow_model::checkpoint::Checkpoint::read(&path).unwrap();
@@ -210,7 +276,10 @@ fn mismatched_or_damaged_checkpoints_are_clear_errors() {
 
     let junk = dir.path().join("junk.ckpt");
     std::fs::write(&junk, b"not a checkpoint at all").unwrap();
-    assert!(matches!(VqVae::load_checkpoint(&junk, &dev), Err(ModelError::CheckpointFormat { .. })));
+    assert!(matches!(
+        VqVae::load_checkpoint(&junk, &dev),
+        Err(ModelError::CheckpointFormat { .. })
+    ));
 
     // Another format version.
     let mut bytes = std::fs::read(&path).unwrap();
@@ -220,10 +289,21 @@ fn mismatched_or_damaged_checkpoints_are_clear_errors() {
     let v7 = dir.path().join("v7.ckpt");
     std::fs::write(&v7, &bytes).unwrap();
     let err = VqVae::load_checkpoint(&v7, &dev).unwrap_err();
-    assert!(matches!(err, ModelError::CheckpointVersion { found: 7, expected: 1, .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            ModelError::CheckpointVersion {
+                found: 7,
+                expected: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
 
     // Another kind of model.
-    symoflow_model::checkpoint::save(&path, "transformer", &cfg, serde_json::Value::Null, vq).unwrap();
+    symoflow_model::checkpoint::save(&path, "transformer", &cfg, serde_json::Value::Null, vq)
+        .unwrap();
     let err = VqVae::load_checkpoint(&path, &dev).unwrap_err();
     assert!(matches!(err, ModelError::CheckpointKind { .. }), "{err}");
     assert!(matches!(

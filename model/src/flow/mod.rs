@@ -7,9 +7,12 @@ pub mod path;
 pub mod sampler;
 pub mod scheduler;
 
-pub use path::{Role, Source, SymmetricExample, SymmetricPathOptions, sample_path, sample_source, symmetric_example};
+pub use path::{
+    Role, Source, SymmetricExample, SymmetricPathOptions, sample_path, sample_source,
+    symmetric_example,
+};
 pub use sampler::{
-    LogitsModel, SamplerOptions, StepLogits, StepOutcome, StepTime, euler_step, guide_logits, sample,
-    sample_categorical, softmax_into,
+    LogitsModel, SamplerOptions, StepLogits, StepOutcome, StepTime, euler_step, guide_logits,
+    sample, sample_categorical, softmax_into,
 };
 pub use scheduler::PolynomialScheduler;

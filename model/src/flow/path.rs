@@ -143,7 +143,10 @@ pub fn symmetric_example(
     let (z_t, z_cond) = match role {
         Role::Leader => {
             let z_t = sample_path(target, Source::Uniform, t, scheduler, vocab, rng)?;
-            (z_t, sample_source(Source::Uniform, target.len(), vocab, rng)?)
+            (
+                z_t,
+                sample_source(Source::Uniform, target.len(), vocab, rng)?,
+            )
         }
         Role::Follower => {
             let z_t = sample_path(target, Source::Tokens(other), t, scheduler, vocab, rng)?;
@@ -175,9 +178,17 @@ pub(crate) fn check_vocab(vocab: usize) -> Result<(), ModelError> {
     Ok(())
 }
 
-pub(crate) fn check_tokens(what: &'static str, tokens: &[u32], vocab: usize) -> Result<(), ModelError> {
+pub(crate) fn check_tokens(
+    what: &'static str,
+    tokens: &[u32],
+    vocab: usize,
+) -> Result<(), ModelError> {
     check_vocab(vocab)?;
-    if let Some((index, &token)) = tokens.iter().enumerate().find(|(_, t)| **t as usize >= vocab) {
+    if let Some((index, &token)) = tokens
+        .iter()
+        .enumerate()
+        .find(|(_, t)| **t as usize >= vocab)
+    {
         return Err(ModelError::TokenOutOfRange {
             what,
             index,
@@ -213,13 +224,21 @@ mod tests {
             let hit = zt.iter().zip(&z1).filter(|(a, b)| a == b).count() as f64 / len as f64;
             assert!((hit - k).abs() <= tol(k, len, 5.0), "t={t}: {hit} vs {k}");
             // Tokens that are not the target are the source's.
-            assert!(zt.iter().zip(&z1).zip(&z0).all(|((z, a), b)| z == a || z == b));
+            assert!(
+                zt.iter()
+                    .zip(&z1)
+                    .zip(&z0)
+                    .all(|((z, a), b)| z == a || z == b)
+            );
 
             // Uniform source: P(z_t = z1) = k + (1 - k) / V.
             let zt = sample_path(&z1, Source::Uniform, t, &sched, vocab, &mut rng).unwrap();
             let p = k + (1.0 - k) / vocab as f64;
             let hit = zt.iter().zip(&z1).filter(|(a, b)| a == b).count() as f64 / len as f64;
-            assert!((hit - p).abs() <= tol(p, len, 5.0), "uniform t={t}: {hit} vs {p}");
+            assert!(
+                (hit - p).abs() <= tol(p, len, 5.0),
+                "uniform t={t}: {hit} vs {p}"
+            );
         }
     }
 
@@ -229,7 +248,11 @@ mod tests {
         let s = PolynomialScheduler::LINEAR;
         assert!(matches!(
             sample_path(&[0, 9], Source::Uniform, 0.5, &s, 8, &mut rng),
-            Err(ModelError::TokenOutOfRange { index: 1, token: 9, .. })
+            Err(ModelError::TokenOutOfRange {
+                index: 1,
+                token: 9,
+                ..
+            })
         ));
         assert!(matches!(
             sample_path(&[0, 1], Source::Tokens(&[0]), 0.5, &s, 8, &mut rng),
@@ -255,7 +278,11 @@ mod tests {
                 &mut rng,
             )
             .unwrap();
-            let (target, other) = if ex.generated_is_first { (&a, &b) } else { (&b, &a) };
+            let (target, other) = if ex.generated_is_first {
+                (&a, &b)
+            } else {
+                (&b, &a)
+            };
             assert_eq!(&ex.target, target);
             firsts += usize::from(ex.generated_is_first);
             match ex.role {
@@ -263,7 +290,13 @@ mod tests {
                 Role::Follower => {
                     followers += 1;
                     // A follower's path mixes only its target and the other agent's tokens.
-                    assert!(ex.z_t.iter().zip(target).zip(other).all(|((z, x), y)| z == x || z == y));
+                    assert!(
+                        ex.z_t
+                            .iter()
+                            .zip(target)
+                            .zip(other)
+                            .all(|((z, x), y)| z == x || z == y)
+                    );
                     cond_copies += usize::from(&ex.z_cond == other);
                 }
             }

@@ -311,7 +311,11 @@ mod tests {
         let mut x = vec![0u32; 300];
         let logits = random_logits(x.len(), vocab, &mut rng);
         let opts = SamplerOptions::default();
-        let time = StepTime { t: 0.95, h: 0.05, last: true };
+        let time = StepTime {
+            t: 0.95,
+            h: 0.05,
+            last: true,
+        };
         let out = euler_step(&mut x, &logits, vocab, time, None, &opts, &mut rng).unwrap();
         assert_eq!(x, out.x1);
         // A sampled x1 differs from the start somewhere, so the test could fail.
@@ -329,9 +333,15 @@ mod tests {
         let mut model = |x: &[u32], _t: f32, want: bool| -> Result<StepLogits, ModelError> {
             let target: Vec<u32> = x.iter().map(|&z| (z + 1) % vocab as u32).collect();
             let cond = peaked(&target, vocab, 20.0);
-            Ok(StepLogits { uncond: want.then(|| cond.clone()), cond })
+            Ok(StepLogits {
+                uncond: want.then(|| cond.clone()),
+                cond,
+            })
         };
-        let opts = SamplerOptions { nfe: 8, ..SamplerOptions::default() };
+        let opts = SamplerOptions {
+            nfe: 8,
+            ..SamplerOptions::default()
+        };
         let z = sample(&mut model, z0.clone(), Some(&clamp), vocab, &opts, &mut rng).unwrap();
         for i in 0..len {
             if clamp[i] {
@@ -349,7 +359,11 @@ mod tests {
         let cond_table = random_logits(len, vocab, &mut rng);
         let uncond_table = random_logits(len, vocab, &mut rng);
         let z0: Vec<u32> = (0..len).map(|_| rng.below(vocab) as u32).collect();
-        let opts = SamplerOptions { cfg_scale: 1.0, nfe: 10, ..SamplerOptions::default() };
+        let opts = SamplerOptions {
+            cfg_scale: 1.0,
+            nfe: 10,
+            ..SamplerOptions::default()
+        };
 
         let mut asked_uncond = false;
         let mut guided = |_x: &[u32], _t: f32, want: bool| -> Result<StepLogits, ModelError> {
@@ -359,10 +373,24 @@ mod tests {
                 uncond: want.then(|| uncond_table.clone()),
             })
         };
-        let a = sample(&mut guided, z0.clone(), None, vocab, &opts, &mut Rng::new(4)).unwrap();
-        assert!(!asked_uncond, "scale 1 must not need an unconditional forward");
+        let a = sample(
+            &mut guided,
+            z0.clone(),
+            None,
+            vocab,
+            &opts,
+            &mut Rng::new(4),
+        )
+        .unwrap();
+        assert!(
+            !asked_uncond,
+            "scale 1 must not need an unconditional forward"
+        );
         let mut cond_only = |_x: &[u32], _t: f32, _want: bool| -> Result<StepLogits, ModelError> {
-            Ok(StepLogits { cond: cond_table.clone(), uncond: None })
+            Ok(StepLogits {
+                cond: cond_table.clone(),
+                uncond: None,
+            })
         };
         let b = sample(&mut cond_only, z0, None, vocab, &opts, &mut Rng::new(4)).unwrap();
         assert_eq!(a, b);
@@ -382,7 +410,10 @@ mod tests {
         let target = vec![3u32; n];
         let logits = peaked(&target, vocab, 60.0);
         let sched = PolynomialScheduler::new(2.0).unwrap();
-        let opts = SamplerOptions { scheduler: sched, ..SamplerOptions::default() };
+        let opts = SamplerOptions {
+            scheduler: sched,
+            ..SamplerOptions::default()
+        };
         let mut rng = Rng::new(77);
         for &(t, h) in &[(0.5f32, 0.1f32), (0.2, 0.05), (0.8, 0.1)] {
             let mut x = vec![0u32; n];
@@ -392,7 +423,10 @@ mod tests {
             let p = 1.0 - (-(h * lambda)).exp();
             let emp = out.jumps as f32 / n as f32;
             let sd = (p * (1.0 - p) / n as f32).sqrt();
-            assert!((emp - p).abs() < 5.0 * sd, "t={t}: empirical {emp}, expected {p}");
+            assert!(
+                (emp - p).abs() < 5.0 * sd,
+                "t={t}: empirical {emp}, expected {p}"
+            );
             assert!(x.iter().all(|&z| z == 0 || z == 3));
         }
     }
@@ -413,18 +447,38 @@ mod tests {
         let target: Vec<u32> = (0..50).map(|i| (i * 7 % 9) as u32).collect();
         let mut model = |x: &[u32], _t: f32, want: bool| -> Result<StepLogits, ModelError> {
             let cond = peaked(&target[..x.len()], vocab, 50.0);
-            Ok(StepLogits { uncond: want.then(|| cond.clone()), cond })
+            Ok(StepLogits {
+                uncond: want.then(|| cond.clone()),
+                cond,
+            })
         };
         let z0 = vec![0u32; target.len()];
-        let z = sample(&mut model, z0.clone(), None, vocab, &SamplerOptions::default(), &mut Rng::new(1))
-            .unwrap();
+        let z = sample(
+            &mut model,
+            z0.clone(),
+            None,
+            vocab,
+            &SamplerOptions::default(),
+            &mut Rng::new(1),
+        )
+        .unwrap();
         assert_eq!(z, target);
 
         let mut forgetful = |x: &[u32], _t: f32, _want: bool| -> Result<StepLogits, ModelError> {
-            Ok(StepLogits { cond: vec![0.0; x.len() * vocab], uncond: None })
+            Ok(StepLogits {
+                cond: vec![0.0; x.len() * vocab],
+                uncond: None,
+            })
         };
         assert!(matches!(
-            sample(&mut forgetful, z0, None, vocab, &SamplerOptions::default(), &mut Rng::new(1)),
+            sample(
+                &mut forgetful,
+                z0,
+                None,
+                vocab,
+                &SamplerOptions::default(),
+                &mut Rng::new(1)
+            ),
             Err(ModelError::MissingUnconditionalLogits)
         ));
     }

@@ -81,7 +81,11 @@ mod tests {
         for &t in &[0.1f32, 0.4, 0.8] {
             let h = 1e-3;
             let fd = (s.kappa(t + h) - s.kappa(t - h)) / (2.0 * h);
-            assert!((fd - s.d_kappa(t)).abs() < 1e-3, "t={t}: {fd} vs {}", s.d_kappa(t));
+            assert!(
+                (fd - s.d_kappa(t)).abs() < 1e-3,
+                "t={t}: {fd} vs {}",
+                s.d_kappa(t)
+            );
         }
         assert!((PolynomialScheduler::LINEAR.jump_rate(0.5) - 2.0).abs() < 1e-6);
         assert!(PolynomialScheduler::LINEAR.jump_rate(1.0).is_infinite());

@@ -42,7 +42,11 @@ pub struct InterMDenoiser<'a> {
     pub device: Device,
 }
 
-pub(crate) fn tokens_tensor(tokens: &[u32], grid: TokenGrid, device: &Device) -> Result<Tensor<3, Int>, ModelError> {
+pub(crate) fn tokens_tensor(
+    tokens: &[u32],
+    grid: TokenGrid,
+    device: &Device,
+) -> Result<Tensor<3, Int>, ModelError> {
     if tokens.len() != grid.len() {
         return Err(ModelError::ShapeMismatch {
             what: "token grid",
@@ -117,7 +121,14 @@ pub fn infill(
         text,
         device,
     };
-    sample(&mut denoiser, z0, clamp, model.codebook_size(), options, rng)
+    sample(
+        &mut denoiser,
+        z0,
+        clamp,
+        model.codebook_size(),
+        options,
+        rng,
+    )
 }
 
 /// Reaction: B's tokens given A's (`partner`): B's path starts from A's tokens and
@@ -130,7 +141,16 @@ pub fn generate_reaction(
     options: &SamplerOptions,
     rng: &mut Rng,
 ) -> Result<Vec<u32>, ModelError> {
-    infill(model, grid, partner.to_vec(), None, partner, text, options, rng)
+    infill(
+        model,
+        grid,
+        partner.to_vec(),
+        None,
+        partner,
+        text,
+        options,
+        rng,
+    )
 }
 
 /// Interaction: A from uniform noise with a noise condition, then B as A's reaction.
@@ -145,7 +165,16 @@ pub fn generate_interaction(
     let vocab = model.codebook_size();
     let z0 = sample_source(Source::Uniform, grid.len(), vocab, rng)?;
     let noise_cond = sample_source(Source::Uniform, grid.len(), vocab, rng)?;
-    let a = infill(model, grid, z0, None, &noise_cond, text.clone(), options, rng)?;
+    let a = infill(
+        model,
+        grid,
+        z0,
+        None,
+        &noise_cond,
+        text.clone(),
+        options,
+        rng,
+    )?;
     let b = generate_reaction(model, grid, &a, text, options, rng)?;
     Ok((a, b))
 }

@@ -21,7 +21,9 @@
 
 use burn::module::{Module, Param};
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
-use burn::nn::{Dropout, DropoutConfig, Embedding, EmbeddingConfig, Initializer, Linear, LinearConfig};
+use burn::nn::{
+    Dropout, DropoutConfig, Embedding, EmbeddingConfig, Initializer, Linear, LinearConfig,
+};
 use burn::tensor::activation::{gelu, silu};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
@@ -31,7 +33,10 @@ use crate::error::ModelError;
 pub mod denoiser;
 pub mod train;
 pub use denoiser::{InterMDenoiser, TokenGrid, generate_interaction, generate_reaction, infill};
-pub use train::{ConsistencyTarget, FlowBatch, FlowLossValues, TokenPair, flow_loss, flow_train_step, make_flow_batch};
+pub use train::{
+    ConsistencyTarget, FlowBatch, FlowLossValues, TokenPair, flow_loss, flow_train_step,
+    make_flow_batch,
+};
 
 /// LayerNorm epsilon (InterMask: 1e-6).
 pub const LN_EPS: f64 = 1e-6;
@@ -120,7 +125,10 @@ impl InterMBlock {
         let [b, len, w] = h.dims();
         let per = n * j;
         debug_assert_eq!(len, 2 * per + 1);
-        let mods = self.modulation.forward(silu(c)).reshape([b, 3 * BLOCK_MODULATIONS, w]);
+        let mods = self
+            .modulation
+            .forward(silu(c))
+            .reshape([b, 3 * BLOCK_MODULATIONS, w]);
         let m = |k: usize| mods.clone().narrow(1, k, 1).reshape([b, w]);
         let sub = |s: usize| (m(3 * s), m(3 * s + 1), m(3 * s + 2));
         let gated = |g: Tensor<2>, x: Tensor<3>| x * g.reshape([b, 1, w]);
@@ -150,7 +158,10 @@ impl InterMBlock {
             .forward(MhaInput::self_attn(spatial_in))
             .context
             .reshape([2 * b, per, w]);
-        let temporal_in = x.reshape([2 * b, n, j, w]).swap_dims(1, 2).reshape([2 * b * j, n, w]);
+        let temporal_in = x
+            .reshape([2 * b, n, j, w])
+            .swap_dims(1, 2)
+            .reshape([2 * b * j, n, w]);
         let temporal = self
             .temporal_attn
             .forward(MhaInput::self_attn(temporal_in))
@@ -167,7 +178,10 @@ impl InterMBlock {
         let (sh, sc, g) = sub(3);
         let q = modulate(layer_norm(generated.clone()), sh, sc);
         let kv = layer_norm(cond.clone());
-        let cross = self.cross_attn.forward(MhaInput::new(q, kv.clone(), kv)).context;
+        let cross = self
+            .cross_attn
+            .forward(MhaInput::new(q, kv.clone(), kv))
+            .context;
         let generated = generated + gated(g, cross);
 
         // 4. FFN over all tokens.
@@ -266,17 +280,25 @@ fn grid_encoding(n: usize, j: usize, width: usize) -> Vec<f32> {
 impl TransformerConfig {
     /// Build the network for a codebook of `codebook_size` codes and `latent_joints` spatial
     /// tokens per time step.
-    pub fn init(&self, codebook_size: usize, latent_joints: usize, device: &Device) -> Result<InterM, ModelError> {
+    pub fn init(
+        &self,
+        codebook_size: usize,
+        latent_joints: usize,
+        device: &Device,
+    ) -> Result<InterM, ModelError> {
         self.validate()?;
         if codebook_size < 2 || latent_joints == 0 {
             return Err(ModelError::InvalidConfig {
                 field: "transformer codebook/latent joints",
-                reason: format!("need >= 2 codes and >= 1 latent joint, got {codebook_size} and {latent_joints}"),
+                reason: format!(
+                    "need >= 2 codes and >= 1 latent joint, got {codebook_size} and {latent_joints}"
+                ),
             });
         }
         let w = self.width;
         Ok(InterM {
-            code_embedding: EmbeddingConfig::new(codebook_size + 2, self.code_embed_dim).init(device),
+            code_embedding: EmbeddingConfig::new(codebook_size + 2, self.code_embed_dim)
+                .init(device),
             code_proj: LinearConfig::new(self.code_embed_dim, w).init(device),
             role_embedding: Param::from_tensor(Tensor::random(
                 [2, w],
@@ -287,7 +309,9 @@ impl TransformerConfig {
             null_text: Param::from_tensor(Tensor::zeros([self.text_dim], device)),
             time_in: LinearConfig::new(w, w).init(device),
             time_out: LinearConfig::new(w, w).init(device),
-            blocks: (0..self.blocks).map(|_| InterMBlock::new(self, device)).collect(),
+            blocks: (0..self.blocks)
+                .map(|_| InterMBlock::new(self, device))
+                .collect(),
             head_in: LinearConfig::new(w, w).init(device),
             head_modulation: zero_linear(w, 2 * w, device),
             head_out: LinearConfig::new(w, codebook_size).init(device),
@@ -312,16 +336,27 @@ impl InterM {
 
     fn check(&self, input: &InterMInput) -> Result<(usize, usize, usize), ModelError> {
         let [b, n, j] = input.x_t.dims();
-        let shape_err = |what, expected: String, got: String| ModelError::TensorShape { what, expected, got };
+        let shape_err = |what, expected: String, got: String| ModelError::TensorShape {
+            what,
+            expected,
+            got,
+        };
         if b == 0 || n == 0 || n > self.max_latent_steps || j != self.latent_joints {
             return Err(shape_err(
                 "Inter-M x_t",
-                format!("(B > 0, 1..={}, {})", self.max_latent_steps, self.latent_joints),
+                format!(
+                    "(B > 0, 1..={}, {})",
+                    self.max_latent_steps, self.latent_joints
+                ),
                 format!("{:?}", [b, n, j]),
             ));
         }
         if input.z_cond.dims() != [b, n, j] {
-            return Err(shape_err("Inter-M z_cond", format!("{:?}", [b, n, j]), format!("{:?}", input.z_cond.dims())));
+            return Err(shape_err(
+                "Inter-M z_cond",
+                format!("{:?}", [b, n, j]),
+                format!("{:?}", input.z_cond.dims()),
+            ));
         }
         if input.text.dims() != [b, self.text_dim] {
             return Err(shape_err(
@@ -354,7 +389,7 @@ impl InterM {
         let freqs = Tensor::<2>::from_data(TensorData::new(freqs, [1, half]), &device);
         let arg = t.reshape([b, 1]).mul_scalar(1000.0) * freqs;
         let mut parts = vec![arg.clone().sin(), arg.cos()];
-        if self.width % 2 == 1 {
+        if !self.width.is_multiple_of(2) {
             parts.push(Tensor::zeros([b, 1], &device));
         }
         let temb = Tensor::cat(parts, 1);
@@ -370,11 +405,16 @@ impl InterM {
         let w = self.width;
         let sep = Tensor::<2, Int>::full([b, 1], self.sep_token() as i64, &device);
         let ids = Tensor::cat(
-            vec![input.z_cond.reshape([b, per]), sep, input.x_t.reshape([b, per])],
+            vec![
+                input.z_cond.reshape([b, per]),
+                sep,
+                input.x_t.reshape([b, per]),
+            ],
             1,
         );
         let tokens = self.code_proj.forward(self.code_embedding.forward(ids)); // (B, L, W)
-        let grid = Tensor::<2>::from_data(TensorData::new(grid_encoding(n, j, w), [per, w]), &device);
+        let grid =
+            Tensor::<2>::from_data(TensorData::new(grid_encoding(n, j, w), [per, w]), &device);
         let roles = self.role_embedding.val();
         let cond_pos = grid.clone() + roles.clone().narrow(0, 0, 1);
         let gen_pos = grid + roles.narrow(0, 1, 1);
@@ -406,7 +446,13 @@ impl InterM {
     ) -> Result<GuidedLogits, ModelError> {
         let [b, _, _] = x_t.dims();
         let device = x_t.device();
-        let keep = Tensor::cat(vec![Tensor::ones([b, 1], &device), Tensor::zeros([b, 1], &device)], 0);
+        let keep = Tensor::cat(
+            vec![
+                Tensor::ones([b, 1], &device),
+                Tensor::zeros([b, 1], &device),
+            ],
+            0,
+        );
         let out = self.forward(InterMInput {
             x_t: Tensor::cat(vec![x_t.clone(), x_t], 0),
             z_cond: Tensor::cat(vec![z_cond.clone(), z_cond], 0),
@@ -426,8 +472,18 @@ pub const TRANSFORMER_CHECKPOINT_KIND: &str = "transformer";
 
 impl InterM {
     /// Save weights with the whole model config (it fixes the codebook and latent grid too).
-    pub fn save_checkpoint(&self, path: &std::path::Path, config: &crate::config::ModelConfig) -> Result<(), ModelError> {
-        crate::checkpoint::save(path, TRANSFORMER_CHECKPOINT_KIND, config, serde_json::Value::Null, self.clone())
+    pub fn save_checkpoint(
+        &self,
+        path: &std::path::Path,
+        config: &crate::config::ModelConfig,
+    ) -> Result<(), ModelError> {
+        crate::checkpoint::save(
+            path,
+            TRANSFORMER_CHECKPOINT_KIND,
+            config,
+            serde_json::Value::Null,
+            self.clone(),
+        )
     }
 
     /// Load a transformer checkpoint with the config it carries.
@@ -438,9 +494,10 @@ impl InterM {
         let ckpt = crate::checkpoint::Checkpoint::read(path)?;
         ckpt.expect_kind(TRANSFORMER_CHECKPOINT_KIND)?;
         let config: crate::config::ModelConfig = ckpt.config()?;
-        let fresh = config
-            .transformer
-            .init(config.vq.codebook_size, config.vq.latent_joints(), device)?;
+        let fresh =
+            config
+                .transformer
+                .init(config.vq.codebook_size, config.vq.latent_joints(), device)?;
         Ok((ckpt.load_into(fresh)?, config))
     }
 }
@@ -456,7 +513,11 @@ mod tests {
         let cfg = crate::config::ModelConfig::tiny().transformer;
         let dev = crate::backend::default_device().unwrap();
         let block = InterMBlock::new(&cfg, &dev);
-        let h = Tensor::<3>::random([2, 2 * 3 * 5 + 1, cfg.width], Distribution::Normal(0.0, 1.0), &dev);
+        let h = Tensor::<3>::random(
+            [2, 2 * 3 * 5 + 1, cfg.width],
+            Distribution::Normal(0.0, 1.0),
+            &dev,
+        );
         let c = Tensor::<2>::random([2, cfg.width], Distribution::Normal(0.0, 1.0), &dev);
         let out = block.forward(h.clone(), c, 3, 5);
         let diff = (out - h).abs().max().into_scalar::<f32>();
@@ -470,7 +531,9 @@ mod tests {
         assert_eq!(enc.len(), n * j * w);
         for a in 0..n * j {
             for b in a + 1..n * j {
-                let d: f32 = (0..w).map(|k| (enc[a * w + k] - enc[b * w + k]).abs()).sum();
+                let d: f32 = (0..w)
+                    .map(|k| (enc[a * w + k] - enc[b * w + k]).abs())
+                    .sum();
                 assert!(d > 1e-3, "positions {a} and {b} coincide");
             }
         }
@@ -482,7 +545,12 @@ mod tests {
         let x = Tensor::<2>::random([3, 64], Distribution::Normal(2.0, 3.0), &dev);
         let y = layer_norm(x);
         let mean = y.clone().mean_dim(1).abs().max().into_scalar::<f32>();
-        let var = y.square().mean_dim(1).into_data().try_to_vec::<f32>().unwrap();
+        let var = y
+            .square()
+            .mean_dim(1)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         assert!(mean < 1e-5);
         assert!(var.iter().all(|v| (v - 1.0).abs() < 1e-3));
     }

@@ -57,7 +57,8 @@ pub fn make_flow_batch(
         ..SymmetricPathOptions::default()
     };
     let (mut x_t, mut z_cond, mut target) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut text, mut keep, mut times, mut firsts) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut text, mut keep, mut times, mut firsts) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for clip in clips {
         if clip.first.len() != per || clip.text.len() != text_dim {
             return Err(ModelError::ShapeMismatch {
@@ -71,7 +72,11 @@ pub fn make_flow_batch(
         z_cond.extend(ex.z_cond.iter().map(|&v| i64::from(v)));
         target.extend(ex.target.iter().map(|&v| i64::from(v)));
         text.extend_from_slice(&clip.text);
-        keep.push(if rng.bool(flow.text_drop_prob) { 0.0f32 } else { 1.0 });
+        keep.push(if rng.bool(flow.text_drop_prob) {
+            0.0f32
+        } else {
+            1.0
+        });
         times.push(ex.t);
         firsts.push(ex.generated_is_first);
     }
@@ -152,7 +157,9 @@ pub fn flow_loss(
     }
     values.total = total.clone().into_scalar::<f32>();
     if !values.total.is_finite() {
-        return Err(ModelError::NonFiniteInput { what: "flow training loss" });
+        return Err(ModelError::NonFiniteInput {
+            what: "flow training loss",
+        });
     }
     Ok((total, values))
 }

@@ -12,10 +12,15 @@ use crate::error::ModelError;
 /// A person's motion -> normalised joint layout `(T - 1 frames)[22][12]` (the 262-d feature
 /// has one frame fewer than the motion because velocities look one frame ahead). Without
 /// `stats` the features stay raw.
-pub fn motion_to_layout(motion: &Motion, stats: Option<&NormStats>) -> Result<Vec<JointFeatures>, ModelError> {
+pub fn motion_to_layout(
+    motion: &Motion,
+    stats: Option<&NormStats>,
+) -> Result<Vec<JointFeatures>, ModelError> {
     let (mut features, _canon) = encode_person(motion)?;
     if let Some(stats) = stats {
-        if stats.mean.len() != features.first().map_or(0, |f| f.len()) || stats.std.len() != stats.mean.len() {
+        if stats.mean.len() != features.first().map_or(0, |f| f.len())
+            || stats.std.len() != stats.mean.len()
+        {
             return Err(ModelError::ShapeMismatch {
                 what: "normalisation statistics",
                 expected: symoflow_motion::features::FEATURE_DIM,
@@ -30,7 +35,10 @@ pub fn motion_to_layout(motion: &Motion, stats: Option<&NormStats>) -> Result<Ve
 }
 
 /// Clips of equal length -> `(B, 12, 22, T)`.
-pub fn layouts_to_tensor(clips: &[&[JointFeatures]], device: &Device) -> Result<Tensor<4>, ModelError> {
+pub fn layouts_to_tensor(
+    clips: &[&[JointFeatures]],
+    device: &Device,
+) -> Result<Tensor<4>, ModelError> {
     let b = clips.len();
     let t = clips.first().map_or(0, |c| c.len());
     if b == 0 || t == 0 {
@@ -53,7 +61,9 @@ pub fn layouts_to_tensor(clips: &[&[JointFeatures]], device: &Device) -> Result<
             for (j, row) in frame.iter().enumerate() {
                 for (f, &v) in row.iter().enumerate() {
                     if !v.is_finite() {
-                        return Err(ModelError::NonFiniteInput { what: "motion features" });
+                        return Err(ModelError::NonFiniteInput {
+                            what: "motion features",
+                        });
                     }
                     data[((bi * JOINT_FEATURE_DIM + f) * NUM_JOINTS + j) * t + ti] = v;
                 }
@@ -77,11 +87,13 @@ pub fn tensor_to_layouts(x: Tensor<4>) -> Result<Vec<Vec<JointFeatures>>, ModelE
         });
     }
     let data = x.into_data().convert::<f32>();
-    let values = data.as_slice::<f32>().map_err(|e| ModelError::TensorShape {
-        what: "motion tensor data",
-        expected: "f32 values".into(),
-        got: format!("{e:?}"),
-    })?;
+    let values = data
+        .as_slice::<f32>()
+        .map_err(|e| ModelError::TensorShape {
+            what: "motion tensor data",
+            expected: "f32 values".into(),
+            got: format!("{e:?}"),
+        })?;
     let mut out = vec![vec![[[0.0f32; JOINT_FEATURE_DIM]; NUM_JOINTS]; t]; b];
     for (bi, clip) in out.iter_mut().enumerate() {
         for (ti, frame) in clip.iter_mut().enumerate() {

@@ -135,15 +135,33 @@ pub fn geometric_losses(
     let (d_true, d_pred) = (diff(p_true.clone()), diff(p_pred.clone()));
     let velocity = (d_true.clone() - d_pred.clone()).abs().mean();
 
-    let feet = [LEFT_FOOT_JOINTS[0], LEFT_FOOT_JOINTS[1], RIGHT_FOOT_JOINTS[0], RIGHT_FOOT_JOINTS[1]];
-    let heights = [CONTACT_HEIGHT_M[0], CONTACT_HEIGHT_M[1], CONTACT_HEIGHT_M[0], CONTACT_HEIGHT_M[1]];
+    let feet = [
+        LEFT_FOOT_JOINTS[0],
+        LEFT_FOOT_JOINTS[1],
+        RIGHT_FOOT_JOINTS[0],
+        RIGHT_FOOT_JOINTS[1],
+    ];
+    let heights = [
+        CONTACT_HEIGHT_M[0],
+        CONTACT_HEIGHT_M[1],
+        CONTACT_HEIGHT_M[0],
+        CONTACT_HEIGHT_M[1],
+    ];
     let feet_idx = Tensor::<1, Int>::from_data(
         TensorData::new(feet.iter().map(|&j| j as i64).collect::<Vec<_>>(), [4]),
         &device,
     );
     let d_true_feet = d_true.select(2, feet_idx.clone()); // (B, 3, 4, T-1)
-    let moving_slowly = d_true_feet.square().sum_dim(1).lower_elem(CONTACT_VELOCITY_SQ).float();
-    let height = p_true.clone().narrow(1, 1, 1).narrow(3, 0, t - 1).select(2, feet_idx.clone());
+    let moving_slowly = d_true_feet
+        .square()
+        .sum_dim(1)
+        .lower_elem(CONTACT_VELOCITY_SQ)
+        .float();
+    let height = p_true
+        .clone()
+        .narrow(1, 1, 1)
+        .narrow(3, 0, t - 1)
+        .select(2, feet_idx.clone());
     let limit = Tensor::<4>::from_data(TensorData::new(heights.to_vec(), [1, 1, 4, 1]), &device);
     let low = (height - limit).lower_elem(0.0).float();
     let contact = moving_slowly * low; // (B, 1, 4, T-1)

@@ -61,7 +61,8 @@ impl VqVae {
     /// Checks that `x` is `(B, d, J, T)` with `T` a positive multiple of 4.
     pub fn check_input(&self, x: &Tensor<4>) -> Result<(), ModelError> {
         let [b, d, j, t] = x.dims();
-        if b == 0 || d != self.joint_features || j != self.joints || t == 0 || t % 4 != 0 {
+        if b == 0 || d != self.joint_features || j != self.joints || t == 0 || !t.is_multiple_of(4)
+        {
             return Err(ModelError::TensorShape {
                 what: "VQ-VAE input",
                 expected: format!(
@@ -102,7 +103,8 @@ impl VqVae {
     /// Per-token code probabilities `(B, n, j, |C|)` -> motion `(B, d, J, 4n)` through the
     /// expected code vectors; differentiable in the probabilities.
     pub fn decode_probabilities(&self, probs: Tensor<4>) -> Tensor<4> {
-        self.decoder.forward(self.quantizer.embed_probabilities(probs))
+        self.decoder
+            .forward(self.quantizer.embed_probabilities(probs))
     }
 
     /// Full pass `(B, d, J, T)`: encode, quantise (straight-through), decode.
@@ -120,9 +122,9 @@ impl VqVae {
 
     /// The codebook's EMA step after an optimiser step (see [`Quantizer::ema_update`]).
     pub fn ema_update(self, out: &VqOutput, rng: &mut Rng) -> Self {
-        let quantizer = self
-            .quantizer
-            .ema_update(out.flat_latents.clone(), out.flat_tokens.clone(), rng);
+        let quantizer =
+            self.quantizer
+                .ema_update(out.flat_latents.clone(), out.flat_tokens.clone(), rng);
         Self { quantizer, ..self }
     }
 }
@@ -152,7 +154,10 @@ impl VqVae {
     }
 
     /// Load a VQ-VAE checkpoint with the config it carries.
-    pub fn load_checkpoint(path: &std::path::Path, device: &Device) -> Result<LoadedVqVae, ModelError> {
+    pub fn load_checkpoint(
+        path: &std::path::Path,
+        device: &Device,
+    ) -> Result<LoadedVqVae, ModelError> {
         let ckpt = crate::checkpoint::Checkpoint::read(path)?;
         ckpt.expect_kind(VQ_CHECKPOINT_KIND)?;
         let config: VqVaeConfig = ckpt.config()?;
@@ -166,7 +171,11 @@ impl VqVae {
                 }
             })?),
         };
-        Ok(LoadedVqVae { model, config, stats })
+        Ok(LoadedVqVae {
+            model,
+            config,
+            stats,
+        })
     }
 
     /// Load a checkpoint that must have been saved with exactly `config`.

@@ -54,7 +54,11 @@ impl Quantizer {
     pub fn new(config: &VqVaeConfig, device: &Device) -> Self {
         let (k, d) = (config.codebook_size, config.code_dim);
         Self {
-            codebook: frozen(Tensor::random([k, d], Distribution::Normal(0.0, 1.0), device)),
+            codebook: frozen(Tensor::random(
+                [k, d],
+                Distribution::Normal(0.0, 1.0),
+                device,
+            )),
             ema_count: frozen(Tensor::zeros([k], device)),
             ema_sum: frozen(Tensor::zeros([k, d], device)),
             decay: config.ema_decay,
@@ -77,7 +81,11 @@ impl Quantizer {
         let codebook = self.codebook.val().detach();
         let [n, _] = flat.dims();
         let x2 = flat.clone().square().sum_dim(1); // (N, 1)
-        let c2 = codebook.clone().square().sum_dim(1).reshape([1, self.codebook_size]);
+        let c2 = codebook
+            .clone()
+            .square()
+            .sum_dim(1)
+            .reshape([1, self.codebook_size]);
         let cross = flat.matmul(codebook.transpose()); // (N, K)
         let dist = x2 - cross.mul_scalar(2.0) + c2;
         dist.argmin(1).reshape([n])
@@ -107,21 +115,32 @@ impl Quantizer {
     pub fn embed(&self, tokens: Tensor<3, Int>) -> Tensor<4> {
         let [b, n, j] = tokens.dims();
         let codes = self.codebook.val().select(0, tokens.reshape([b * n * j]));
-        codes.reshape([b, n, j, self.code_dim]).permute([0, 3, 2, 1])
+        codes
+            .reshape([b, n, j, self.code_dim])
+            .permute([0, 3, 2, 1])
     }
 
     /// Expected code vectors under per-token probabilities `(B, n, j, |C|)`: `(B, d', j, n)`.
     /// Differentiable in the probabilities (the motion-consistency loss of paper eq. 6-7).
     pub fn embed_probabilities(&self, probs: Tensor<4>) -> Tensor<4> {
         let [b, n, j, k] = probs.dims();
-        let codes = probs.reshape([b * n * j, k]).matmul(self.codebook.val().detach());
-        codes.reshape([b, n, j, self.code_dim]).permute([0, 3, 2, 1])
+        let codes = probs
+            .reshape([b * n * j, k])
+            .matmul(self.codebook.val().detach());
+        codes
+            .reshape([b, n, j, self.code_dim])
+            .permute([0, 3, 2, 1])
     }
 
     /// One EMA step from a batch's detached latents and their codes; codes used less than
     /// [`DEAD_CODE_COUNT`] times (in EMA) are re-seeded with random latents of the batch. The
     /// first call seeds the whole codebook from the batch. Returns the updated quantizer.
-    pub fn ema_update(self, flat_latents: Tensor<2>, flat_tokens: Tensor<1, Int>, rng: &mut Rng) -> Self {
+    pub fn ema_update(
+        self,
+        flat_latents: Tensor<2>,
+        flat_tokens: Tensor<1, Int>,
+        rng: &mut Rng,
+    ) -> Self {
         let [n, d] = flat_latents.dims();
         let k = self.codebook_size;
         if n == 0 {
@@ -152,7 +171,11 @@ impl Quantizer {
                 / (total.clone().add_scalar(k as f32 * COUNT_EPS))
                 * total;
             let updated = ema_sum.clone() / smoothed.reshape([k, 1]);
-            let alive = ema_count.clone().greater_equal_elem(DEAD_CODE_COUNT).float().reshape([k, 1]);
+            let alive = ema_count
+                .clone()
+                .greater_equal_elem(DEAD_CODE_COUNT)
+                .float()
+                .reshape([k, 1]);
             let dead = alive.clone().neg().add_scalar(1.0);
             let codebook = updated * alive + random_rows * dead;
             (ema_count, ema_sum, codebook)

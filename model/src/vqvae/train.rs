@@ -37,10 +37,15 @@ pub fn vq_train_step(
     );
     let values = loss.values();
     if !values.total.is_finite() {
-        return Err(ModelError::NonFiniteInput { what: "VQ-VAE training loss" });
+        return Err(ModelError::NonFiniteInput {
+            what: "VQ-VAE training loss",
+        });
     }
     let grads = GradientsParams::from_grads(loss.total.backward(), &model);
     let model = optim.step(lr, model, grads);
     let model = model.ema_update(&out, rng);
-    Ok(VqTrainStep { model, loss: values })
+    Ok(VqTrainStep {
+        model,
+        loss: values,
+    })
 }
