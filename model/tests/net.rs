@@ -297,3 +297,26 @@ fn consistency_loss_flows_through_the_frozen_decoder() {
         "the transformer gets gradients through the decoder"
     );
 }
+
+#[test]
+fn generation_is_deterministic_per_seed() {
+    let (net, cfg) = tiny_net();
+    let grid = TokenGrid {
+        batch: 1,
+        steps: 4,
+        latent_joints: 5,
+    };
+    let text = Tensor::random(
+        [1, cfg.transformer.text_dim],
+        Distribution::Normal(0.0, 1.0),
+        &device(),
+    );
+    let opts = SamplerOptions {
+        nfe: 4,
+        ..SamplerOptions::default()
+    };
+    let run =
+        |seed| generate_interaction(&net, grid, text.clone(), &opts, &mut Rng::new(seed)).unwrap();
+    assert_eq!(run(11), run(11));
+    assert_ne!(run(11), run(12));
+}
