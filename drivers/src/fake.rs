@@ -339,6 +339,15 @@ mod tests {
     }
 
     #[test]
+    fn the_trait_is_object_safe() {
+        let mut groups: Vec<Box<dyn JointGroup>> = vec![Box::new(fake()), Box::new(fake())];
+        for g in &mut groups {
+            g.connect().unwrap();
+            assert_eq!(g.joint_names().len(), 2);
+        }
+    }
+
+    #[test]
     fn fake_is_send() {
         fn assert_send<T: Send>() {}
         assert_send::<FakeJointGroup>();

@@ -102,6 +102,10 @@ pub struct MitGroupConfig {
     pub motors: Vec<MitMotorConfig>,
     #[serde(default = "default_timeout")]
     pub feedback_timeout_ms: u64,
+    /// The 11-bit id the motors answer on (Damiao's MST_ID). None: any standard-id 8-byte
+    /// frame that is not one of the group's own command ids.
+    #[serde(default)]
+    pub feedback_id: Option<u16>,
     #[serde(default)]
     pub stop_action: StopAction,
     #[serde(default)]
@@ -114,6 +118,7 @@ impl MitGroupConfig {
         Self {
             motors,
             feedback_timeout_ms: DEFAULT_FEEDBACK_TIMEOUT_MS,
+            feedback_id: None,
             stop_action: StopAction::DisableTorque,
             limit_policy: LimitPolicy::Clamp,
         }
@@ -124,6 +129,14 @@ impl MitGroupConfig {
         let err = |key: String, message: String| DriverError::Config { key, message };
         if self.motors.is_empty() {
             return Err(err("motors".into(), "at least one motor is needed".into()));
+        }
+        if let Some(id) = self.feedback_id
+            && id > 0x7FF
+        {
+            return Err(err(
+                "feedback_id".into(),
+                format!("must be <= 0x7FF, got {id}"),
+            ));
         }
         if self.feedback_timeout_ms == 0 || self.feedback_timeout_ms > 10_000 {
             return Err(err(
@@ -301,7 +314,15 @@ impl<T: CanTransport> MitMotorGroup<T> {
             let Some(frame) = self.transport.receive(left)? else {
                 break;
             };
-            if frame.data().len() != 8 {
+            let CanId::Standard(raw_id) = frame.id() else {
+                continue;
+            };
+            let from_motor = match self.config.feedback_id {
+                Some(id) => raw_id == id,
+                // Another controller's command to one of our motors is not feedback.
+                None => !self.config.motors.iter().any(|m| m.motor_id == raw_id),
+            };
+            if frame.data().len() != 8 || !from_motor {
                 continue;
             }
             let nibble = frame.data()[0] & 0xF;
@@ -787,6 +808,21 @@ mod tests {
         )
         .unwrap();
         assert!(matches!(g.set_zero(), Err(DriverError::NotEnabled { .. })));
+    }
+
+    #[test]
+    fn feedback_on_another_id_is_not_feedback() {
+        let cfg = MitGroupConfig {
+            feedback_id: Some(0x11),
+            ..MitGroupConfig::new(vec![MitMotorConfig::new("hip", 1, MitModel::Dm4310)])
+        };
+        // The peer answers on id 0, not the configured 0x11.
+        let mut g =
+            MitMotorGroup::new(cfg, motors_peer(&[1], Arc::new(AtomicBool::new(false)))).unwrap();
+        assert!(matches!(
+            g.connect(),
+            Err(DriverError::MotorNotResponding { motor_id: 1, .. })
+        ));
     }
 
     #[test]
