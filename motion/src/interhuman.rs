@@ -43,6 +43,14 @@ pub enum Split {
 
 impl Split {
     pub const ALL: [Split; 3] = [Split::Train, Split::Val, Split::Test];
+    /// Lower-case name, as in split files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
+        }
+    }
     pub fn file_name(self) -> &'static str {
         match self {
             Split::Train => "train.txt",

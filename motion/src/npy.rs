@@ -165,13 +165,15 @@ pub fn write_npy(path: &Path, rows: usize, cols: usize, data: &[f32]) -> Result<
     write_atomic(path, &npy_bytes(rows, cols, data))
 }
 
-/// Write a file through a temporary sibling and a rename.
+/// Write a file through a temporary sibling and a rename, so a reader never sees a
+/// half-written file. No fsync: datasets are thousands of small files, and a clip lost to a
+/// power cut is regenerated, not precious (recordings, which are, sync on their own).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     let tmp = path.with_extension("partial");
     let res = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
+        drop(f);
         std::fs::rename(&tmp, path)
     })();
     res.map_err(|e| {

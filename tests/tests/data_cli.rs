@@ -147,3 +147,63 @@ fn inspect_deepmimic_clip() {
     let head = p["head_height_m"].as_f64().unwrap();
     assert!((1.2..1.8).contains(&head), "head height {head}");
 }
+
+#[test]
+fn synth_writes_a_deterministic_valid_dataset_that_inspect_reads() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    for d in [&a, &b] {
+        let out = symoflow(&[
+            "data",
+            "synth",
+            "--out",
+            d.path().to_str().unwrap(),
+            "--clips",
+            "26",
+            "--seed",
+            "5",
+            "--check",
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["clips"], 26);
+        assert_eq!(v["invalid"].as_array().unwrap().len(), 0);
+        assert_eq!(v["per_class"].as_object().unwrap().len(), 12);
+    }
+    // Same seed, same bytes.
+    let ds = InterHumanDir::new(a.path());
+    for id in ds.all_ids().unwrap() {
+        for person in [1, 2] {
+            let pa = std::fs::read(ds.person_path(person, &id)).unwrap();
+            let pb = std::fs::read(InterHumanDir::new(b.path()).person_path(person, &id)).unwrap();
+            assert!(pa == pb, "clip {id} person {person} differs between runs");
+        }
+    }
+    let out = symoflow(&["data", "inspect", "--json", a.path().to_str().unwrap()]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["clips_read"], 26);
+    assert_eq!(v["failures"].as_array().unwrap().len(), 0);
+    let splits = &v["splits"];
+    assert_eq!(
+        splits["train"].as_u64().unwrap()
+            + splits["val"].as_u64().unwrap()
+            + splits["test"].as_u64().unwrap(),
+        26
+    );
+
+    let out = symoflow(&[
+        "data",
+        "synth",
+        "--out",
+        a.path().to_str().unwrap(),
+        "--clips",
+        "0",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("0 clips"));
+}

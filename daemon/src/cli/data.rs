@@ -9,10 +9,31 @@ use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use serde::Serialize;
 use symoflow_motion::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS};
-use symoflow_motion::{InterHumanDir, Motion, Split, interhuman};
+use symoflow_motion::{InterHumanDir, Motion, Split, interhuman, synth};
 
 #[derive(Debug, Subcommand)]
 pub enum DataCommand {
+    /// Generate the synthetic two-person interaction dataset (the project's training and
+    /// benchmark data) in the InterHuman layout, with train/val/test splits and
+    /// `synth_meta.json` (class, actor, cue and reaction onset of every clip).
+    Synth {
+        /// Output folder (created; existing clips with the same ids are overwritten).
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of clips.
+        #[arg(long, default_value_t = 1200)]
+        clips: usize,
+        /// Seed: the same seed and clip count give byte-identical files.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also measure every clip's validity (bone lengths, floor, interpenetration, onset
+        /// delay) and fail if any clip is invalid.
+        #[arg(long)]
+        check: bool,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print a summary of a motion file (.npy person file, .bvh, DeepMimic .txt) or of a
     /// dataset folder in the InterHuman layout: persons, frames, fps, joints, bone lengths,
     /// captions, and every file that fails to read.
@@ -30,6 +51,13 @@ pub enum DataCommand {
 
 pub fn run(cmd: DataCommand) -> Result<()> {
     match cmd {
+        DataCommand::Synth {
+            out,
+            clips,
+            seed,
+            check,
+            json,
+        } => synth(&out, clips, seed, check, json),
         DataCommand::Inspect { path, json, show } => inspect(&path, json, show),
     }
 }
@@ -117,6 +145,91 @@ struct DatasetSummary {
     max_bone_length_deviation_m: f32,
     examples: Vec<FileSummary>,
     failures: Vec<ClipFailure>,
+}
+
+#[derive(Debug, Serialize)]
+struct SynthSummary {
+    #[serde(flatten)]
+    report: synth::SynthReport,
+    elapsed_s: f64,
+    clips_per_s: f64,
+    /// With --check: clips that failed validation, with the reasons.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    invalid: Option<Vec<ClipFailure>>,
+}
+
+fn synth(out: &Path, clips: usize, seed: u64, check: bool, json: bool) -> Result<()> {
+    let start = std::time::Instant::now();
+    let report = synth::write_dataset(out, &synth::SynthOptions { clips, seed })
+        .with_context(|| format!("writing the synthetic dataset to {}", out.display()))?;
+    let invalid = check.then(|| {
+        (0..clips)
+            .filter_map(|i| {
+                let c = synth::generate_clip(seed, i);
+                let problems = synth::check_clip(&c).problems();
+                (!problems.is_empty()).then(|| ClipFailure {
+                    id: c.meta.id,
+                    error: problems.join("; "),
+                })
+            })
+            .collect::<Vec<_>>()
+    });
+    let elapsed_s = start.elapsed().as_secs_f64();
+    let s = SynthSummary {
+        clips_per_s: clips as f64 / elapsed_s.max(1e-9),
+        elapsed_s,
+        report,
+        invalid,
+    };
+    print_out(json, &s, || synth_text(&s))?;
+    if let Some(bad) = &s.invalid
+        && !bad.is_empty()
+    {
+        bail!("{} of {clips} clips failed validation", bad.len());
+    }
+    Ok(())
+}
+
+fn synth_text(s: &SynthSummary) -> String {
+    let r = &s.report;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{}: {} clips, {} frames ({:.1} min at 30 fps), seed {}",
+        r.root.display(),
+        r.clips,
+        r.frames,
+        r.frames as f64 / 1800.0,
+        r.seed
+    );
+    let per_split: Vec<String> = r
+        .per_split
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    let _ = writeln!(out, "  splits: {}", per_split.join(", "));
+    let per_class: Vec<String> = r
+        .per_class
+        .iter()
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    let _ = writeln!(out, "  classes: {}", per_class.join(", "));
+    let _ = writeln!(out, "  actor is person 2 in {} clips", r.actor_is_person2);
+    let _ = writeln!(
+        out,
+        "  written in {:.2} s ({:.1} clips/s)",
+        s.elapsed_s, s.clips_per_s
+    );
+    if let Some(bad) = &s.invalid {
+        if bad.is_empty() {
+            let _ = writeln!(out, "  every clip passed validation");
+        } else {
+            for b in bad {
+                let _ = writeln!(out, "  INVALID {}: {}", b.id, b.error);
+            }
+        }
+    }
+    out
 }
 
 fn inspect(path: &Path, json: bool, show: usize) -> Result<()> {
@@ -230,14 +343,9 @@ fn inspect_dataset(ds: &InterHumanDir, show: usize) -> Result<DatasetSummary> {
         .with_context(|| format!("listing clips in {}", ds.root().display()))?;
     let mut splits = BTreeMap::new();
     for split in Split::ALL {
-        let name = match split {
-            Split::Train => "train",
-            Split::Val => "val",
-            Split::Test => "test",
-        };
         // A dataset without split files is still worth inspecting.
         if let Ok(v) = ds.split_ids(split) {
-            splits.insert(name, v.len());
+            splits.insert(split.name(), v.len());
         }
     }
     let mut frames = Vec::new();
