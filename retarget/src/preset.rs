@@ -87,6 +87,10 @@ pub struct TargetSpec {
     /// Robot frame orientation (w x y z) when the human joint is in its T-pose rest.
     #[serde(default = "identity_wxyz")]
     pub orientation_offset_wxyz: [f64; 4],
+    /// Added to the position target (m), in the human's facing frame (x forward, y left, z up):
+    /// corrects where the robot's proportions put a frame differently from the scaled human's.
+    #[serde(default)]
+    pub position_offset_m: [f64; 3],
 }
 
 fn identity_wxyz() -> [f64; 4] {
@@ -257,6 +261,9 @@ impl RetargetPreset {
                 &format!("target[{i}].orientation_weight"),
                 t.orientation_weight,
             )?;
+            if t.position_offset_m.iter().any(|v| !v.is_finite()) {
+                return Err(format!("target[{i}].position_offset_m: not finite"));
+            }
             let n: f64 = t.orientation_offset_wxyz.iter().map(|v| v * v).sum();
             if !(n.is_finite() && n > 1e-12) {
                 return Err(format!(

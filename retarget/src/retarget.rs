@@ -159,6 +159,22 @@ pub struct LimitReport {
     pub max_velocity_ratio: f64,
 }
 
+/// The targets of one frame, robot frame.
+struct HumanTargets {
+    /// Per SMPL-22 joint.
+    positions: [DVec3; NUM_JOINTS],
+    /// Per SMPL-22 joint: global rotation relative to the T-pose rest.
+    rotations: [DQuat; NUM_JOINTS],
+    /// The human's facing (yaw only), for the targets' position offsets.
+    facing: DQuat,
+}
+
+impl HumanTargets {
+    fn position(&self, t: &TargetState) -> DVec3 {
+        self.positions[t.human] + self.facing * t.position_offset
+    }
+}
+
 /// A scalar (hinge or slide) joint the IK may move.
 #[derive(Debug, Clone)]
 struct ActiveJoint {
@@ -194,6 +210,7 @@ struct TargetState {
     position_weight: f64,
     orientation_weight: f64,
     offset: DQuat,
+    position_offset: DVec3,
 }
 
 /// The rotation that `model_to_robot` applies, as a quaternion.
@@ -356,6 +373,7 @@ impl Retargeter {
                 position_weight: t.position_weight,
                 orientation_weight: t.orientation_weight,
                 offset: DQuat::from_xyzw(x, y, z, w).normalize(),
+                position_offset: DVec3::from_array(t.position_offset_m),
             });
         }
         let f = &preset.filter;
@@ -423,11 +441,7 @@ impl Retargeter {
     }
 
     /// The targets (robot frame) of one frame: per SMPL-22 joint a position and orientation.
-    fn human_targets(
-        &self,
-        frame: &Frame,
-        cal: &HumanCalibration,
-    ) -> ([DVec3; NUM_JOINTS], [DQuat; NUM_JOINTS]) {
+    fn human_targets(&self, frame: &Frame, cal: &HumanCalibration) -> HumanTargets {
         let mut p: [DVec3; NUM_JOINTS] = std::array::from_fn(|j| to_robot(frame.positions[j]));
         for v in &mut p {
             v.z -= cal.floor_height_m;
@@ -467,7 +481,11 @@ impl Retargeter {
             let g = global[j].as_dquat();
             (align * c * g * c.inverse()).normalize()
         });
-        (t, r)
+        HumanTargets {
+            facing: DQuat::from_rotation_z(heading(&t)),
+            positions: t,
+            rotations: r,
+        }
     }
 
     /// Retargets one frame, `dt_s` after the previous one; returns the full qpos. Call
@@ -493,7 +511,7 @@ impl Retargeter {
                 c
             }
         };
-        let (tp, tr) = self.human_targets(frame, &cal);
+        let targets = self.human_targets(frame, &cal);
         let first = self.previous.is_none();
         let mut q = match &self.previous {
             Some(prev) => prev.clone(),
@@ -501,8 +519,8 @@ impl Retargeter {
                 let mut q = self.rest_qpos.clone();
                 if let (RetargetMode::FullBody, Some(f)) = (self.mode, self.model.free_joint()) {
                     let a = self.model.joints()[f].qpos_adr;
-                    q[a..a + 3].copy_from_slice(&tp[0].to_array());
-                    let r = tr[0];
+                    q[a..a + 3].copy_from_slice(&targets.positions[0].to_array());
+                    let r = targets.rotations[0];
                     q[a + 3..a + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
                 }
                 q
@@ -515,7 +533,7 @@ impl Retargeter {
                 1
             };
         for _ in 0..iterations {
-            self.ik_iteration(&mut q, &tp, &tr, dt_s, first)?;
+            self.ik_iteration(&mut q, &targets, dt_s, first)?;
         }
         // Output filter, then the limits again: the filter must not push a joint past them.
         for (k, a) in self.active.iter().enumerate() {
@@ -545,8 +563,7 @@ impl Retargeter {
     fn ik_iteration(
         &self,
         q: &mut [f64],
-        tp: &[DVec3; NUM_JOINTS],
-        tr: &[DQuat; NUM_JOINTS],
+        targets: &HumanTargets,
         dt_s: f64,
         first: bool,
     ) -> Result<(), RetargetError> {
@@ -584,11 +601,11 @@ impl Retargeter {
                 continue;
             };
             if t.position_weight > 0.0 {
-                let err = tp[t.human] - pose.pos;
+                let err = targets.position(t) - pose.pos;
                 add_rows(err, &|d| jac.pos_column(d), t.position_weight);
             }
             if t.orientation_weight > 0.0 {
-                let want = (tr[t.human] * t.offset).normalize();
+                let want = (targets.rotations[t.human] * t.offset).normalize();
                 let mut dq = want * pose.rot.inverse();
                 if dq.w < 0.0 {
                     dq = -dq;
@@ -665,20 +682,33 @@ impl Retargeter {
         frame: &Frame,
         qpos: &[f64],
     ) -> Result<Vec<(String, f64)>, RetargetError> {
+        Ok(self
+            .tracking_residuals(frame, qpos)?
+            .into_iter()
+            .map(|(name, r)| (name, r.length()))
+            .collect())
+    }
+
+    /// Robot frame position minus its target (m), in the human's facing frame (x forward, y
+    /// left, z up), per tracked frame in target order: the data to fit `position_offset_m` from.
+    pub fn tracking_residuals(
+        &self,
+        frame: &Frame,
+        qpos: &[f64],
+    ) -> Result<Vec<(String, DVec3)>, RetargetError> {
         let cal = self.calibration.ok_or_else(|| {
             RetargetError::BadInput("no calibration: call begin first".to_string())
         })?;
-        let (tp, _) = self.human_targets(frame, &cal);
+        let targets = self.human_targets(frame, &cal);
         let fk = self.model.forward(qpos)?;
+        let to_facing = targets.facing.inverse();
         Ok(self
             .targets
             .iter()
             .filter_map(|t| {
                 fk.frame(t.frame).map(|p| {
-                    (
-                        JOINT_NAMES[t.human].to_string(),
-                        (p.pos - tp[t.human]).length(),
-                    )
+                    let r = to_facing * (p.pos - targets.position(t));
+                    (JOINT_NAMES[t.human].to_string(), r)
                 })
             })
             .collect())

@@ -79,10 +79,9 @@ fn motions_retarget_within_joint_and_velocity_limits() {
 fn plausible_motions_are_tracked_closely() {
     // Synthetic two-person interactions (handshakes, hugs, pushes, ...): human-like poses, unlike
     // random_motion's, so the robots can follow them.
-    // Mean error of the tracked frames as a fraction of the robot's base height. The OP3-class
-    // robot has no waist and 3-DoF arms, so it follows less closely (measured: about 10%; the
-    // G1-class robot about 2%).
-    for (robot, bound) in [("op3", 0.15), ("g1", 0.05)] {
+    // Mean error of the tracked frames as a fraction of the robot's base height (measured on
+    // these clips, which the presets' offsets were not fitted on: op3 about 3-4%, g1 about 1.5%).
+    for (robot, bound) in [("op3", 0.08), ("g1", 0.05)] {
         let mut r =
             Retargeter::from_preset_file(preset_path(robot), RetargetMode::FullBody).unwrap();
         let size = r.preset().scale.robot_base_height_m;
