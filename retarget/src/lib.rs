@@ -50,7 +50,9 @@
 //!   [`RetargetMode::UpperBody`] moves only the preset's `upper_body_joints`, the rest hold the
 //!   posture reference and the base stays.
 //! - [`Retargeter::check_limits`] counts range and velocity violations ([`LimitReport`]);
-//!   [`Retargeter::tracking_errors`] gives the per-target position errors.
+//!   [`Retargeter::tracking_errors`] / [`Retargeter::tracking_residuals`] give the per-target
+//!   position errors (the residuals, in the human's facing frame, are what a preset's
+//!   `position_offset_m` is fitted from).
 
 mod error;
 mod filter;
