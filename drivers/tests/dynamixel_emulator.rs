@@ -234,6 +234,21 @@ fn servo_that_stops_answering_faults_and_torque_goes_off() {
 }
 
 #[test]
+fn one_lost_reply_is_retried_not_a_fault() {
+    let (mut g, emu) = enabled(3, |_| {});
+    emu.set_misbehaviour(2, Some(Misbehaviour::DropReplies(1)));
+    g.read_state().unwrap();
+    assert_eq!(g.state(), GroupState::Enabled);
+    // With retries off, the same loss is a fault.
+    let (mut g, emu) = enabled(3, |c| c.read_retries = 0);
+    emu.set_misbehaviour(2, Some(Misbehaviour::DropReplies(1)));
+    assert!(matches!(
+        g.read_state(),
+        Err(DriverError::ServoNotResponding { servo_id: 2, .. })
+    ));
+}
+
+#[test]
 fn last_servo_silent_is_a_timeout() {
     let (mut g, emu) = enabled(3, |_| {});
     emu.set_misbehaviour(3, Some(Misbehaviour::Silent));

@@ -38,6 +38,13 @@ fn default_baud_rate() -> u32 {
 fn default_watchdog_ms() -> u32 {
     DEFAULT_WATCHDOG_MS
 }
+fn default_read_retries() -> u8 {
+    DEFAULT_READ_RETRIES
+}
+
+/// Default retries of an exchange that timed out or failed its CRC before it is a fault: one
+/// lost reply on a noisy bus (or a descheduled peer) should not drop the robot.
+pub const DEFAULT_READ_RETRIES: u8 = 1;
 
 /// A Dynamixel joint group: one serial bus, its servos and its safety behaviour.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -63,6 +70,9 @@ pub struct DynamixelConfig {
     /// What happens to goals outside a joint's range.
     #[serde(default)]
     pub limit_policy: LimitPolicy,
+    /// Extra tries of a read or checked write that got no reply or a bad CRC (0..=5).
+    #[serde(default = "default_read_retries")]
+    pub read_retries: u8,
 }
 
 impl DynamixelConfig {
@@ -76,6 +86,7 @@ impl DynamixelConfig {
             profile_acceleration_rad_s2: None,
             stop_action: StopAction::DisableTorque,
             limit_policy: LimitPolicy::Clamp,
+            read_retries: DEFAULT_READ_RETRIES,
         }
     }
 
@@ -104,6 +115,12 @@ impl DynamixelConfig {
                     ));
                 }
             }
+        }
+        if self.read_retries > 5 {
+            return Err(err(
+                "read_retries",
+                format!("must be in 0..=5, got {}", self.read_retries),
+            ));
         }
         if self.baud_rate == 0 {
             return Err(err("baud_rate", "must be > 0".into()));
@@ -285,6 +302,24 @@ impl DynamixelJointGroup {
         Ok(())
     }
 
+    /// Runs `f` again (up to `read_retries` times) when the bus lost or garbled a reply.
+    fn with_retries<R>(
+        &mut self,
+        mut f: impl FnMut(&mut Self) -> Result<R, DriverError>,
+    ) -> Result<R, DriverError> {
+        let mut left = self.config.read_retries;
+        loop {
+            match f(self) {
+                Err(
+                    DriverError::ServoNotResponding { .. }
+                    | DriverError::Checksum { .. }
+                    | DriverError::MalformedReply { .. },
+                ) if left > 0 => left -= 1,
+                other => return other,
+            }
+        }
+    }
+
     fn map_read(&self, index: usize, operation: &'static str, e: ReadError) -> DriverError {
         let joint = self.names[index].clone();
         let servo_id = self.ids[index];
@@ -343,6 +378,14 @@ impl DynamixelJointGroup {
 
     /// Reads Hardware_Error_Status of one servo and turns a non-zero value into an error.
     fn check_hardware(&mut self, index: usize, operation: &'static str) -> Result<(), DriverError> {
+        self.with_retries(|s| s.check_hardware_once(index, operation))
+    }
+
+    fn check_hardware_once(
+        &mut self,
+        index: usize,
+        operation: &'static str,
+    ) -> Result<(), DriverError> {
         let id = self.ids[index];
         let bus = self.bus(operation)?;
         let r = guarded(operation, || {
@@ -362,6 +405,16 @@ impl DynamixelJointGroup {
 
     /// Writes one byte to one servo and waits for its status.
     fn write_u8_checked(
+        &mut self,
+        index: usize,
+        address: u16,
+        value: u8,
+        operation: &'static str,
+    ) -> Result<(), DriverError> {
+        self.with_retries(|s| s.write_u8_checked_once(index, address, value, operation))
+    }
+
+    fn write_u8_checked_once(
         &mut self,
         index: usize,
         address: u16,
@@ -479,6 +532,13 @@ impl DynamixelJointGroup {
 
     /// One sync read of the present block of every servo.
     fn sync_read_present(&mut self, operation: &'static str) -> Result<Vec<Present>, DriverError> {
+        self.with_retries(|s| s.sync_read_present_once(operation))
+    }
+
+    fn sync_read_present_once(
+        &mut self,
+        operation: &'static str,
+    ) -> Result<Vec<Present>, DriverError> {
         let ids = self.ids.clone();
         let block = x_series::PRESENT_BLOCK;
         let bus = self.bus(operation)?;
@@ -658,8 +718,10 @@ impl DynamixelJointGroup {
         self.open_bus()?;
         for i in 0..self.ids.len() {
             let id = self.ids[i];
-            let bus = self.bus(OP)?;
-            let ping = guarded(OP, || bus.ping(id))?.map_err(|e| self.map_transfer(i, OP, e))?;
+            let ping = self.with_retries(|s| {
+                let bus = s.bus(OP)?;
+                guarded(OP, || bus.ping(id))?.map_err(|e| s.map_transfer(i, OP, e))
+            })?;
             let expected = self.config.joints[i].model_number;
             if ping.data.model != expected {
                 return Err(DriverError::WrongModel {

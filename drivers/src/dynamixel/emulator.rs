@@ -36,6 +36,8 @@ pub enum Misbehaviour {
     /// Every status packet it sends has a length field of 1 (below the minimum of 4): line
     /// noise that a careless parser underflows on.
     ShortLength,
+    /// Drops its next `n` status packets, then behaves (a lost reply on a noisy bus).
+    DropReplies(u32),
 }
 
 /// Counters of what the emulator received.
@@ -404,9 +406,16 @@ fn run(port: SerialPort, shared: &Mutex<Shared>, stop: &AtomicBool) {
 }
 
 fn reply(s: &mut Shared, id: u8, error: u8, params: &[u8], out: &mut Vec<u8>) {
-    let Some(servo) = s.servos.get(&id) else {
+    let Some(servo) = s.servos.get_mut(&id) else {
         return;
     };
+    if let Some(Misbehaviour::DropReplies(n)) = servo.misbehaviour {
+        servo.misbehaviour = n
+            .checked_sub(1)
+            .filter(|&k| k > 0)
+            .map(Misbehaviour::DropReplies);
+        return;
+    }
     let misbehaviour = servo.misbehaviour;
     let error = error | servo.error_byte();
     if misbehaviour == Some(Misbehaviour::Silent) {

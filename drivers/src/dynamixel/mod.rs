@@ -18,7 +18,10 @@ pub use codec::{
     write_params,
 };
 pub use control_table::{Register, x_series};
-pub use driver::{DEFAULT_BAUD_RATE, DEFAULT_WATCHDOG_MS, DynamixelConfig, DynamixelJointGroup};
+pub use driver::{
+    DEFAULT_BAUD_RATE, DEFAULT_READ_RETRIES, DEFAULT_WATCHDOG_MS, DynamixelConfig,
+    DynamixelJointGroup,
+};
 #[cfg(any(test, feature = "emulator"))]
 pub use emulator::{DynamixelEmulator, EmulatorCounters, Misbehaviour};
 pub use units::{DEFAULT_MODEL_NUMBER, DEFAULT_TORQUE_CONSTANT_NM_PER_A, DynamixelJointConfig};
