@@ -1048,7 +1048,9 @@ fn punch(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sc
     let dodge = rng.range(0.22, 0.3);
     let dodge_hold = rng.range(0.3, 0.6);
     let dodge_back = rng.range(0.5, 0.8) * k;
-    let lean_amt = rng.range(0.3, 0.42) * p.amp;
+    let lean_amt = rng.range(0.32, 0.45) * p.amp;
+    // Hips back a little too (feet stay planted), so the head also retreats.
+    let away_from_a = b.dir(Vec3::NEG_Z) * 0.06 * bodies[1].scale;
     let crouch = rng.range(0.05, 0.1) * bodies[1].scale;
     let n = frames_for(
         (t_hit + hold + retract + down).max(tr + dodge + dodge_hold + dodge_back),
@@ -1064,7 +1066,8 @@ fn punch(p: &Params, bodies: &[Body; 2], idles: &[Idle; 2], rng: &mut Rng) -> Sc
         let w = pulse(t, tr, dodge, dodge_hold, dodge_back);
         s.spine.z += dodge_side * lean_amt * w;
         s.hip_tilt.y += dodge_side * 0.1 * w;
-        s.spine.x -= 0.1 * w;
+        s.spine.x -= 0.15 * w;
+        s.pelvis += away_from_a * w;
         s.neck.z += dodge_side * 0.2 * w;
         s.pelvis.y -= crouch * w;
     });
