@@ -472,6 +472,15 @@ fn contact_rule(class: Option<InteractionClass>) -> contact::ContactRule {
 
 /// Measure a clip: bone lengths, floor contact, interpenetration (with the class's allowed
 /// contacts), onset delay, finiteness.
+///
+/// Standing frames: all of them (every class keeps at least one foot planted in every frame,
+/// including bows, steps and the push's stumble). Bodies are 18 capsules each (hips, belly,
+/// chest, shoulders, head, upper arms, forearms, hands, thighs, shins; radii 4-12 cm scaled by
+/// the body). Allowed contacts, excluded from `max_penetration_m` and reported in
+/// `max_contact_penetration_m`: hand/forearm against hand/forearm in handshake, high-five,
+/// hand-over and clap; the pusher's hand/forearm against the pushed person's chest, belly,
+/// shoulders and upper arms in push; in hug, any arm part of either against the other's
+/// chest, belly, shoulders and arms, and chest against chest. Heads, hips and legs never.
 pub fn check_clip(c: &SynthClip) -> ClipQuality {
     let rule = contact_rule(InteractionClass::from_name(&c.meta.class));
     let [p0, p1] = &c.clip.persons;
