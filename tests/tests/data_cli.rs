@@ -184,6 +184,11 @@ fn synth_writes_a_deterministic_valid_dataset_that_inspect_reads() {
             assert!(pa == pb, "clip {id} person {person} differs between runs");
         }
     }
+    let meta = |d: &tempfile::TempDir| std::fs::read(d.path().join("synth_meta.json")).unwrap();
+    assert!(
+        meta(&a) == meta(&b),
+        "synth_meta.json differs between output folders"
+    );
     let out = symoflow(&["data", "inspect", "--json", a.path().to_str().unwrap()]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["clips_read"], 26);

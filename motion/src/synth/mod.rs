@@ -534,7 +534,11 @@ struct MetaFile<'a> {
     seed: u64,
     clips: usize,
     classes: &'a [&'a str],
-    report: &'a SynthReport,
+    /// The report without its root folder, so the same seed gives the same bytes anywhere.
+    frames: usize,
+    per_class: &'a BTreeMap<String, usize>,
+    per_split: &'a BTreeMap<String, usize>,
+    actor_is_person2: usize,
     meta: &'a [ClipMeta],
 }
 
@@ -555,7 +559,7 @@ pub fn write_dataset(out: &Path, opts: &SynthOptions) -> Result<SynthReport, Syn
         per_class: CLASSES.iter().map(|c| (c.to_string(), 0)).collect(),
         per_split: Split::ALL
             .iter()
-            .map(|s| (split_name(*s).to_string(), 0))
+            .map(|s| (s.name().to_string(), 0))
             .collect(),
         actor_is_person2: 0,
     };
@@ -567,7 +571,7 @@ pub fn write_dataset(out: &Path, opts: &SynthOptions) -> Result<SynthReport, Syn
         *report.per_class.entry(m.class.clone()).or_default() += 1;
         *report
             .per_split
-            .entry(split_name(m.split).to_string())
+            .entry(m.split.name().to_string())
             .or_default() += 1;
         report.actor_is_person2 += usize::from(m.actor == 1);
         let slot = Split::ALL.iter().position(|s| *s == m.split).unwrap_or(0);
@@ -580,7 +584,10 @@ pub fn write_dataset(out: &Path, opts: &SynthOptions) -> Result<SynthReport, Syn
         seed: opts.seed,
         clips: opts.clips,
         classes: CLASSES,
-        report: &report,
+        frames: report.frames,
+        per_class: &report.per_class,
+        per_split: &report.per_split,
+        actor_is_person2: report.actor_is_person2,
         meta: &metas,
     };
     let bytes = serde_json::to_vec_pretty(&file).map_err(|source| SynthError::Json {
@@ -589,12 +596,4 @@ pub fn write_dataset(out: &Path, opts: &SynthOptions) -> Result<SynthReport, Syn
     })?;
     crate::npy::write_atomic(&path, &bytes)?;
     Ok(report)
-}
-
-fn split_name(s: Split) -> &'static str {
-    match s {
-        Split::Train => "train",
-        Split::Val => "val",
-        Split::Test => "test",
-    }
 }
