@@ -124,6 +124,13 @@ pub fn guide_logits(cond: &[f32], uncond: &[f32], scale: f32) -> Result<Vec<f32>
 /// Softmax of `logits / temperature` into `out` (f32, max-subtracted). Fails on a row with NaN
 /// or without any finite logit. With temperature 0 the distribution is one-hot on the argmax.
 pub fn softmax_into(logits: &[f32], temperature: f32, out: &mut [f32]) -> Result<(), ModelError> {
+    if out.len() != logits.len() {
+        return Err(ModelError::ShapeMismatch {
+            what: "softmax output",
+            expected: logits.len(),
+            got: out.len(),
+        });
+    }
     let mut max = f32::NEG_INFINITY;
     let mut arg = 0;
     for (i, &l) in logits.iter().enumerate() {
