@@ -1,0 +1,234 @@
+"""The robot in MuJoCo behind emulated Dynamixel servos, and the statistics of the run.
+
+Joint <-> tick conversion follows the robot's `driver.toml`:
+`goal_tick = centre + direction * (rad + zero_offset_rad) * ticks_per_rev / 2 pi` and
+`rad = direction * (tick - centre) * 2 pi / ticks_per_rev - zero_offset_rad`.
+A servo with torque on drives its MuJoCo position actuator to the goal (only the position
+operating modes 3, 4 and 5 are emulated); with torque off the actuator's gain and bias are
+zeroed, so the joint is limp (joint damping and friction loss remain, like a back-driven servo).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .servo import (
+    CURRENT_UNIT_A,
+    POSITION_MODES,
+    VELOCITY_UNIT_RAD_S,
+    XSeriesServo,
+)
+
+# Joint beyond its MJCF range by more than this counts as a limit violation: MuJoCo's soft
+# limits let a driven joint sink in by a few mrad, which the real hard stop also allows.
+LIMIT_TOLERANCE_RAD = 0.02
+# Torque constant of an XM430-W350 (stall 4.1 N m at 2.3 A), as the Rust driver assumes.
+TORQUE_CONSTANT_NM_PER_A = 1.78
+
+
+def repo_root() -> Path:
+    return Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True)
+class ServoMap:
+    """One servo of driver.toml, resolved against the MuJoCo model."""
+
+    joint: str
+    servo_id: int
+    direction: int
+    zero_offset_rad: float
+    qpos_adr: int
+    dof_adr: int
+    actuator: int
+    range_rad: tuple[float, float]
+
+
+def scene_path(robot: str, scene: str) -> Path:
+    name = {"fixed": "scene_fixed.xml", "free": "scene.xml"}[scene]
+    return repo_root() / "robots" / robot / name
+
+
+class DynamixelRobot:
+    """MuJoCo model + data, the servos of its bus, and the run statistics."""
+
+    def __init__(self, robot: str, scene: str) -> None:
+        self.robot = robot
+        self.scene = scene
+        self.model = mujoco.MjModel.from_xml_path(str(scene_path(robot, scene)))
+        self.data = mujoco.MjData(self.model)
+        cfg = tomllib.loads((repo_root() / "robots" / robot / "driver.toml").read_text())
+        if cfg.get("bus") != "dynamixel":
+            raise ValueError(f"robots/{robot}/driver.toml: bus is {cfg.get('bus')!r}, not dynamixel")
+        self.ticks_per_rev = int(cfg.get("ticks_per_rev", 4096))
+        self.centre_tick = int(cfg.get("centre_tick", self.ticks_per_rev // 2))
+        m = self.model
+        self.map: list[ServoMap] = []
+        for s in cfg["servo"]:
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, s["joint"])
+            if j < 0:
+                raise ValueError(f"driver.toml joint {s['joint']!r} is not in the model")
+            acts = [a for a in range(m.nu) if m.actuator_trnid[a, 0] == j]
+            if len(acts) != 1:
+                raise ValueError(f"joint {s['joint']!r} needs exactly one actuator, has {len(acts)}")
+            self.map.append(
+                ServoMap(
+                    joint=s["joint"],
+                    servo_id=int(s["id"]),
+                    direction=int(s.get("direction", 1)),
+                    zero_offset_rad=float(s.get("zero_offset_rad", 0.0)),
+                    qpos_adr=int(m.jnt_qposadr[j]),
+                    dof_adr=int(m.jnt_dofadr[j]),
+                    actuator=acts[0],
+                    range_rad=(float(m.jnt_range[j, 0]), float(m.jnt_range[j, 1])),
+                )
+            )
+        self.kp = m.actuator_gainprm[:, 0].copy()
+        self.servos: list[XSeriesServo] = []
+        for sm in self.map:
+            a, b = (self.rad_to_ticks(sm, r) for r in sm.range_rad)
+            self.servos.append(XSeriesServo(sm.servo_id, min(a, b), max(a, b)))
+        self.qpos_idx = np.array([sm.qpos_adr for sm in self.map])
+        self.act_idx = np.array([sm.actuator for sm in self.map])
+        self.range_lo = np.array([sm.range_rad[0] for sm in self.map])
+        self.range_hi = np.array([sm.range_rad[1] for sm in self.map])
+        # Refreshed by apply_goals: what each servo is commanding, for the statistics.
+        self.goal_rad = np.zeros(len(self.map))
+        self.driven_mask = np.zeros(len(self.map), dtype=bool)
+        mujoco.mj_forward(m, self.data)
+        self.stats = RunStats(self)
+        self.publish_present()
+
+    # Units -------------------------------------------------------------------------------
+    def rad_to_ticks(self, sm: ServoMap, rad: float) -> int:
+        return round(
+            self.centre_tick
+            + sm.direction * (rad + sm.zero_offset_rad) * self.ticks_per_rev / (2 * math.pi)
+        )
+
+    def ticks_to_rad(self, sm: ServoMap, ticks: int) -> float:
+        return (
+            sm.direction * (ticks - self.centre_tick) * 2 * math.pi / self.ticks_per_rev
+            - sm.zero_offset_rad
+        )
+
+    # Coupling ---------------------------------------------------------------------------
+    def driven(self, servo: XSeriesServo) -> bool:
+        return servo.torque_on and servo.operating_mode in POSITION_MODES
+
+    def apply_goals(self) -> None:
+        m, d = self.model, self.data
+        for k, (sm, s) in enumerate(zip(self.map, self.servos)):
+            a = sm.actuator
+            self.driven_mask[k] = self.driven(s)
+            self.goal_rad[k] = self.ticks_to_rad(sm, s.goal_ticks)
+            if self.driven_mask[k]:
+                m.actuator_gainprm[a, 0] = self.kp[a]
+                m.actuator_biasprm[a, 1] = -self.kp[a]
+                d.ctrl[a] = self.goal_rad[k]
+            else:
+                m.actuator_gainprm[a, 0] = 0.0
+                m.actuator_biasprm[a, 1] = 0.0
+                d.ctrl[a] = d.qpos[sm.qpos_adr]
+
+    def publish_present(self) -> None:
+        d = self.data
+        tick_ms = int(d.time * 1000.0)
+        for sm, s in zip(self.map, self.servos):
+            q = float(d.qpos[sm.qpos_adr])
+            qd = float(d.qvel[sm.dof_adr])
+            f = float(d.actuator_force[sm.actuator])
+            ticks = self.rad_to_ticks(sm, q)
+            vel = round(sm.direction * qd / VELOCITY_UNIT_RAD_S)
+            cur = round(sm.direction * f / TORQUE_CONSTANT_NM_PER_A / CURRENT_UNIT_A)
+            cur = max(-32768, min(32767, cur))
+            s.set_present(ticks, vel, cur, tick_ms)
+
+    def step(self, n: int = 1) -> None:
+        """Advances physics `n` steps with the servos' present goals and torque states."""
+        self.apply_goals()
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+            self.stats.after_step()
+        self.publish_present()
+
+    def joint_positions_rad(self) -> dict[str, float]:
+        return {sm.joint: float(self.data.qpos[sm.qpos_adr]) for sm in self.map}
+
+
+class RunStats:
+    """Tracking error, limit violations, self-collisions and peak forces over a run."""
+
+    def __init__(self, robot: DynamixelRobot) -> None:
+        self.r = robot
+        n = len(robot.map)
+        self.steps = 0
+        self.err_sq = np.zeros(n)
+        self.err_max = np.zeros(n)
+        self.err_samples = np.zeros(n, dtype=np.int64)
+        self.limit_violations = np.zeros(n, dtype=np.int64)
+        self.limit_excess_max = np.zeros(n)
+        self.peak_force = np.zeros(n)
+        self.self_contacts = 0
+        self.self_contact_steps = 0
+        self.self_pairs: set[tuple[str, str]] = set()
+
+    def after_step(self) -> None:
+        r, d, m = self.r, self.r.data, self.r.model
+        self.steps += 1
+        q = d.qpos[r.qpos_idx]
+        excess = np.maximum(np.maximum(r.range_lo - q, q - r.range_hi), 0.0)
+        self.limit_violations += excess > LIMIT_TOLERANCE_RAD
+        np.maximum(self.limit_excess_max, excess, out=self.limit_excess_max)
+        np.maximum(self.peak_force, np.abs(d.actuator_force[r.act_idx]), out=self.peak_force)
+        driven = r.driven_mask
+        e = np.abs(r.goal_rad - q) * driven
+        self.err_sq += e * e
+        np.maximum(self.err_max, e, out=self.err_max)
+        self.err_samples += driven
+        hits = 0
+        ncon = d.ncon
+        if not ncon:
+            return
+        bodies1 = m.geom_bodyid[d.contact.geom1[:ncon]]
+        bodies2 = m.geom_bodyid[d.contact.geom2[:ncon]]
+        for b1, b2 in zip(bodies1.tolist(), bodies2.tolist()):
+            # Body 0 is the world (floor); every other contact is the robot touching itself.
+            if b1 != 0 and b2 != 0:
+                hits += 1
+                n1 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b1) or str(b1)
+                n2 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b2) or str(b2)
+                self.self_pairs.add(tuple(sorted((n1, n2))))
+        self.self_contacts += hits
+        self.self_contact_steps += 1 if hits else 0
+
+    def joints(self) -> dict[str, dict]:
+        r, d = self.r, self.r.data
+        out = {}
+        for k, (sm, s) in enumerate(zip(r.map, r.servos)):
+            n = int(self.err_samples[k])
+            q = float(d.qpos[sm.qpos_adr])
+            goal = r.ticks_to_rad(sm, s.goal_ticks)
+            out[sm.joint] = {
+                "servo_id": sm.servo_id,
+                "torque_on": s.torque_on,
+                "goal_rad": goal,
+                "present_rad": q,
+                "final_error_rad": abs(goal - q),
+                "rms_error_rad": math.sqrt(self.err_sq[k] / n) if n else None,
+                "max_error_rad": float(self.err_max[k]) if n else None,
+                "driven_steps": n,
+                "limit_violation_steps": int(self.limit_violations[k]),
+                "limit_excess_max_rad": float(self.limit_excess_max[k]),
+                "peak_actuator_force_nm": float(self.peak_force[k]),
+                "goals_clamped": s.goals_clamped,
+                "goals_refused": s.goals_refused,
+                "watchdog_trips": s.watchdog_trips,
+            }
+        return out

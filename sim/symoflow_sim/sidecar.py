@@ -1,0 +1,228 @@
+"""The sidecar's main loop: a pseudo-terminal serial bus in front of the MuJoCo robot.
+
+The controller opens the pty's slave end (published as a symlink) as if it were the USB serial
+adapter; the sidecar reads the master end, answers as the servos, and steps physics either in
+lock-step (a fixed number of steps per sync write of goal positions: deterministic, as fast as
+the controller talks) or in real time (physics follows the wall clock). Bus_Watchdog runs on
+the wall clock in both modes, like the servo's own timer. On SIGTERM / SIGINT or at the end of
+`--duration-s`, the JSON report is written atomically and the link removed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+import os
+import select
+import signal
+import sys
+import time
+import tty
+from pathlib import Path
+
+from . import protocol as p
+from .robot import DynamixelRobot
+from .servo import DynamixelBusEmulator
+
+DEFAULT_STEPS_PER_SYNC = 5
+# How often the loop wakes without traffic (watchdog checks, stop flag), s.
+IDLE_POLL_S = 0.002
+# Real-time mode never runs more than this many steps to catch up after a stall.
+MAX_CATCH_UP_STEPS = 50
+
+
+class PtyLink:
+    """A raw, echo-free pseudo-terminal whose slave path is published as a symlink."""
+
+    def __init__(self, link: Path) -> None:
+        self.master, self.slave = os.openpty()
+        # Raw mode also clears ECHO; the slave fd stays open here so the master never sees EIO
+        # while the controller reopens the port.
+        tty.setraw(self.slave)
+        tty.setraw(self.master)
+        self.slave_path = os.ttyname(self.slave)
+        self.link = link
+        tmp = link.with_name(link.name + f".tmp{os.getpid()}")
+        if tmp.is_symlink() or tmp.exists():
+            tmp.unlink()
+        os.symlink(self.slave_path, tmp)
+        os.replace(tmp, link)
+
+    def close(self) -> None:
+        try:
+            if self.link.is_symlink() and os.readlink(self.link) == self.slave_path:
+                self.link.unlink()
+        except OSError:
+            pass
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+class Sidecar:
+    """Bus emulator + robot + link, and the counters of the run."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.robot = DynamixelRobot(args.robot, args.scene)
+        self.bus = DynamixelBusEmulator(self.robot.servos)
+        for spec in args.hardware_error:
+            sid, bits = (int(x, 0) for x in spec.split(":"))
+            self.bus.servos[sid].set_hardware_error(bits)
+        self.robot.publish_present()
+        self.decoder = p.Decoder()
+        self.latencies_s: list[float] = []
+        self.stop = False
+        self.started_s = time.monotonic()
+        self.link = PtyLink(Path(args.dynamixel_pty))
+
+    def request_stop(self, *_: object) -> None:
+        self.stop = True
+
+    def run(self) -> None:
+        a = self.args
+        dt = float(self.robot.model.opt.timestep)
+        t0 = time.monotonic()
+        steps_done = 0
+        while not self.stop:
+            now = time.monotonic()
+            if a.duration_s is not None and now - t0 >= a.duration_s:
+                break
+            timeout = IDLE_POLL_S
+            if not a.lock_step:
+                timeout = max(0.0, min(timeout, t0 + (steps_done + 1) * dt - now))
+            ready, _, _ = select.select([self.link.master], [], [], timeout)
+            if ready:
+                self._serve(time.monotonic())
+            now = time.monotonic()
+            for s in self.robot.servos:
+                s.tick_watchdog(now)
+            if not a.lock_step:
+                due = int((now - t0) / dt) - steps_done
+                if due > 0:
+                    n = min(due, MAX_CATCH_UP_STEPS)
+                    self.robot.step(n)
+                    # A stall is dropped, not replayed: real time means now, not catch-up.
+                    steps_done += due
+            elif any(s.watchdog_tripped for s in self.robot.servos):
+                # The frozen goal must reach the actuators even if no sync write comes again.
+                self.robot.apply_goals()
+
+    def _serve(self, t_read: float) -> None:
+        try:
+            data = os.read(self.link.master, 4096)
+        except OSError as e:
+            if e.errno in (errno.EIO, errno.EAGAIN):
+                return
+            raise
+        replies: list[bytes] = []
+        for ins in self.decoder.feed(data):
+            out, goal_sync = self.bus.handle(ins, t_read)
+            if goal_sync and self.args.lock_step:
+                self.robot.step(self.args.steps_per_sync)
+            elif out:
+                # Reads see the servos as they are now (the physics of the last step).
+                pass
+            replies.extend(out)
+        if replies:
+            os.write(self.link.master, b"".join(replies))
+            self.latencies_s.append(time.monotonic() - t_read)
+
+    def report(self) -> dict:
+        r, c = self.robot, self.bus.counters
+        joints = r.stats.joints()
+        lat = sorted(self.latencies_s)
+
+        def pct(q: float) -> float | None:
+            return lat[min(len(lat) - 1, int(q * len(lat)))] * 1e6 if lat else None
+
+        rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
+        return {
+            "robot": r.robot,
+            "scene": r.scene,
+            "mode": "lock_step" if self.args.lock_step else "real_time",
+            "steps_per_sync": self.args.steps_per_sync,
+            "timestep_s": float(r.model.opt.timestep),
+            "sim_time_s": float(r.data.time),
+            "physics_steps": r.stats.steps,
+            "wall_time_s": time.monotonic() - self.started_s,
+            "pty": self.link.slave_path,
+            "packets": {
+                "received": c.packets,
+                "replies": c.replies,
+                "by_instruction": c.by_instruction,
+                "crc_errors": self.decoder.crc_errors,
+                "discarded_bytes": self.decoder.discarded_bytes,
+                "bad_length": self.decoder.oversized,
+                "unknown_id": c.unknown_id,
+                "unsupported": c.unsupported,
+                "write_errors": c.write_errors,
+                "sync_goal_writes": c.sync_goal_writes,
+            },
+            "reply_latency_us": {
+                "count": len(lat),
+                "mean": sum(lat) / len(lat) * 1e6 if lat else None,
+                "p50": pct(0.5),
+                "p99": pct(0.99),
+                "max": lat[-1] * 1e6 if lat else None,
+            },
+            "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
+            "limit_tolerance_rad": 0.02,
+            "self_collision_contacts": r.stats.self_contacts,
+            "self_collision_steps": r.stats.self_contact_steps,
+            "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
+            "tracking_rms_error_rad_max": max(rms) if rms else None,
+            "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
+            "joints": joints,
+        }
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def write_json_atomic(path: Path, value: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value, indent=2, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="python -m symoflow_sim", description=__doc__.split("\n")[0])
+    ap.add_argument("--robot", default="op3", help="robot folder under robots/ (default op3)")
+    ap.add_argument("--scene", choices=["fixed", "free"], default="fixed")
+    ap.add_argument("--dynamixel-pty", required=True, metavar="LINK_PATH",
+                    help="symlink to create, pointing at the emulated bus's pty")
+    ap.add_argument("--lock-step", action="store_true",
+                    help="advance physics only on sync writes of goal positions")
+    ap.add_argument("--steps-per-sync", type=int, default=DEFAULT_STEPS_PER_SYNC,
+                    help="physics steps per sync write in lock-step mode (default 5 = 10 ms)")
+    ap.add_argument("--duration-s", type=float, default=None, help="stop after this many seconds")
+    ap.add_argument("--report", type=Path, default=None, metavar="FILE.json")
+    ap.add_argument("--hardware-error", action="append", default=[], metavar="ID:BITS",
+                    help="start servo ID with Hardware_Error_Status BITS (fault injection)")
+    args = ap.parse_args(argv)
+    if args.steps_per_sync < 1:
+        ap.error("--steps-per-sync must be >= 1")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        sidecar = Sidecar(args)
+    except (OSError, ValueError, KeyError) as e:
+        print(f"symoflow_sim: {e}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, sidecar.request_stop)
+    signal.signal(signal.SIGINT, sidecar.request_stop)
+    print(f"symoflow_sim: {args.dynamixel_pty} -> {sidecar.link.slave_path}", flush=True)
+    try:
+        sidecar.run()
+    finally:
+        if args.report is not None:
+            write_json_atomic(args.report, sidecar.report())
+        sidecar.close()
+    return 0
