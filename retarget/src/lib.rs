@@ -52,17 +52,27 @@
 //! - [`Retargeter::check_limits`] counts range and velocity violations ([`LimitReport`]);
 //!   [`Retargeter::tracking_errors`] / [`Retargeter::tracking_residuals`] give the per-target
 //!   position errors (the residuals, in the human's facing frame, are what a preset's
-//!   `position_offset_m` is fitted from).
+//!   `position_offset_m` is fitted from); [`Retargeter::tracked_points`] gives target and
+//!   robot positions per tracked frame.
+//!
+//! # Quality and export
+//! - [`mean_abs_jerk`] (m/s^3) / [`mean_abs_jerk_scalar`]: the jitter measure, the same on the
+//!   human targets and on the robot; [`ErrorStats`]: mean / max end-effector error.
+//! - [`trajectory_csv`] and [`trajectory_npz`] (numpy-loadable), columns named by
+//!   [`qpos_names`].
 
 mod error;
+mod export;
 mod filter;
 mod mjcf;
 mod model;
 mod preset;
+mod quality;
 mod retarget;
 mod xml;
 
 pub use error::{KinematicsError, MjcfError, PresetError, RetargetError, SourceLocation};
+pub use export::{ExportError, qpos_names, trajectory_csv, trajectory_npz};
 pub use filter::OneEuroFilter;
 pub use model::{
     Body, ForwardKinematics, FrameRef, Geom, GeomType, Jacobian, Joint, JointKind, Pose,
@@ -71,4 +81,7 @@ pub use model::{
 pub use preset::{
     FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset, ScaleTable, TargetSpec,
 };
-pub use retarget::{HumanCalibration, JointTrajectory, LimitReport, RetargetMode, Retargeter};
+pub use quality::{ErrorStats, mean_abs_jerk, mean_abs_jerk_scalar};
+pub use retarget::{
+    HumanCalibration, JointTrajectory, LimitReport, RetargetMode, Retargeter, TrackedPoint,
+};

@@ -148,6 +148,17 @@ impl JointTrajectory {
     }
 }
 
+/// One tracked robot frame at one instant: see [`Retargeter::tracked_points`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackedPoint {
+    /// The SMPL-22 joint it follows.
+    pub human: &'static str,
+    /// The scaled human target (robot frame, m).
+    pub target: DVec3,
+    /// The robot frame's position (robot frame, m).
+    pub robot: DVec3,
+}
+
 /// Joint-limit check of a trajectory.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LimitReport {
@@ -687,6 +698,37 @@ impl Retargeter {
             .into_iter()
             .map(|(name, r)| (name, r.length()))
             .collect())
+    }
+
+    /// Per tracked frame, in target order: the SMPL-22 joint's name, its scaled target and the
+    /// robot frame's position (robot frame, m). The two positions are what the quality metrics
+    /// (error, jitter) compare.
+    pub fn tracked_points(
+        &self,
+        frame: &Frame,
+        qpos: &[f64],
+    ) -> Result<Vec<TrackedPoint>, RetargetError> {
+        let cal = self.calibration.ok_or_else(|| {
+            RetargetError::BadInput("no calibration: call begin first".to_string())
+        })?;
+        let targets = self.human_targets(frame, &cal);
+        let fk = self.model.forward(qpos)?;
+        Ok(self
+            .targets
+            .iter()
+            .filter_map(|t| {
+                fk.frame(t.frame).map(|p| TrackedPoint {
+                    human: JOINT_NAMES[t.human],
+                    target: targets.position(t),
+                    robot: p.pos,
+                })
+            })
+            .collect())
+    }
+
+    /// The mode this retargeter runs in.
+    pub fn mode(&self) -> RetargetMode {
+        self.mode
     }
 
     /// Robot frame position minus its target (m), in the human's facing frame (x forward, y
