@@ -6,7 +6,8 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ReadError, ReadErrorKind, WriteError, read_io};
-use crate::features::{FEATURE_DIM, Feature262};
+use crate::features::{FEATURE_DIM, Feature262, encode_pair};
+use crate::interhuman::{InterHumanDir, Split};
 use crate::npy::write_atomic;
 
 /// Smallest std used when normalising: constant columns (e.g. contacts never set) would
@@ -80,6 +81,26 @@ impl NormStats {
             b.add(c);
         }
         b.finish()
+    }
+
+    /// Statistics of a dataset split: both persons of every clip, encoded with the two-person
+    /// relative canonicalisation ([`crate::features::encode_pair`]), as the model sees them.
+    /// Clips shorter than two frames cannot be encoded and are an error naming the clip.
+    pub fn compute_on_split(dir: &InterHumanDir, split: Split) -> Result<Self, ReadError> {
+        let mut b = NormStatsBuilder::default();
+        for id in dir.split_ids(split)? {
+            let clip = dir.read_clip(&id)?;
+            let pf = encode_pair(&clip).map_err(|e| ReadError::new(dir.person_path(1, &id), e))?;
+            b.add(&pf.person1);
+            b.add(&pf.person2);
+        }
+        if b.n == 0 {
+            return Err(ReadError::new(
+                dir.root().join(split.file_name()),
+                ReadErrorKind::ZeroLength,
+            ));
+        }
+        Ok(b.finish())
     }
 
     pub fn normalise(&self, f: &Feature262) -> Feature262 {
@@ -167,6 +188,43 @@ mod tests {
         let p = dir.path().join("stats.json");
         s.save(&p).unwrap();
         assert_eq!(NormStats::load(&p).unwrap(), s);
+    }
+
+    #[test]
+    fn split_statistics_cover_both_persons_of_the_split_only() {
+        use crate::InteractionClip;
+        use crate::testing::random_motion;
+        let dir = tempfile::tempdir().unwrap();
+        let ds = InterHumanDir::new(dir.path());
+        let mut ids = Vec::new();
+        for i in 0..3u64 {
+            let len = 5 + i as usize;
+            let clip = InteractionClip::new(
+                format!("{i}"),
+                [random_motion(i, len), random_motion(i + 9, len)],
+                vec!["c".into()],
+            )
+            .unwrap();
+            ds.write_clip(&clip).unwrap();
+            ids.push(format!("{i}"));
+        }
+        ds.write_splits(&ids[..2], &ids[2..], &[]).unwrap();
+        let s = NormStats::compute_on_split(&ds, Split::Train).unwrap();
+        // Two clips of 5 and 6 frames, two persons each: 2 * (4 + 5) feature frames.
+        assert_eq!(s.frames, 18);
+        let mut direct = NormStatsBuilder::default();
+        for id in &ids[..2] {
+            let pf = encode_pair(&ds.read_clip(id).unwrap()).unwrap();
+            direct.add(&pf.person1);
+            direct.add(&pf.person2);
+        }
+        assert_eq!(direct.finish(), s);
+        assert!(matches!(
+            NormStats::compute_on_split(&ds, Split::Test)
+                .unwrap_err()
+                .kind,
+            ReadErrorKind::ZeroLength
+        ));
     }
 
     #[test]
