@@ -146,6 +146,21 @@ pub enum GroupState {
     Faulted,
 }
 
+impl DriverError {
+    /// A refusal, not a fault: the command was rejected before anything was sent, so the
+    /// previous goal still stands and the group need not enter its safe state.
+    pub fn is_refusal(&self) -> bool {
+        matches!(
+            self,
+            DriverError::InvalidTarget { .. }
+                | DriverError::TargetOutOfRange { .. }
+                | DriverError::TargetCount { .. }
+                | DriverError::NotEnabled { .. }
+                | DriverError::Config { .. }
+        )
+    }
+}
+
 impl std::fmt::Display for GroupState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let name = match self {

@@ -462,14 +462,7 @@ impl<T: CanTransport> MitMotorGroup<T> {
     }
 
     fn fault(&mut self, err: DriverError) -> DriverError {
-        if matches!(
-            err,
-            DriverError::InvalidTarget { .. }
-                | DriverError::TargetOutOfRange { .. }
-                | DriverError::TargetCount { .. }
-                | DriverError::NotEnabled { .. }
-                | DriverError::Config { .. }
-        ) {
+        if err.is_refusal() {
             return err;
         }
         self.enter_safe_state();

@@ -684,15 +684,7 @@ impl DynamixelJointGroup {
     }
 
     fn fault(&mut self, err: DriverError) -> DriverError {
-        // Refusals are not faults: nothing was sent, the previous goal still stands.
-        if matches!(
-            err,
-            DriverError::InvalidTarget { .. }
-                | DriverError::TargetOutOfRange { .. }
-                | DriverError::TargetCount { .. }
-                | DriverError::NotEnabled { .. }
-                | DriverError::Config { .. }
-        ) {
+        if err.is_refusal() {
             return err;
         }
         self.enter_safe_state();
