@@ -157,3 +157,20 @@ def test_hardware_error_sets_the_alert_bit_and_refuses_torque(sidecar_factory):
     finally:
         ph.closePort()
     sc.stop()
+
+
+def test_stuffing_after_a_run_of_ff_is_decoded_by_the_sdk(lock_step_sidecar, port):
+    """`FF FF FF FD` in a reply (e.g. a slow negative Present_Velocity followed by a
+    Present_Position whose low byte is 0xFD) is stuffed after its last `FF FF FD`; the SDK
+    reads it back intact. (dynamixel2 0.9.1's unstuff misses this case: see sim/README.md.)"""
+    pk = sdk.PacketHandler(2.0)
+    assert pk.write4ByteTxRx(port, 6, PROFILE_VELOCITY - 4, 0xFFFFFFFF)[:2] == (sdk.COMM_SUCCESS, 0)
+    assert pk.write4ByteTxRx(port, 6, PROFILE_VELOCITY, 0x07FD)[:2] == (sdk.COMM_SUCCESS, 0)
+    data, result, error = pk.readTxRx(port, 6, PROFILE_VELOCITY - 4, 8)
+    assert (result, error) == (sdk.COMM_SUCCESS, 0)
+    assert list(data) == [0xFF, 0xFF, 0xFF, 0xFF, 0xFD, 0x07, 0x00, 0x00]
+    reader = sdk.GroupSyncRead(port, pk, PROFILE_VELOCITY - 4, 8)
+    assert reader.addParam(6)
+    assert reader.txRxPacket() == sdk.COMM_SUCCESS
+    assert reader.getData(6, PROFILE_VELOCITY, 4) == 0x07FD
+    assert lock_step_sidecar.stop()["packets"]["crc_errors"] == 0
