@@ -57,7 +57,9 @@
 //!
 //! # Quality and export
 //! - [`mean_abs_jerk`] (m/s^3) / [`mean_abs_jerk_scalar`]: the jitter measure, the same on the
-//!   human targets and on the robot; [`ErrorStats`]: mean / max end-effector error.
+//!   human targets and on the robot; [`ErrorStats`]: mean / max end-effector error;
+//!   [`assess`]`(&retargeter, &motion, &traj) -> QualityReport` puts errors, jitter and limit
+//!   violations of one retargeted motion together.
 //! - [`trajectory_csv`] and [`trajectory_npz`] (numpy-loadable), columns named by
 //!   [`qpos_names`].
 
@@ -81,7 +83,10 @@ pub use model::{
 pub use preset::{
     FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset, ScaleTable, TargetSpec,
 };
-pub use quality::{ErrorStats, mean_abs_jerk, mean_abs_jerk_scalar};
+pub use quality::{
+    END_EFFECTORS, ErrorStats, PointQuality, QualityReport, assess, mean_abs_jerk,
+    mean_abs_jerk_scalar,
+};
 pub use retarget::{
     HumanCalibration, JointTrajectory, LimitReport, RetargetMode, Retargeter, TrackedPoint,
 };

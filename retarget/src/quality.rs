@@ -9,6 +9,117 @@
 //! the two are in the same units and the same frame.
 
 use glam::DVec3;
+use serde::Serialize;
+use symoflow_motion::Motion;
+
+use crate::error::RetargetError;
+use crate::retarget::{JointTrajectory, RetargetMode, Retargeter};
+
+/// The SMPL-22 joints reported as end effectors. In upper-body mode the legs hold their posture,
+/// so the ankles are left out there.
+pub const END_EFFECTORS: [&str; 5] = [
+    "head",
+    "left_wrist",
+    "right_wrist",
+    "left_ankle",
+    "right_ankle",
+];
+const UPPER_END_EFFECTORS: [&str; 3] = ["head", "left_wrist", "right_wrist"];
+
+/// Error of one tracked robot frame over a trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PointQuality {
+    /// The SMPL-22 joint it follows.
+    pub human: String,
+    /// Distance robot frame - scaled target.
+    pub error: ErrorStats,
+}
+
+/// How well a trajectory follows its motion (see the module doc for jitter).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QualityReport {
+    /// Frames.
+    pub frames: usize,
+    /// End effectors pooled (head, wrists, and in full-body mode ankles).
+    pub end_effector_error: ErrorStats,
+    /// Per tracked frame, end effectors and the rest.
+    pub per_target: Vec<PointQuality>,
+    /// Jitter of the end effectors' scaled human targets (m/s^3).
+    pub jitter_in_m_s3: f64,
+    /// Jitter of the robot's end effectors (m/s^3), same definition.
+    pub jitter_out_m_s3: f64,
+    /// Jitter of the robot's joint angles (rad/s^3), mean over hinge and slide joints.
+    pub joint_jitter_rad_s3: f64,
+    /// Samples outside a joint's range.
+    pub range_violations: usize,
+    /// Frame-to-frame steps faster than a velocity limit.
+    pub velocity_violations: usize,
+}
+
+/// Measures `traj`, the output of `retargeter.retarget(motion)` (the retargeter must still hold
+/// that motion's calibration: call this before retargeting anything else).
+pub fn assess(
+    retargeter: &Retargeter,
+    motion: &Motion,
+    traj: &JointTrajectory,
+) -> Result<QualityReport, RetargetError> {
+    if traj.qpos.len() != motion.len() {
+        return Err(RetargetError::BadInput(format!(
+            "trajectory has {} frames, motion {}",
+            traj.qpos.len(),
+            motion.len()
+        )));
+    }
+    let ee: &[&str] = match retargeter.mode() {
+        RetargetMode::FullBody => &END_EFFECTORS,
+        RetargetMode::UpperBody => &UPPER_END_EFFECTORS,
+    };
+    let mut targets_in = Vec::with_capacity(motion.len());
+    let mut robot_out = Vec::with_capacity(motion.len());
+    let mut per_target: Vec<(String, Vec<f64>)> = Vec::new();
+    for (frame, q) in motion.frames().iter().zip(&traj.qpos) {
+        let points = retargeter.tracked_points(frame, q)?;
+        if per_target.is_empty() {
+            per_target = points
+                .iter()
+                .map(|p| (p.human.to_string(), Vec::new()))
+                .collect();
+        }
+        for (slot, p) in per_target.iter_mut().zip(&points) {
+            slot.1.push(p.robot.distance(p.target));
+        }
+        let chosen = points.iter().filter(|p| ee.contains(&p.human));
+        targets_in.push(chosen.clone().map(|p| p.target).collect::<Vec<_>>());
+        robot_out.push(chosen.map(|p| p.robot).collect::<Vec<_>>());
+    }
+    let fps = f64::from(motion.fps());
+    let end_effector_error = ErrorStats::of(
+        per_target
+            .iter()
+            .filter(|(h, _)| ee.contains(&h.as_str()))
+            .flat_map(|(_, e)| e.iter().copied()),
+    );
+    let joints: Vec<Vec<f64>> = (0..traj.qpos.len())
+        .filter_map(|i| traj.joint_positions(i))
+        .collect();
+    let limits = retargeter.check_limits(traj);
+    Ok(QualityReport {
+        frames: motion.len(),
+        end_effector_error,
+        per_target: per_target
+            .into_iter()
+            .map(|(human, e)| PointQuality {
+                human,
+                error: ErrorStats::of(e),
+            })
+            .collect(),
+        jitter_in_m_s3: mean_abs_jerk(&targets_in, fps).unwrap_or(0.0),
+        jitter_out_m_s3: mean_abs_jerk(&robot_out, fps).unwrap_or(0.0),
+        joint_jitter_rad_s3: mean_abs_jerk_scalar(&joints, fps).unwrap_or(0.0),
+        range_violations: limits.range_violations,
+        velocity_violations: limits.velocity_violations,
+    })
+}
 
 /// Mean |third finite difference| * fps^3 of a set of point series (`series[t][k]`: point `k`
 /// at frame `t`), m/s^3 for positions in m. `None` with fewer than four frames, no points, or
@@ -49,7 +160,7 @@ pub fn mean_abs_jerk_scalar(series: &[Vec<f64>], fps: f64) -> Option<f64> {
 }
 
 /// Mean and maximum of a set of distances (m).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct ErrorStats {
     /// Mean (m).
     pub mean_m: f64,

@@ -388,7 +388,8 @@ impl Retargeter {
             });
         }
         let f = &preset.filter;
-        let filters = (0..active.len() + 3)
+        // Active joints, then the base's position (3) and orientation quaternion (4).
+        let filters = (0..active.len() + 7)
             .map(|_| OneEuroFilter::new(f.min_cutoff_hz, f.beta, f.d_cutoff_hz))
             .collect();
         Ok(Retargeter {
@@ -553,8 +554,27 @@ impl Retargeter {
         }
         if let (false, Some(f)) = (self.base_dofs.is_empty(), self.model.free_joint()) {
             let adr = self.model.joints()[f].qpos_adr;
+            let nf = self.active.len();
             for k in 0..3 {
-                q[adr + k] = self.filters[self.active.len() + k].filter(q[adr + k], dt_s);
+                q[adr + k] = self.filters[nf + k].filter(q[adr + k], dt_s);
+            }
+            // The base orientation moves every tracked frame: left unfiltered, its jitter shows
+            // up in all of them. Filtered component-wise on the hemisphere of the previous
+            // output (q and -q are the same rotation), then renormalised.
+            let mut r = DQuat::from_xyzw(q[adr + 4], q[adr + 5], q[adr + 6], q[adr + 3]);
+            if let Some(prev) = &self.previous {
+                let p =
+                    DQuat::from_xyzw(prev[adr + 4], prev[adr + 5], prev[adr + 6], prev[adr + 3]);
+                if p.dot(r) < 0.0 {
+                    r = -r;
+                }
+            }
+            let c = [r.w, r.x, r.y, r.z];
+            let f: [f64; 4] = std::array::from_fn(|k| self.filters[nf + 3 + k].filter(c[k], dt_s));
+            let r = DQuat::from_xyzw(f[1], f[2], f[3], f[0]);
+            if r.length() > 1e-9 {
+                let r = r.normalize();
+                q[adr + 3..adr + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
             }
         }
         self.previous = Some(q.clone());
