@@ -78,6 +78,8 @@ class Sidecar:
         self.stop = False
         self.started_s = time.monotonic()
         self.link = PtyLink(Path(args.dynamixel_pty))
+        # Line-buffered: a killed sidecar still leaves its trace up to the last packet.
+        self.trace = open(args.trace, "w", buffering=1) if args.trace else None  # noqa: SIM115
 
     def request_stop(self, *_: object) -> None:
         self.stop = True
@@ -118,6 +120,8 @@ class Sidecar:
             if e.errno in (errno.EIO, errno.EAGAIN):
                 return
             raise
+        if self.trace:
+            self.trace.write(f"{t_read:.6f} rx {data.hex(' ')}\n")
         replies: list[bytes] = []
         for ins in self.decoder.feed(data):
             out, goal_sync = self.bus.handle(ins, t_read)
@@ -129,6 +133,8 @@ class Sidecar:
             replies.extend(out)
         if replies:
             os.write(self.link.master, b"".join(replies))
+            if self.trace:
+                self.trace.write(f"{t_read:.6f} tx {b''.join(replies).hex(' ')}\n")
             self.latencies_s.append(time.monotonic() - t_read)
 
     def report(self) -> dict:
@@ -181,6 +187,8 @@ class Sidecar:
 
     def close(self) -> None:
         self.link.close()
+        if self.trace:
+            self.trace.close()
 
 
 def write_json_atomic(path: Path, value: dict) -> None:
@@ -201,6 +209,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="physics steps per sync write in lock-step mode (default 5 = 10 ms)")
     ap.add_argument("--duration-s", type=float, default=None, help="stop after this many seconds")
     ap.add_argument("--report", type=Path, default=None, metavar="FILE.json")
+    ap.add_argument("--trace", type=Path, default=None, metavar="FILE",
+                    help="log every received and sent byte chunk in hex (debugging)")
     ap.add_argument("--hardware-error", action="append", default=[], metavar="ID:BITS",
                     help="start servo ID with Hardware_Error_Status BITS (fault injection)")
     args = ap.parse_args(argv)
