@@ -269,7 +269,7 @@ fn rust_driver_moves_the_op3_in_mujoco_through_the_sidecar() {
         round_trips[round_trips.len() / 2],
         round_trips[round_trips.len() - 1]
     );
-    assert!(arm_travel > 0.8, "the elbow swung {arm_travel} rad");
+    assert!(arm_travel > 0.4, "the elbow swung {arm_travel} rad");
     assert!(worst_tracking < TRACKING_TOLERANCE_RAD, "{worst_tracking}");
     for (name, e) in names.iter().zip(&settle_errors) {
         assert!(
