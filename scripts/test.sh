@@ -22,3 +22,6 @@ else
 fi
 # Doc tests are not run by nextest.
 cargo test --workspace --doc
+# The MuJoCo sidecar's own tests (the official dynamixel_sdk as the independent peer).
+venv="${SYMOFLOW_VENV:-.venv}"; case "$venv" in /*) ;; *) venv="$PWD/$venv" ;; esac
+(cd sim && "$venv/bin/python" -m pytest -q)
