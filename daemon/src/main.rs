@@ -1,7 +1,8 @@
 //! `symoflow`: the daemon that lets a robot react to a person, and its command-line tools.
 //!
-//! Subcommands so far: `symoflow data synth` (the synthetic interaction dataset) and
-//! `symoflow data inspect` (a summary of any motion file or dataset folder). Later issues add
+//! Subcommands so far: `symoflow data synth` (the synthetic interaction dataset),
+//! `symoflow data inspect` (a summary of any motion file or dataset folder), `symoflow retarget`
+//! (a human motion onto a robot's joint trajectory) and `symoflow bench retarget`. Later issues add
 //! `train`, `generate`, `retarget`, `eval`, `bench` and `run` (the daemon itself).
 
 use clap::{Parser, Subcommand};
@@ -24,12 +25,20 @@ enum Command {
     /// Motion data: generate the synthetic dataset, inspect files and folders.
     #[command(subcommand)]
     Data(cli::data::DataCommand),
+    /// Retarget a human motion file (.bvh, .npy, DeepMimic .txt) onto a robot (op3, g1) and
+    /// write its joint trajectory (.csv or .npz) with a quality report.
+    Retarget(cli::retarget::RetargetArgs),
+    /// Speed measurements, written as JSON.
+    #[command(subcommand)]
+    Bench(cli::bench::BenchCommand),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Data(cmd) => cli::data::run(cmd),
+        Command::Retarget(args) => cli::retarget::run(args),
+        Command::Bench(cmd) => cli::bench::run(cmd),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,2 +1,4 @@
 //! Subcommand implementations.
+pub mod bench;
 pub mod data;
+pub mod retarget;

@@ -1,0 +1,222 @@
+//! `symoflow retarget`: a human motion file onto a robot's joint trajectory (CSV or NPZ), with a
+//! quality report (end-effector error after scaling, joint-limit violations, jitter in and out,
+//! retargeting speed).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use serde::Serialize;
+use symoflow_motion::{Motion, bvh, deepmimic, interhuman};
+use symoflow_retarget::{
+    QualityReport, RetargetMode, Retargeter, assess, trajectory_csv, trajectory_npz,
+};
+
+/// Environment variable naming the robots folder (one sub-folder per robot with `retarget.toml`).
+pub const ROBOTS_DIR_ENV: &str = "SYMOFLOW_ROBOTS_DIR";
+
+/// `robots/` of the source tree this binary was built from: works from the repo root, from
+/// tests and from any working directory on the build machine.
+pub fn default_robots_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os(ROBOTS_DIR_ENV) {
+        return PathBuf::from(d);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots")
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    /// Base and every joint follow the human.
+    FullBody,
+    /// Only the preset's upper-body joints move; legs hold their posture, the base stays.
+    UpperBody,
+}
+
+impl From<ModeArg> for RetargetMode {
+    fn from(m: ModeArg) -> Self {
+        match m {
+            ModeArg::FullBody => RetargetMode::FullBody,
+            ModeArg::UpperBody => RetargetMode::UpperBody,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct RetargetArgs {
+    /// Robot name: a folder of the robots directory holding `retarget.toml` (op3, g1).
+    #[arg(long)]
+    pub robot: String,
+    /// Human motion: .bvh, .npy (InterHuman person file) or .txt (DeepMimic).
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Output joint trajectory: .csv or .npz.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Which part of the robot follows the human.
+    #[arg(long, default_value = "full_body", value_parser = parse_mode)]
+    pub mode: ModeArg,
+    /// Robots folder [default: $SYMOFLOW_ROBOTS_DIR, else the source tree's robots/].
+    #[arg(long)]
+    pub robots_dir: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Accepts `full_body` as well as clap's `full-body`.
+fn parse_mode(s: &str) -> Result<ModeArg, String> {
+    ModeArg::from_str(&s.replace('_', "-"), true)
+        .map_err(|_| format!("unknown mode {s:?} (full_body or upper_body)"))
+}
+
+/// Reads any supported human motion file, chosen by extension.
+pub fn read_motion(path: &Path) -> Result<Motion> {
+    if !path.is_file() {
+        bail!("input {}: no such file", path.display());
+    }
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let motion = match ext.as_deref() {
+        Some("bvh") => bvh::read_bvh_file(path, &Default::default())?,
+        Some("npy") => interhuman::read_person(path)?,
+        Some("txt") => deepmimic::read_deepmimic_file(path)?,
+        _ => bail!(
+            "input {}: unknown motion format (expected .bvh, .npy or .txt)",
+            path.display()
+        ),
+    };
+    Ok(motion)
+}
+
+/// The preset file of a robot, with a clear error when it is not there.
+pub fn preset_path(robots_dir: &Path, robot: &str) -> Result<PathBuf> {
+    let p = robots_dir.join(robot).join("retarget.toml");
+    if robot.is_empty() || robot.contains(['/', '\\']) || !p.is_file() {
+        let known: Vec<String> = std::fs::read_dir(robots_dir)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .filter(|e| e.path().join("retarget.toml").is_file())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        bail!(
+            "unknown robot {robot:?}: no {} (robots in {}: {})",
+            p.display(),
+            robots_dir.display(),
+            if known.is_empty() {
+                "none".to_string()
+            } else {
+                known.join(", ")
+            }
+        );
+    }
+    Ok(p)
+}
+
+#[derive(Debug, Serialize)]
+struct Report<'a> {
+    robot: &'a str,
+    mode: &'a str,
+    input: String,
+    output: String,
+    fps: f32,
+    joints: usize,
+    retarget_frames_per_s: f64,
+    #[serde(flatten)]
+    quality: QualityReport,
+}
+
+pub fn run(args: RetargetArgs) -> Result<()> {
+    let robots_dir = args.robots_dir.clone().unwrap_or_else(default_robots_dir);
+    let preset = preset_path(&robots_dir, &args.robot)?;
+    let ext = args
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if !matches!(ext.as_deref(), Some("csv" | "npz")) {
+        bail!(
+            "output {}: unknown format (expected .csv or .npz)",
+            args.out.display()
+        );
+    }
+    let motion = read_motion(&args.input)?;
+    let mode = RetargetMode::from(args.mode);
+    let mut retargeter = Retargeter::from_preset_file(&preset, mode)
+        .with_context(|| format!("robot {}", args.robot))?;
+    let start = Instant::now();
+    let traj = retargeter
+        .retarget(&motion)
+        .with_context(|| format!("retargeting {}", args.input.display()))?;
+    let elapsed_s = start.elapsed().as_secs_f64();
+    let quality = assess(&retargeter, &motion, &traj)?;
+    let bytes = if ext.as_deref() == Some("csv") {
+        trajectory_csv(retargeter.model(), &traj)?.into_bytes()
+    } else {
+        trajectory_npz(retargeter.model(), &traj)?
+    };
+    symoflow_motion::npy::write_atomic(&args.out, &bytes)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    let report = Report {
+        robot: &args.robot,
+        mode: match mode {
+            RetargetMode::FullBody => "full_body",
+            RetargetMode::UpperBody => "upper_body",
+        },
+        input: args.input.display().to_string(),
+        output: args.out.display().to_string(),
+        fps: motion.fps(),
+        joints: traj.joint_names.len(),
+        retarget_frames_per_s: motion.len() as f64 / elapsed_s.max(1e-9),
+        quality,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", text_report(&report));
+    }
+    if report.quality.range_violations + report.quality.velocity_violations > 0 {
+        // The library enforces the limits by construction: a violation is a bug, not bad input.
+        bail!(
+            "{} range and {} velocity violations in the output",
+            report.quality.range_violations,
+            report.quality.velocity_violations
+        );
+    }
+    Ok(())
+}
+
+fn text_report(r: &Report<'_>) -> String {
+    let q = &r.quality;
+    let mut s = format!(
+        "{} -> {} ({}, {}): {} frames at {} fps, {} joints\n",
+        r.input, r.output, r.robot, r.mode, r.quality.frames, r.fps, r.joints
+    );
+    s += &format!(
+        "end-effector error (m, after scaling): mean {:.4}, max {:.4}\n",
+        q.end_effector_error.mean_m, q.end_effector_error.max_m
+    );
+    for p in &q.per_target {
+        s += &format!(
+            "  {:<15} mean {:.4}  max {:.4}\n",
+            p.human, p.error.mean_m, p.error.max_m
+        );
+    }
+    s += &format!(
+        "joint-limit violations: {} range, {} velocity\n",
+        q.range_violations, q.velocity_violations
+    );
+    s += &format!(
+        "jitter (mean |jerk| of end effectors, m/s^3): human targets {:.2}, robot {:.2}; joints {:.2} rad/s^3\n",
+        q.jitter_in_m_s3, q.jitter_out_m_s3, q.joint_jitter_rad_s3
+    );
+    s += &format!(
+        "retargeting speed: {:.0} frames/s\n",
+        r.retarget_frames_per_s
+    );
+    s
+}
