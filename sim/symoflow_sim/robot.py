@@ -158,6 +158,23 @@ class DynamixelRobot:
             self.stats.after_step()
         self.publish_present()
 
+    @property
+    def joint_names(self) -> list[str]:
+        return [sm.joint for sm in self.map]
+
+    def joint_forces(self) -> np.ndarray:
+        return self.data.actuator_force[self.act_idx]
+
+    def joint_extras(self, k: int) -> dict:
+        s = self.servos[k]
+        return {
+            "servo_id": s.id,
+            "torque_on": s.torque_on,
+            "goals_clamped": s.goals_clamped,
+            "goals_refused": s.goals_refused,
+            "watchdog_trips": s.watchdog_trips,
+        }
+
     def joint_positions_rad(self) -> dict[str, float]:
         return {sm.joint: float(self.data.qpos[sm.qpos_adr]) for sm in self.map}
 
@@ -186,7 +203,7 @@ class RunStats:
         excess = np.maximum(np.maximum(r.range_lo - q, q - r.range_hi), 0.0)
         self.limit_violations += excess > LIMIT_TOLERANCE_RAD
         np.maximum(self.limit_excess_max, excess, out=self.limit_excess_max)
-        np.maximum(self.peak_force, np.abs(d.actuator_force[r.act_idx]), out=self.peak_force)
+        np.maximum(self.peak_force, np.abs(r.joint_forces()), out=self.peak_force)
         driven = r.driven_mask
         e = np.abs(r.goal_rad - q) * driven
         self.err_sq += e * e
@@ -211,13 +228,12 @@ class RunStats:
     def joints(self) -> dict[str, dict]:
         r, d = self.r, self.r.data
         out = {}
-        for k, (sm, s) in enumerate(zip(r.map, r.servos)):
+        for k, name in enumerate(r.joint_names):
             n = int(self.err_samples[k])
-            q = float(d.qpos[sm.qpos_adr])
-            goal = r.ticks_to_rad(sm, s.goal_ticks)
-            out[sm.joint] = {
-                "servo_id": sm.servo_id,
-                "torque_on": s.torque_on,
+            q = float(d.qpos[r.qpos_idx[k]])
+            goal = float(r.goal_rad[k])
+            out[name] = {
+                "torque_on": bool(r.driven_mask[k]),
                 "goal_rad": goal,
                 "present_rad": q,
                 "final_error_rad": abs(goal - q),
@@ -227,8 +243,6 @@ class RunStats:
                 "limit_violation_steps": int(self.limit_violations[k]),
                 "limit_excess_max_rad": float(self.limit_excess_max[k]),
                 "peak_actuator_force_nm": float(self.peak_force[k]),
-                "goals_clamped": s.goals_clamped,
-                "goals_refused": s.goals_refused,
-                "watchdog_trips": s.watchdog_trips,
+                **r.joint_extras(k),
             }
         return out

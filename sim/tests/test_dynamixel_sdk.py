@@ -39,6 +39,11 @@ def signed32(v: int) -> int:
     return v - (1 << 32) if v & 0x80000000 else v
 
 
+# The SDK waits 2 x LATENCY_TIMER + 2 ms (34 ms) for a reply, tuned for an FTDI adapter; a
+# loaded 2-core test machine can deschedule the sidecar for longer than that.
+sdk.port_handler.LATENCY_TIMER = 100
+
+
 @pytest.fixture
 def port(lock_step_sidecar):
     ph = sdk.PortHandler(str(lock_step_sidecar.link))

@@ -215,9 +215,11 @@ fn rust_driver_moves_the_op3_in_mujoco_through_the_sidecar() {
     let names = group.joint_names().to_vec();
     assert_eq!(names.len(), 20);
 
+    // Few waypoints: with the manual clock they go out back to back, and the sidecar steps
+    // physics for each before it answers the next read (within dynamixel2's 34 ms timeout).
     let soft = SoftStart {
-        duration_s: 0.5,
-        rate_hz: RATE_HZ,
+        duration_s: 0.2,
+        rate_hz: 50.0,
     };
     group
         .enable(&JointTargets::positions(goal_at(&names, 0.0)), &soft)
@@ -300,8 +302,10 @@ fn rust_driver_moves_the_op3_in_mujoco_through_the_sidecar() {
     // One goal sync write per soft-start waypoint, per cycle, per settle cycle, plus the
     // goal-at-present of enable.
     let goal_writes = report["packets"]["sync_goal_writes"].as_u64().unwrap();
-    let expected =
-        1 + (soft.duration_s * RATE_HZ) as u64 + cycles as u64 + (SETTLE_S * RATE_HZ) as u64;
+    let expected = 1
+        + (soft.duration_s * soft.rate_hz).round() as u64
+        + cycles as u64
+        + (SETTLE_S * RATE_HZ) as u64;
     assert_eq!(goal_writes, expected);
     let tracking = report["joints"]["r_el"]["rms_error_rad"].as_f64().unwrap();
     assert!(tracking < TRACKING_RMS_TOLERANCE_RAD, "{tracking}");
