@@ -246,3 +246,118 @@ class RunStats:
                 **r.joint_extras(k),
             }
         return out
+
+
+@dataclass(frozen=True)
+class MotorMap:
+    """One MIT motor of driver.toml, resolved against the MuJoCo model."""
+
+    joint: str
+    motor_id: int
+    direction: int
+    zero_offset_rad: float
+    qpos_adr: int
+    dof_adr: int
+    actuator: int
+    range_rad: tuple[float, float]
+
+
+class MitRobot:
+    """MuJoCo model whose joints on one CAN bus are driven by emulated MIT motors.
+
+    The bus's joints get the MIT torque (`motor.torque_nm`, mapped through direction and
+    zero offset: motor angle = direction * (joint + zero_offset)) as an applied generalised
+    force, with their MJCF position actuators switched off; every other joint is held at 0
+    rad by its position actuator (the buses the sidecar does not emulate).
+    """
+
+    def __init__(self, robot: str, scene: str, bus: str) -> None:
+        from .can_mit import MitLimits, MitMotor
+
+        self.robot = robot
+        self.scene = scene
+        self.bus = bus
+        self.model = mujoco.MjModel.from_xml_path(str(scene_path(robot, scene)))
+        self.data = mujoco.MjData(self.model)
+        cfg = tomllib.loads((repo_root() / "robots" / robot / "driver.toml").read_text())
+        if cfg.get("bus") != "can" or cfg.get("protocol") != "mit":
+            raise ValueError(f"robots/{robot}/driver.toml: not a MIT-mode CAN robot")
+        models = {
+            name: MitLimits(float(v["p_max_rad"]), float(v["v_max_rad_s"]), float(v["t_max_nm"]))
+            for name, v in cfg["models"].items()
+        }
+        m = self.model
+        self.map: list[MotorMap] = []
+        self.motors: list[MitMotor] = []
+        for s in cfg["motor"]:
+            if s["bus"] != bus:
+                continue
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, s["joint"])
+            if j < 0:
+                raise ValueError(f"driver.toml joint {s['joint']!r} is not in the model")
+            acts = [a for a in range(m.nu) if m.actuator_trnid[a, 0] == j]
+            self.map.append(
+                MotorMap(
+                    joint=s["joint"],
+                    motor_id=int(s["id"]),
+                    direction=int(s.get("direction", 1)),
+                    zero_offset_rad=float(s.get("zero_offset_rad", 0.0)),
+                    qpos_adr=int(m.jnt_qposadr[j]),
+                    dof_adr=int(m.jnt_dofadr[j]),
+                    actuator=acts[0] if acts else -1,
+                    range_rad=(float(m.jnt_range[j, 0]), float(m.jnt_range[j, 1])),
+                )
+            )
+            self.motors.append(MitMotor(int(s["id"]), models[s["model"]]))
+        if not self.map:
+            raise ValueError(f"robots/{robot}/driver.toml has no motor on bus {bus!r}")
+        for mm in self.map:
+            if mm.actuator >= 0:
+                m.actuator_gainprm[mm.actuator, 0] = 0.0
+                m.actuator_biasprm[mm.actuator, 1] = 0.0
+        self.qpos_idx = np.array([mm.qpos_adr for mm in self.map])
+        self.range_lo = np.array([mm.range_rad[0] for mm in self.map])
+        self.range_hi = np.array([mm.range_rad[1] for mm in self.map])
+        self.goal_rad = np.zeros(len(self.map))
+        self.driven_mask = np.zeros(len(self.map), dtype=bool)
+        self.applied = np.zeros(len(self.map))
+        self.data.ctrl[:] = 0.0
+        mujoco.mj_forward(m, self.data)
+        self.stats = RunStats(self)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [mm.joint for mm in self.map]
+
+    def motor_angle(self, k: int) -> tuple[float, float]:
+        mm, d = self.map[k], self.data
+        q = mm.direction * (float(d.qpos[mm.qpos_adr]) + mm.zero_offset_rad)
+        return q, mm.direction * float(d.qvel[mm.dof_adr])
+
+    def motor_index(self, motor_id: int) -> int | None:
+        for k, mm in enumerate(self.map):
+            if mm.motor_id == motor_id:
+                return k
+        return None
+
+    def step(self, n: int = 1) -> None:
+        d = self.data
+        for _ in range(n):
+            for k, (mm, motor) in enumerate(zip(self.map, self.motors)):
+                q, dq = self.motor_angle(k)
+                tau = motor.torque_nm(q, dq)
+                self.applied[k] = tau
+                d.qfrc_applied[mm.dof_adr] = mm.direction * tau
+                c = motor.command
+                self.driven_mask[k] = motor.enabled and c is not None and c.kp > 0.0
+                if c is not None:
+                    self.goal_rad[k] = mm.direction * (c.position_rad + motor.zero_rad) - mm.zero_offset_rad
+            mujoco.mj_step(self.model, d)
+            self.stats.after_step()
+
+    def joint_forces(self) -> np.ndarray:
+        return self.applied
+
+    def joint_extras(self, k: int) -> dict:
+        mo = self.motors[k]
+        return {"motor_id": mo.id, "torque_on": mo.enabled, "commands": mo.commands}

@@ -21,8 +21,9 @@ import time
 import tty
 from pathlib import Path
 
+from . import can_mit
 from . import protocol as p
-from .robot import DynamixelRobot
+from .robot import DynamixelRobot, MitRobot
 from .servo import DynamixelBusEmulator
 
 DEFAULT_STEPS_PER_SYNC = 5
@@ -67,17 +68,25 @@ class Sidecar:
 
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.robot = DynamixelRobot(args.robot, args.scene)
-        self.bus = DynamixelBusEmulator(self.robot.servos)
-        for spec in args.hardware_error:
-            sid, bits = (int(x, 0) for x in spec.split(":"))
-            self.bus.servos[sid].set_hardware_error(bits)
-        self.robot.publish_present()
+        self.can = args.slcan_pty is not None
+        self.robot: DynamixelRobot | MitRobot
+        if self.can:
+            self.robot = MitRobot(args.robot, args.scene, args.can_bus)
+            self.adapter = can_mit.SlcanAdapter()
+            self.commanded: set[int] = set()
+            self.unknown_motor = 0
+        else:
+            self.robot = DynamixelRobot(args.robot, args.scene)
+            self.bus = DynamixelBusEmulator(self.robot.servos)
+            for spec in args.hardware_error:
+                sid, bits = (int(x, 0) for x in spec.split(":"))
+                self.bus.servos[sid].set_hardware_error(bits)
+            self.robot.publish_present()
         self.decoder = p.Decoder()
         self.latencies_s: list[float] = []
         self.stop = False
         self.started_s = time.monotonic()
-        self.link = PtyLink(Path(args.dynamixel_pty))
+        self.link = PtyLink(Path(args.slcan_pty if self.can else args.dynamixel_pty))
         # Line-buffered: a killed sidecar still leaves its trace up to the last packet.
         self.trace = open(args.trace, "w", buffering=1) if args.trace else None  # noqa: SIM115
 
@@ -100,7 +109,8 @@ class Sidecar:
             if ready:
                 self._serve(time.monotonic())
             now = time.monotonic()
-            for s in self.robot.servos:
+            servos = [] if self.can else self.robot.servos
+            for s in servos:
                 s.tick_watchdog(now)
             if not a.lock_step:
                 due = int((now - t0) / dt) - steps_done
@@ -109,7 +119,7 @@ class Sidecar:
                     self.robot.step(n)
                     # A stall is dropped, not replayed: real time means now, not catch-up.
                     steps_done += due
-            elif any(s.watchdog_tripped for s in self.robot.servos):
+            elif any(s.watchdog_tripped for s in servos):
                 # The frozen goal must reach the actuators even if no sync write comes again.
                 self.robot.apply_goals()
 
@@ -122,6 +132,9 @@ class Sidecar:
             raise
         if self.trace:
             self.trace.write(f"{t_read:.6f} rx {data.hex(' ')}\n")
+        if self.can:
+            self._serve_slcan(data, t_read)
+            return
         replies: list[bytes] = []
         for ins in self.decoder.feed(data):
             out, goal_sync = self.bus.handle(ins, t_read)
@@ -137,14 +150,80 @@ class Sidecar:
                 self.trace.write(f"{t_read:.6f} tx {b''.join(replies).hex(' ')}\n")
             self.latencies_s.append(time.monotonic() - t_read)
 
+    def _serve_slcan(self, data: bytes, t_read: float) -> None:
+        r = self.robot
+        frames, out = self.adapter.feed(data)
+        replies = bytearray(out)
+        for can_id, extended, payload in frames:
+            k = None if extended else r.motor_index(can_id)
+            if k is None or len(payload) != 8:
+                self.unknown_motor += 1
+                continue
+            motor = r.motors[k]
+            q, dq = r.motor_angle(k)
+            motor.receive(payload, q)
+            is_command = payload not in (can_mit.ENABLE, can_mit.DISABLE, can_mit.SET_ZERO,
+                                         can_mit.CLEAR_FAULT)
+            fb = can_mit.encode_feedback(
+                motor.id, 1 if motor.enabled else 0, q - motor.zero_rad, dq,
+                motor.torque_nm(q, dq), motor.limits,
+            )
+            replies += can_mit.encode_frame(self.args.can_feedback_id, fb)
+            self.adapter.counters.replies += 1
+            if is_command and motor.enabled:
+                self.commanded.add(motor.id)
+                # Lock-step: one round = a command to every motor of the bus.
+                if self.args.lock_step and len(self.commanded) == len(r.motors):
+                    r.step(self.args.steps_per_sync)
+                    self.commanded.clear()
+        if replies:
+            os.write(self.link.master, bytes(replies))
+            self.latencies_s.append(time.monotonic() - t_read)
+            if self.trace:
+                self.trace.write(f"{t_read:.6f} tx {bytes(replies)!r}\n")
+
     def report(self) -> dict:
-        r, c = self.robot, self.bus.counters
-        joints = r.stats.joints()
+        return self._report_can() if self.can else self._report_dynamixel()
+
+    def _latency(self) -> dict:
         lat = sorted(self.latencies_s)
 
         def pct(q: float) -> float | None:
             return lat[min(len(lat) - 1, int(q * len(lat)))] * 1e6 if lat else None
 
+        return {
+            "count": len(lat),
+            "mean": sum(lat) / len(lat) * 1e6 if lat else None,
+            "p50": pct(0.5),
+            "p99": pct(0.99),
+            "max": lat[-1] * 1e6 if lat else None,
+        }
+
+    def _report_can(self) -> dict:
+        r, c = self.robot, self.adapter.counters
+        joints = r.stats.joints()
+        return {
+            "robot": r.robot,
+            "scene": r.scene,
+            "can_bus": r.bus,
+            "mode": "lock_step" if self.args.lock_step else "real_time",
+            "steps_per_sync": self.args.steps_per_sync,
+            "timestep_s": float(r.model.opt.timestep),
+            "sim_time_s": float(r.data.time),
+            "physics_steps": r.stats.steps,
+            "pty": self.link.slave_path,
+            "slcan": {**c.__dict__, "bitrate": self.adapter.bitrate, "open": self.adapter.open,
+                      "unknown_motor": self.unknown_motor},
+            "reply_latency_us": self._latency(),
+            "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
+            "self_collision_contacts": r.stats.self_contacts,
+            "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
+            "joints": joints,
+        }
+
+    def _report_dynamixel(self) -> dict:
+        r, c = self.robot, self.bus.counters
+        joints = r.stats.joints()
         rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
         return {
             "robot": r.robot,
@@ -168,13 +247,7 @@ class Sidecar:
                 "write_errors": c.write_errors,
                 "sync_goal_writes": c.sync_goal_writes,
             },
-            "reply_latency_us": {
-                "count": len(lat),
-                "mean": sum(lat) / len(lat) * 1e6 if lat else None,
-                "p50": pct(0.5),
-                "p99": pct(0.99),
-                "max": lat[-1] * 1e6 if lat else None,
-            },
+            "reply_latency_us": self._latency(),
             "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
             "limit_tolerance_rad": 0.02,
             "self_collision_contacts": r.stats.self_contacts,
@@ -201,10 +274,19 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m symoflow_sim", description=__doc__.split("\n")[0])
     ap.add_argument("--robot", default="op3", help="robot folder under robots/ (default op3)")
     ap.add_argument("--scene", choices=["fixed", "free"], default="fixed")
-    ap.add_argument("--dynamixel-pty", required=True, metavar="LINK_PATH",
-                    help="symlink to create, pointing at the emulated bus's pty")
+    bus = ap.add_mutually_exclusive_group(required=True)
+    bus.add_argument("--dynamixel-pty", metavar="LINK_PATH",
+                     help="symlink to create, pointing at the emulated Dynamixel bus's pty")
+    bus.add_argument("--slcan-pty", metavar="LINK_PATH",
+                     help="symlink to create, pointing at an emulated SLCAN adapter with the "
+                          "MIT motors of --can-bus behind it")
+    ap.add_argument("--can-bus", default="can3",
+                    help="which bus of driver.toml the SLCAN adapter carries (default can3)")
+    ap.add_argument("--can-feedback-id", type=lambda v: int(v, 0), default=0,
+                    help="CAN id of the motors' replies (Damiao MST_ID, default 0)")
     ap.add_argument("--lock-step", action="store_true",
-                    help="advance physics only on sync writes of goal positions")
+                    help="advance physics only on sync writes of goal positions (Dynamixel) "
+                         "or once every motor of the bus got a MIT command (SLCAN)")
     ap.add_argument("--steps-per-sync", type=int, default=DEFAULT_STEPS_PER_SYNC,
                     help="physics steps per sync write in lock-step mode (default 5 = 10 ms)")
     ap.add_argument("--duration-s", type=float, default=None, help="stop after this many seconds")
@@ -228,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     signal.signal(signal.SIGTERM, sidecar.request_stop)
     signal.signal(signal.SIGINT, sidecar.request_stop)
-    print(f"symoflow_sim: {args.dynamixel_pty} -> {sidecar.link.slave_path}", flush=True)
+    print(f"symoflow_sim: {sidecar.link.link} -> {sidecar.link.slave_path}", flush=True)
     try:
         sidecar.run()
     finally:

@@ -24,9 +24,15 @@ class SidecarProcess:
     def __init__(self, tmp: Path, extra: list[str]) -> None:
         self.link = tmp / "dxl"
         self.report_path = tmp / "report.json"
+        # `--slcan` (test shorthand) puts the link on an SLCAN adapter instead of the
+        # Dynamixel bus; a later --robot overrides the default op3.
+        link_flag = "--dynamixel-pty"
+        if "--slcan" in extra:
+            extra = [x for x in extra if x != "--slcan"]
+            link_flag = "--slcan-pty"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "symoflow_sim", "--robot", "op3", "--scene", "fixed",
-             "--dynamixel-pty", str(self.link), "--report", str(self.report_path),
+             link_flag, str(self.link), "--report", str(self.report_path),
              "--duration-s", "60", *extra],
             cwd=SIM_DIR,
             stdout=subprocess.PIPE,
