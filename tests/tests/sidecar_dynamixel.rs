@@ -7,13 +7,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::f64::consts::TAU;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use symoflow_drivers::dynamixel::{DynamixelConfig, DynamixelJointConfig, DynamixelJointGroup};
 use symoflow_drivers::{GroupState, JointGroup, JointTargets, ManualClock, SoftStart};
+
+mod sidecar_common;
+use sidecar_common::{Sidecar, repo_root};
 
 /// Control rate of the scripted motion; the sidecar's lock-step default (5 steps of 2 ms per
 /// sync write) makes one cycle 10 ms of physics.
@@ -29,8 +30,6 @@ const SETTLED_TOLERANCE_RAD: f64 = 0.02;
 /// During the sine the present lags the goal; measured peak 0.095 rad, RMS 0.044 rad.
 const TRACKING_TOLERANCE_RAD: f64 = 0.15;
 const TRACKING_RMS_TOLERANCE_RAD: f64 = 0.07;
-const START_TIMEOUT: Duration = Duration::from_secs(30);
-const STOP_TIMEOUT: Duration = Duration::from_secs(10);
 const ARM_JOINTS: [&str; 6] = [
     "r_sho_pitch",
     "l_sho_pitch",
@@ -39,121 +38,6 @@ const ARM_JOINTS: [&str; 6] = [
     "r_el",
     "l_el",
 ];
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn venv_python() -> PathBuf {
-    let venv = std::env::var_os("SYMOFLOW_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(".venv"));
-    let venv = if venv.is_absolute() {
-        venv
-    } else {
-        repo_root().join(venv)
-    };
-    venv.join("bin").join("python")
-}
-
-/// The sidecar child: SIGTERM then kill on drop, so no test failure leaves it running.
-struct Sidecar {
-    child: Child,
-    link: PathBuf,
-    report: PathBuf,
-    stderr: PathBuf,
-}
-
-impl Sidecar {
-    fn start(dir: &Path) -> Self {
-        let python = venv_python();
-        assert!(
-            python.exists(),
-            "{} is missing: run scripts/setup-python.sh to create the sidecar's venv",
-            python.display()
-        );
-        let link = dir.join("dxl");
-        let report = dir.join("report.json");
-        let stderr = dir.join("sidecar.stderr");
-        let child = Command::new(&python)
-            .args([
-                "-m",
-                "symoflow_sim",
-                "--robot",
-                "op3",
-                "--scene",
-                "fixed",
-                "--lock-step",
-            ])
-            .arg("--dynamixel-pty")
-            .arg(&link)
-            .arg("--report")
-            .arg(&report)
-            // A bound on the child's life even if this process is killed.
-            .args(["--duration-s", "120"])
-            .current_dir(repo_root().join("sim"))
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&stderr).unwrap())
-            .spawn()
-            .expect("start the sidecar");
-        let mut s = Self {
-            child,
-            link,
-            report,
-            stderr,
-        };
-        let deadline = Instant::now() + START_TIMEOUT;
-        while std::fs::symlink_metadata(&s.link).is_err() {
-            if let Some(status) = s.child.try_wait().unwrap() {
-                panic!("sidecar exited with {status}: {}", s.stderr_text());
-            }
-            assert!(
-                Instant::now() < deadline,
-                "no pty link within {START_TIMEOUT:?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        s
-    }
-
-    fn stderr_text(&self) -> String {
-        std::fs::read_to_string(&self.stderr).unwrap_or_default()
-    }
-
-    /// SIGTERM, wait (bounded), and the JSON report.
-    fn stop(mut self) -> serde_json::Value {
-        let pid = self.child.id().to_string();
-        let sent = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
-        assert!(sent.success());
-        let deadline = Instant::now() + STOP_TIMEOUT;
-        let status = loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                break status;
-            }
-            assert!(Instant::now() < deadline, "sidecar ignored SIGTERM");
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        assert!(
-            status.success(),
-            "sidecar: {status}: {}",
-            self.stderr_text()
-        );
-        let text = std::fs::read_to_string(&self.report).unwrap();
-        serde_json::from_str(&text).unwrap()
-    }
-}
-
-impl Drop for Sidecar {
-    fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
 
 /// The OP3 bus map from robots/op3/driver.toml, with the MJCF joint ranges as goal limits.
 fn op3_config() -> DynamixelConfig {
@@ -203,7 +87,11 @@ fn goal_at(names: &[String], t: f64) -> Vec<f64> {
 #[test]
 fn rust_driver_moves_the_op3_in_mujoco_through_the_sidecar() {
     let dir = tempfile::tempdir().unwrap();
-    let sidecar = Sidecar::start(dir.path());
+    let sidecar = Sidecar::start(
+        dir.path(),
+        "--dynamixel-pty",
+        &["--robot", "op3", "--scene", "fixed", "--lock-step"],
+    );
 
     let mut group = DynamixelJointGroup::open(op3_config(), &sidecar.link)
         .unwrap()
