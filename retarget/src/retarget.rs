@@ -612,12 +612,21 @@ impl Retargeter {
         }
         let mut h = vec![0.0; n * n];
         let mut g = vec![0.0; n];
+        // A target's Jacobian is zero outside its chain (a hand does not depend on the legs):
+        // accumulating only the non-zero columns halves the cost of a full-body frame.
+        let mut nz: Vec<(usize, DVec3)> = Vec::with_capacity(n);
         let mut add_rows = |err: DVec3, jac: &dyn Fn(usize) -> DVec3, w: f64| {
-            let cols: Vec<DVec3> = dofs.iter().map(|&d| jac(d)).collect();
-            for i in 0..n {
-                g[i] += w * cols[i].dot(err);
-                for j in 0..=i {
-                    let v = w * cols[i].dot(cols[j]);
+            nz.clear();
+            nz.extend(
+                dofs.iter()
+                    .enumerate()
+                    .map(|(i, &d)| (i, jac(d)))
+                    .filter(|(_, c)| *c != DVec3::ZERO),
+            );
+            for (a, &(i, ci)) in nz.iter().enumerate() {
+                g[i] += w * ci.dot(err);
+                for &(j, cj) in &nz[..=a] {
+                    let v = w * ci.dot(cj);
                     h[i * n + j] += v;
                     if i != j {
                         h[j * n + i] += v;
