@@ -179,3 +179,29 @@ def test_stuffing_after_a_run_of_ff_is_decoded_by_the_sdk(lock_step_sidecar, por
     assert reader.txRxPacket() == sdk.COMM_SUCCESS
     assert reader.getData(6, PROFILE_VELOCITY, 4) == 0x07FD
     assert lock_step_sidecar.stop()["packets"]["crc_errors"] == 0
+
+
+def test_real_time_mode_moves_without_sync_writes(sidecar_factory):
+    """Without --lock-step physics follows the wall clock: one goal write, then polling."""
+    sc = sidecar_factory()
+    ph = sdk.PortHandler(str(sc.link))
+    assert ph.openPort()
+    try:
+        pk = sdk.PacketHandler(2.0)
+        assert pk.write1ByteTxRx(ph, 5, TORQUE_ENABLE, 1)[:2] == (sdk.COMM_SUCCESS, 0)
+        goal = rad_to_ticks(0.8)
+        assert pk.write4ByteTxRx(ph, 5, GOAL_POSITION, goal) == (sdk.COMM_SUCCESS, 0)
+        deadline = time.monotonic() + 10.0
+        err = math.inf
+        while time.monotonic() < deadline and err >= SETTLED_TOLERANCE_RAD:
+            present, result, _ = pk.read4ByteTxRx(ph, 5, PRESENT_POSITION)
+            if result == sdk.COMM_SUCCESS:
+                err = abs(ticks_to_rad(signed32(present)) - 0.8)
+            time.sleep(0.02)
+        assert err < SETTLED_TOLERANCE_RAD
+    finally:
+        ph.closePort()
+    report = sc.stop()
+    assert report["mode"] == "real_time"
+    assert report["physics_steps"] > 0
+    assert report["packets"]["sync_goal_writes"] == 0
