@@ -285,7 +285,7 @@ fn deepmimic_upper_body_playback_on_the_fixed_base() {
                     .as_array()
                     .unwrap()
                     .iter()
-                    .filter(|v| v == &&1)
+                    .filter(|v| v.as_u64() == Some(1))
                     .count() as u64,
                 cf
             );

@@ -99,6 +99,7 @@ fn clip_set(synth_clips: usize, deepmimic_dir: Option<PathBuf>) -> Result<Vec<(S
     Ok(clips)
 }
 
+#[allow(clippy::print_stdout)] // printing the report is this command's job
 fn bench_retarget(
     out: Option<&Path>,
     repetitions: usize,

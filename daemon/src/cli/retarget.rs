@@ -130,6 +130,7 @@ struct Report<'a> {
     quality: QualityReport,
 }
 
+#[allow(clippy::print_stdout)] // printing the report is this command's job
 pub fn run(args: RetargetArgs) -> Result<()> {
     let robots_dir = args.robots_dir.clone().unwrap_or_else(default_robots_dir);
     let preset = preset_path(&robots_dir, &args.robot)?;
