@@ -252,7 +252,7 @@ class DynamixelBusEmulator:
                 s.feed_watchdog(now_s)
 
     def _dispatch(self, ins: p.Instruction, now_s: float) -> tuple[list[bytes], bool]:
-        inst, pid, prm = ins.instruction, ins.packet_id, ins.params
+        inst, pid = ins.instruction, ins.packet_id
         broadcast = pid == p.BROADCAST_ID
         if inst == p.PING:
             ids = sorted(self.servos) if broadcast else [pid]

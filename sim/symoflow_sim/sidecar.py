@@ -138,11 +138,9 @@ class Sidecar:
         replies: list[bytes] = []
         for ins in self.decoder.feed(data):
             out, goal_sync = self.bus.handle(ins, t_read)
+            # Reads see the servos as they are now (the physics of the last step).
             if goal_sync and self.args.lock_step:
                 self.robot.step(self.args.steps_per_sync)
-            elif out:
-                # Reads see the servos as they are now (the physics of the last step).
-                pass
             replies.extend(out)
         if replies:
             os.write(self.link.master, b"".join(replies))
