@@ -124,6 +124,35 @@ fn npz_output_holds_qpos_and_names() {
     assert!((0..frames).all(|t| (0..7).all(|k| qpos.row(t)[k] == qpos.row(0)[k])));
 }
 
+#[test]
+fn interhuman_person_file_retargets() {
+    let dir = tempfile::tempdir().unwrap();
+    let clip = symoflow_motion::synth::generate_clip(0, 1).clip;
+    let data = symoflow_motion::InterHumanDir::new(dir.path());
+    data.write_clip(&clip).unwrap();
+    let input = data.person_path(1, &clip.id);
+    assert!(input.is_file(), "{}", input.display());
+    let out = dir.path().join("p1.csv");
+    let report = retarget_json("g1", &input, &out, "full_body");
+    assert_no_violations(&report);
+    assert_eq!(
+        report["frames"].as_u64().unwrap() as usize,
+        clip.persons[0].len()
+    );
+    let rows = std::fs::read_to_string(&out).unwrap().lines().count();
+    assert_eq!(rows, 1 + clip.persons[0].len());
+    // A synthetic, human-like clip is tracked closely (measured mean 0.031 m for this clip, g1) and
+    // the robot is smoother than its targets (20.1 vs 30.9 m/s^3).
+    assert!(
+        report["end_effector_error"]["mean_m"].as_f64().unwrap() < 0.15,
+        "{report}"
+    );
+    assert!(
+        report["jitter_out_m_s3"].as_f64().unwrap() <= report["jitter_in_m_s3"].as_f64().unwrap(),
+        "{report}"
+    );
+}
+
 fn assert_fails_naming(args: &[&str], needle: &str) {
     let o = symoflow(args);
     let err = String::from_utf8_lossy(&o.stderr);
