@@ -53,7 +53,8 @@ pub struct RetargetArgs {
     /// Output joint trajectory: .csv or .npz.
     #[arg(long)]
     pub out: PathBuf,
-    /// Which part of the robot follows the human.
+    /// Which part of the robot follows the human: full_body (base and all joints) or
+    /// upper_body (waist and arms; legs hold their posture, the base stays).
     #[arg(long, default_value = "full_body", value_parser = parse_mode)]
     pub mode: ModeArg,
     /// Robots folder [default: $SYMOFLOW_ROBOTS_DIR, else the source tree's robots/].
