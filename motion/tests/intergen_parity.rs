@@ -12,16 +12,25 @@ use glam::{Quat, Vec3};
 use symoflow_motion::features::{FEATURE_DIM, encode_pair};
 use symoflow_motion::npy::read_npy;
 use symoflow_motion::testing::random_motion;
-use symoflow_motion::{Canonicalisation, InteractionClip, InterHumanDir};
+use symoflow_motion::{Canonicalisation, InterHumanDir, InteractionClip};
 
 fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn venv_python() -> PathBuf {
-    let venv = std::env::var_os("SYMOFLOW_VENV").map(PathBuf::from).unwrap_or_else(|| repo_root().join(".venv"));
+    let venv = std::env::var_os("SYMOFLOW_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join(".venv"));
     let py = venv.join("bin/python");
-    assert!(py.exists(), "{} is missing: run scripts/setup-python.sh first", py.display());
+    assert!(
+        py.exists(),
+        "{} is missing: run scripts/setup-python.sh first",
+        py.display()
+    );
     py
 }
 
@@ -39,8 +48,13 @@ fn features_match_the_numpy_reference_on_raw_files() {
     }
     let a = random_motion(77, 15);
     let c = Canonicalisation::of_person(&a);
-    let a = c.apply_motion(&a).transformed(Quat::from_rotation_y(std::f32::consts::PI), Vec3::new(0.4, 0.0, -1.0));
-    clips.push(InteractionClip::new("minus_z", [a, random_motion(78, 15)], vec!["x".into()]).unwrap());
+    let a = c.apply_motion(&a).transformed(
+        Quat::from_rotation_y(std::f32::consts::PI),
+        Vec3::new(0.4, 0.0, -1.0),
+    );
+    clips.push(
+        InteractionClip::new("minus_z", [a, random_motion(78, 15)], vec!["x".into()]).unwrap(),
+    );
 
     for clip in &clips {
         ds.write_clip(clip).unwrap();
@@ -68,7 +82,14 @@ fn features_match_the_numpy_reference_on_raw_files() {
                     }
                 }
             }
-            assert!(worst.0 < 2e-5, "clip {} person {person}: column {} frame {} differs by {}", clip.id, worst.2, worst.1, worst.0);
+            assert!(
+                worst.0 < 2e-5,
+                "clip {} person {person}: column {} frame {} differs by {}",
+                clip.id,
+                worst.2,
+                worst.1,
+                worst.0
+            );
         }
     }
 }
