@@ -161,6 +161,32 @@ impl DriverError {
     }
 }
 
+impl GroupState {
+    /// States in which the bus is up and the group answers (torque on or off).
+    pub const CONNECTED: [GroupState; 4] = [
+        GroupState::Connected,
+        GroupState::Enabled,
+        GroupState::Holding,
+        GroupState::Damping,
+    ];
+
+    /// `Ok` when this state is one of `allowed`, else the refusal naming the operation.
+    pub fn require(
+        self,
+        operation: &'static str,
+        allowed: &[GroupState],
+    ) -> Result<(), DriverError> {
+        if allowed.contains(&self) {
+            Ok(())
+        } else {
+            Err(DriverError::NotEnabled {
+                operation,
+                state: self,
+            })
+        }
+    }
+}
+
 impl std::fmt::Display for GroupState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let name = match self {

@@ -265,7 +265,7 @@ impl<T: CanTransport> MitMotorGroup<T> {
 
     /// Makes the present position every motor's zero (torque must be off: `Connected`).
     pub fn set_zero(&mut self) -> Result<(), DriverError> {
-        self.require("set zero", &[GroupState::Connected])?;
+        self.state.require("set zero", &[GroupState::Connected])?;
         self.broadcast_special(mit::SET_ZERO, true)
             .map_err(|e| self.fault(e))
     }
@@ -278,17 +278,6 @@ impl<T: CanTransport> MitMotorGroup<T> {
             self.state = GroupState::Connected;
         }
         Ok(())
-    }
-
-    fn require(&self, operation: &'static str, allowed: &[GroupState]) -> Result<(), DriverError> {
-        if allowed.contains(&self.state) {
-            Ok(())
-        } else {
-            Err(DriverError::NotEnabled {
-                operation,
-                state: self.state,
-            })
-        }
     }
 
     fn id(&self, i: usize) -> CanId {
@@ -498,13 +487,6 @@ impl<T: CanTransport> MitMotorGroup<T> {
     }
 }
 
-const CONNECTED_STATES: [GroupState; 4] = [
-    GroupState::Connected,
-    GroupState::Enabled,
-    GroupState::Holding,
-    GroupState::Damping,
-];
-
 impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
     fn joint_names(&self) -> &[String] {
         &self.names
@@ -543,14 +525,15 @@ impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
             self.config.limit_policy,
             &first_target.positions_rad,
         )?;
-        self.require("enable", &CONNECTED_STATES)?;
+        self.state.require("enable", &GroupState::CONNECTED)?;
         self.enable_inner(first_target, soft_start)
             .map_err(|e| self.fault(e))
     }
 
     fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
         check_targets(&self.names, targets)?;
-        self.require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
+        self.state
+            .require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
         match self.send_positions(targets) {
             Ok(()) => {
                 self.state = GroupState::Enabled;
@@ -562,7 +545,7 @@ impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
 
     /// The state from the latest feedback round (every command is answered).
     fn read_state(&mut self) -> Result<JointState, DriverError> {
-        self.require("read state", &CONNECTED_STATES)?;
+        self.state.require("read state", &GroupState::CONNECTED)?;
         let mut s = JointState::default();
         for (i, m) in self.config.motors.iter().enumerate() {
             let Some(fb) = self.feedback[i] else {
@@ -581,7 +564,7 @@ impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
     }
 
     fn hold(&mut self) -> Result<(), DriverError> {
-        self.require("hold", &CONNECTED_STATES)?;
+        self.state.require("hold", &GroupState::CONNECTED)?;
         let result = (|| {
             if self.state == GroupState::Connected {
                 self.broadcast_special(mit::ENABLE, true)?;
@@ -599,7 +582,7 @@ impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
     }
 
     fn damp(&mut self) -> Result<(), DriverError> {
-        self.require("damp", &CONNECTED_STATES)?;
+        self.state.require("damp", &GroupState::CONNECTED)?;
         let result = (|| {
             if self.state == GroupState::Connected {
                 self.broadcast_special(mit::ENABLE, true)?;

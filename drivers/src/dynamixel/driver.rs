@@ -250,17 +250,6 @@ impl DynamixelJointGroup {
         self.clamp_count
     }
 
-    fn require(&self, operation: &'static str, allowed: &[GroupState]) -> Result<(), DriverError> {
-        if allowed.contains(&self.state) {
-            Ok(())
-        } else {
-            Err(DriverError::NotEnabled {
-                operation,
-                state: self.state,
-            })
-        }
-    }
-
     fn bus(&mut self, operation: &'static str) -> Result<&mut DxlBus, DriverError> {
         let state = self.state;
         self.bus
@@ -794,13 +783,6 @@ impl DynamixelJointGroup {
     }
 }
 
-const CONNECTED_STATES: [GroupState; 4] = [
-    GroupState::Connected,
-    GroupState::Enabled,
-    GroupState::Holding,
-    GroupState::Damping,
-];
-
 impl JointGroup for DynamixelJointGroup {
     fn joint_names(&self) -> &[String] {
         &self.names
@@ -853,14 +835,15 @@ impl JointGroup for DynamixelJointGroup {
             self.config.limit_policy,
             &first_target.positions_rad,
         )?;
-        self.require("enable", &CONNECTED_STATES)?;
+        self.state.require("enable", &GroupState::CONNECTED)?;
         self.enable_inner(first_target, soft_start)
             .map_err(|e| self.fault(e))
     }
 
     fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
         check_targets(&self.names, targets)?;
-        self.require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
+        self.state
+            .require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
         match self.write_goals(&targets.positions_rad) {
             Ok(()) => {
                 self.state = GroupState::Enabled;
@@ -871,12 +854,12 @@ impl JointGroup for DynamixelJointGroup {
     }
 
     fn read_state(&mut self) -> Result<JointState, DriverError> {
-        self.require("read state", &CONNECTED_STATES)?;
+        self.state.require("read state", &GroupState::CONNECTED)?;
         self.read_state_inner().map_err(|e| self.fault(e))
     }
 
     fn hold(&mut self) -> Result<(), DriverError> {
-        self.require("hold", &CONNECTED_STATES)?;
+        self.state.require("hold", &GroupState::CONNECTED)?;
         let result = if matches!(self.state, GroupState::Enabled | GroupState::Holding) {
             self.write_goals_at_present("hold")
         } else {
@@ -892,7 +875,7 @@ impl JointGroup for DynamixelJointGroup {
     }
 
     fn damp(&mut self) -> Result<(), DriverError> {
-        self.require("damp", &CONNECTED_STATES)?;
+        self.state.require("damp", &GroupState::CONNECTED)?;
         match self.damp_inner() {
             Ok(()) => {
                 self.state = GroupState::Damping;
