@@ -1,6 +1,6 @@
 //! symoflow-tests: end-to-end tests live in `tests/`; this library only holds helpers they share.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Path of the `symoflow` binary that cargo built for these tests.
 ///
@@ -16,4 +16,26 @@ pub fn symoflow_bin() -> PathBuf {
         dir.pop();
     }
     dir.join("symoflow")
+}
+
+/// The repository root (the parent of this crate).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+/// The project venv's python (`$SYMOFLOW_VENV`, relative to the repo root, default `.venv`).
+/// Callers assert that it exists, with the set-up command in the message.
+pub fn venv_python() -> PathBuf {
+    let venv = std::env::var_os("SYMOFLOW_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(".venv"));
+    let venv = if venv.is_absolute() {
+        venv
+    } else {
+        repo_root().join(venv)
+    };
+    venv.join("bin").join("python")
 }

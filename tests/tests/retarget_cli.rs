@@ -13,11 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use serde_json::Value;
-use symoflow_tests::symoflow_bin;
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
+use symoflow_tests::{repo_root, symoflow_bin};
 
 fn fixture(rel: &str) -> PathBuf {
     repo_root().join("motion/tests/data").join(rel)
@@ -231,14 +227,7 @@ fn bad_inputs_fail_with_a_message() {
 }
 
 fn venv_python() -> PathBuf {
-    let venv = std::env::var("SYMOFLOW_VENV").unwrap_or_else(|_| ".venv".to_string());
-    let venv = PathBuf::from(venv);
-    let venv = if venv.is_absolute() {
-        venv
-    } else {
-        repo_root().join(venv)
-    };
-    let python = venv.join("bin/python");
+    let python = symoflow_tests::venv_python();
     assert!(
         python.exists(),
         "{} missing: run scripts/setup-python.sh (the venv with mujoco)",

@@ -11,24 +11,7 @@ use std::time::{Duration, Instant};
 const START_TIMEOUT: Duration = Duration::from_secs(30);
 const STOP_TIMEOUT: Duration = Duration::from_secs(10);
 
-pub fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-pub fn venv_python() -> PathBuf {
-    let venv = std::env::var_os("SYMOFLOW_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(".venv"));
-    let venv = if venv.is_absolute() {
-        venv
-    } else {
-        repo_root().join(venv)
-    };
-    venv.join("bin").join("python")
-}
+pub use symoflow_tests::{repo_root, venv_python};
 
 /// The sidecar child: SIGTERM then kill on drop, so no test failure leaves it running.
 pub struct Sidecar {
