@@ -63,6 +63,7 @@
 //! - [`trajectory_csv`] and [`trajectory_npz`] (numpy-loadable), columns named by
 //!   [`qpos_names`].
 
+mod collision;
 mod error;
 mod export;
 mod filter;
@@ -73,6 +74,7 @@ mod quality;
 mod retarget;
 mod xml;
 
+pub use collision::{PairDistance, SelfCollision, closest_points_segments};
 pub use error::{KinematicsError, MjcfError, PresetError, RetargetError, SourceLocation};
 pub use export::{ExportError, qpos_names, trajectory_csv, trajectory_npz};
 pub use filter::OneEuroFilter;
@@ -81,7 +83,8 @@ pub use model::{
     RobotModel, Site,
 };
 pub use preset::{
-    FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset, ScaleTable, TargetSpec,
+    FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset, ScaleTable,
+    SelfCollisionSettings, TargetSpec,
 };
 pub use quality::{
     END_EFFECTORS, ErrorStats, PointQuality, QualityReport, assess, mean_abs_jerk,

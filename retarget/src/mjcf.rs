@@ -5,10 +5,12 @@
 //! includes in other folders may differ, so a robot's files stay in one folder, where both
 //! agree), `<worldbody>` (several are merged in order), `<body pos quat|axisangle|euler|
 //! xyaxes|zaxis childclass>`, `<joint type axis pos range limited ref>`, `<freejoint>`,
-//! `<site>` and `<geom>` (type, size, pos, orientation, `fromto`).
+//! `<site>` and `<geom>` (type, size, pos, orientation, `fromto`, `contype`, `conaffinity`),
+//! `<contact>` (`<exclude body1 body2>`, `<pair geom1 geom2>`) and `<option><flag
+//! filterparent>` (which geoms may collide, for the IK's self-collision avoidance).
 //!
 //! Ignored because they do not move frames: `<inertial>`, `<camera>`, `<light>`, `<plugin>`
-//! inside bodies, and the other top-level sections (assets, actuators, contact, ...).
+//! inside bodies, and the other top-level sections (assets, actuators, sensors, ...).
 //! Everything else that could change the kinematics (`<frame>`, `<replicate>`, `<attach>`,
 //! `<composite>`, `<flexcomp>`, unknown elements or joint types, `fusestatic`, `alignfree`, a
 //! free joint below another body) is an error naming the element, never silently wrong
@@ -25,14 +27,12 @@ use crate::xml::{self, Element};
 
 /// Top-level sections that hold no frames of the kinematic tree.
 const IGNORED_SECTIONS: &[&str] = &[
-    "option",
     "size",
     "visual",
     "statistic",
     "extension",
     "custom",
     "asset",
-    "contact",
     "deformable",
     "equality",
     "tendon",
@@ -202,6 +202,9 @@ impl Reader {
                 nv: 0,
                 dof_joint: Vec::new(),
                 qpos0: Vec::new(),
+                contact_excludes: Vec::new(),
+                explicit_pairs: Vec::new(),
+                filter_parent: true,
             },
         };
         for el in root.children.iter().filter(|c| c.name == "default") {
@@ -212,11 +215,67 @@ impl Reader {
             match el.name.as_str() {
                 "compiler" | "default" => {}
                 "worldbody" => reader.read_children(el, 0, None)?,
+                "option" => reader.read_option(el)?,
+                // Read after the bodies and geoms: it names them, and may come first.
+                "contact" => {}
                 n if IGNORED_SECTIONS.contains(&n) => {}
                 _ => return Err(unsupported(el, "unknown top-level element")),
             }
         }
+        for el in root.children.iter().filter(|c| c.name == "contact") {
+            reader.read_contact(el)?;
+        }
         Ok(reader.model)
+    }
+
+    /// `<option><flag filterparent>`: the only option that changes which geoms collide.
+    fn read_option(&mut self, el: &Element) -> Result<(), MjcfError> {
+        for flag in el.children.iter().filter(|c| c.name == "flag") {
+            if let Some(v) = flag.attr("filterparent") {
+                self.model.filter_parent = match v {
+                    "enable" => true,
+                    "disable" => false,
+                    _ => {
+                        return Err(bad_attr(
+                            flag,
+                            "filterparent",
+                            v,
+                            "expected enable or disable",
+                        ));
+                    }
+                };
+            }
+        }
+        Ok(())
+    }
+
+    /// `<contact>`: `<exclude body1 body2>` and `<pair geom1 geom2>` (self-collision pairs).
+    fn read_contact(&mut self, el: &Element) -> Result<(), MjcfError> {
+        for child in &el.children {
+            let (kind, first, second) = match child.name.as_str() {
+                "exclude" => ("body", "body1", "body2"),
+                "pair" => ("geom", "geom1", "geom2"),
+                _ => return Err(unsupported(child, "unknown element inside <contact>")),
+            };
+            let resolve = |attribute: &str| -> Result<usize, MjcfError> {
+                let Some(name) = child.attr(attribute) else {
+                    return Err(invalid(child, format!("missing '{attribute}'")));
+                };
+                let id = if kind == "body" {
+                    self.model.body_id(name)
+                } else {
+                    self.model.geom_id(name)
+                };
+                id.ok_or_else(|| bad_attr(child, attribute, name, format!("no such {kind}")))
+            };
+            let pair = (resolve(first)?, resolve(second)?);
+            if kind == "body" {
+                self.model.contact_excludes.push(pair);
+            } else {
+                self.model.explicit_pairs.push(pair);
+            }
+        }
+        Ok(())
     }
 
     fn read_default(

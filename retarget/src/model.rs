@@ -185,6 +185,12 @@ pub struct RobotModel {
     /// For each dof: the joint it belongs to.
     pub(crate) dof_joint: Vec<usize>,
     pub(crate) qpos0: Vec<f64>,
+    /// `<contact><exclude>` body pairs.
+    pub(crate) contact_excludes: Vec<(usize, usize)>,
+    /// `<contact><pair>` geom pairs.
+    pub(crate) explicit_pairs: Vec<(usize, usize)>,
+    /// MuJoCo's parent-child contact filter (`<option><flag filterparent>`, on by default).
+    pub(crate) filter_parent: bool,
 }
 
 /// A frame the retargeter can track: a body's origin frame or a site.
@@ -331,6 +337,22 @@ impl RobotModel {
     /// Index of the joint named `name`.
     pub fn joint_id(&self, name: &str) -> Option<usize> {
         self.joints.iter().position(|j| j.name == name)
+    }
+    /// Index of the geom named `name`.
+    pub fn geom_id(&self, name: &str) -> Option<usize> {
+        self.geoms.iter().position(|g| g.name == name)
+    }
+    /// Body pairs of `<contact><exclude>`: MuJoCo never collides their geoms.
+    pub fn contact_excludes(&self) -> &[(usize, usize)] {
+        &self.contact_excludes
+    }
+    /// Geom pairs of `<contact><pair>`: MuJoCo collides them whatever the filters say.
+    pub fn explicit_pairs(&self) -> &[(usize, usize)] {
+        &self.explicit_pairs
+    }
+    /// Whether MuJoCo's parent-child contact filter is on (`<option><flag filterparent>`).
+    pub fn filter_parent(&self) -> bool {
+        self.filter_parent
     }
     /// Index of the site named `name`.
     pub fn site_id(&self, name: &str) -> Option<usize> {

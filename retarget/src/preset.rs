@@ -16,6 +16,15 @@ use crate::model::RobotModel;
 pub const DEFAULT_IK_DAMPING: f64 = 0.05;
 /// IK iterations per frame when the preset does not set it.
 pub const DEFAULT_IK_ITERATIONS: usize = 12;
+/// Self-collision margin when the preset does not set it (m): the IK keeps every collision pair
+/// at least this far apart (surface to surface).
+pub const DEFAULT_SELF_COLLISION_MARGIN_M: f64 = 0.015;
+/// Pairs closer than margin + this (m) enter the IK's step as constraints.
+pub const DEFAULT_SELF_COLLISION_INFLUENCE_M: f64 = 0.05;
+/// Largest accepted self-collision margin (m): more keeps a hand off the body it must reach.
+pub const MAX_SELF_COLLISION_MARGIN_M: f64 = 0.2;
+/// Largest accepted influence distance (m).
+pub const MAX_SELF_COLLISION_INFLUENCE_M: f64 = 1.0;
 /// One-euro filter defaults.
 pub const DEFAULT_FILTER_MIN_CUTOFF_HZ: f64 = 2.0;
 /// One-euro filter defaults.
@@ -49,6 +58,9 @@ pub struct RetargetPreset {
     /// Output filter settings.
     #[serde(default)]
     pub filter: FilterSettings,
+    /// Self-collision avoidance (on unless the preset turns it off).
+    #[serde(default)]
+    pub self_collision: SelfCollisionSettings,
     /// The folder of the preset file (set by [`RetargetPreset::from_file`]).
     #[serde(skip)]
     pub dir: PathBuf,
@@ -193,6 +205,43 @@ impl Default for FilterSettings {
     }
 }
 
+/// Self-collision avoidance: the IK keeps the MJCF's collision geoms apart (the pairs MuJoCo
+/// would collide), by at least `margin_m`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelfCollisionSettings {
+    /// Whether the IK avoids self-collision.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// Smallest surface-to-surface distance (m) the IK allows between a collision pair.
+    #[serde(default = "default_self_collision_margin")]
+    pub margin_m: f64,
+    /// Pairs closer than `margin_m` + this (m) constrain the IK's step; farther ones are not
+    /// measured beyond a bounding-sphere test.
+    #[serde(default = "default_self_collision_influence")]
+    pub influence_m: f64,
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_self_collision_margin() -> f64 {
+    DEFAULT_SELF_COLLISION_MARGIN_M
+}
+fn default_self_collision_influence() -> f64 {
+    DEFAULT_SELF_COLLISION_INFLUENCE_M
+}
+
+impl Default for SelfCollisionSettings {
+    fn default() -> Self {
+        SelfCollisionSettings {
+            enabled: true,
+            margin_m: DEFAULT_SELF_COLLISION_MARGIN_M,
+            influence_m: DEFAULT_SELF_COLLISION_INFLUENCE_M,
+        }
+    }
+}
+
 impl RetargetPreset {
     /// Reads and statically validates a preset file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<RetargetPreset, PresetError> {
@@ -287,6 +336,23 @@ impl RetargetPreset {
                 self.ik.iterations
             ));
         }
+        let within = |key: &str, v: f64, max: f64| {
+            if v.is_finite() && (0.0..=max).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{key} = {v}: must be in 0..={max} (m)"))
+            }
+        };
+        within(
+            "self_collision.margin_m",
+            self.self_collision.margin_m,
+            MAX_SELF_COLLISION_MARGIN_M,
+        )?;
+        within(
+            "self_collision.influence_m",
+            self.self_collision.influence_m,
+            MAX_SELF_COLLISION_INFLUENCE_M,
+        )?;
         positive("filter.min_cutoff_hz", self.filter.min_cutoff_hz)?;
         non_negative("filter.beta", self.filter.beta)?;
         positive("filter.d_cutoff_hz", self.filter.d_cutoff_hz)?;

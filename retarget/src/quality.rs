@@ -54,6 +54,11 @@ pub struct QualityReport {
     pub range_violations: usize,
     /// Frame-to-frame steps faster than a velocity limit.
     pub velocity_violations: usize,
+    /// Frames in which some collision-geom pair (those MuJoCo would collide, fixed base in
+    /// upper-body mode) overlaps, by the retargeter's own geometry.
+    pub self_penetration_frames: usize,
+    /// Smallest signed distance (m) between such a pair over the trajectory (negative: overlap).
+    pub min_self_distance_m: f64,
 }
 
 /// Measures `traj`, the output of `retargeter.retarget(motion)` (the retargeter must still hold
@@ -77,7 +82,15 @@ pub fn assess(
     let mut targets_in = Vec::with_capacity(motion.len());
     let mut robot_out = Vec::with_capacity(motion.len());
     let mut per_target: Vec<(String, Vec<f64>)> = Vec::new();
+    let (mut self_penetration_frames, mut min_self_distance_m) = (0, f64::INFINITY);
     for (frame, q) in motion.frames().iter().zip(&traj.qpos) {
+        let closest = retargeter
+            .self_collision_distances(q)?
+            .iter()
+            .map(|d| d.distance)
+            .fold(f64::INFINITY, f64::min);
+        self_penetration_frames += usize::from(closest < 0.0);
+        min_self_distance_m = min_self_distance_m.min(closest);
         let points = retargeter.tracked_points(frame, q)?;
         if per_target.is_empty() {
             per_target = points
@@ -118,6 +131,8 @@ pub fn assess(
         joint_jitter_rad_s3: mean_abs_jerk_scalar(&joints, fps).unwrap_or(0.0),
         range_violations: limits.range_violations,
         velocity_violations: limits.velocity_violations,
+        self_penetration_frames,
+        min_self_distance_m,
     })
 }
 

@@ -13,9 +13,10 @@ use symoflow_motion::motion::global_rotations;
 use symoflow_motion::skeleton::{self, JOINT_NAMES, Joint as SmplJoint, NUM_JOINTS, PARENTS};
 use symoflow_motion::{Frame, Motion};
 
+use crate::collision::{PairDistance, SelfCollision};
 use crate::error::{PresetError, RetargetError};
 use crate::filter::OneEuroFilter;
-use crate::model::{FrameRef, RobotModel};
+use crate::model::{ForwardKinematics, FrameRef, RobotModel};
 use crate::preset::RetargetPreset;
 
 /// Which part of the robot follows the human.
@@ -32,6 +33,15 @@ pub enum RetargetMode {
 /// First-frame IK iterations, as a multiple of the per-frame count: the first frame has no warm
 /// start, and too few iterations there collapse the pose.
 const FIRST_FRAME_ITERATION_FACTOR: usize = 5;
+
+/// Fraction of a pair's distance to the margin that one IK iteration may close (a velocity
+/// damper): the linearised distance is only good nearby, and closing the whole gap in one step
+/// overshoots where the witness points jump along a surface.
+const SELF_COLLISION_GAIN: f64 = 0.5;
+/// Projected Gauss-Seidel sweeps over the (few) active collision constraints of one step.
+const CONSTRAINT_SWEEPS: usize = 30;
+/// Iterations of the post-filter projection that pushes pairs back out to the margin.
+const PROJECTION_ITERATIONS: usize = 4;
 
 /// How one human maps onto the robot, measured from their motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -212,6 +222,10 @@ pub struct Retargeter {
     calibration: Option<HumanCalibration>,
     previous: Option<Vec<f64>>,
     filters: Vec<OneEuroFilter>,
+    /// The pairs the IK keeps apart (those its joints can move), when the preset enables it.
+    avoidance: Option<SelfCollision>,
+    /// Every pair MuJoCo would collide in this mode, for reporting.
+    collision_report: SelfCollision,
 }
 
 #[derive(Debug, Clone)]
@@ -234,9 +248,9 @@ fn model_to_robot_quat() -> DQuat {
     DQuat::from_mat3(&m)
 }
 
-/// Solves `h x = g` for symmetric positive definite `h` (n x n, row-major) by Cholesky; `None`
-/// when `h` is not positive definite.
-fn solve_spd(h: &[f64], g: &[f64], n: usize) -> Option<Vec<f64>> {
+/// The Cholesky factor `l` (lower, row-major) of a symmetric positive definite `h` (n x n,
+/// row-major); `None` when `h` is not positive definite.
+fn cholesky(h: &[f64], n: usize) -> Option<Vec<f64>> {
     let mut l = vec![0.0; n * n];
     for i in 0..n {
         for j in 0..=i {
@@ -254,6 +268,11 @@ fn solve_spd(h: &[f64], g: &[f64], n: usize) -> Option<Vec<f64>> {
             }
         }
     }
+    Some(l)
+}
+
+/// Solves `l l^T x = g` with the factor of [`cholesky`].
+fn cholesky_solve(l: &[f64], g: &[f64], n: usize) -> Vec<f64> {
     let mut y = vec![0.0; n];
     for i in 0..n {
         let mut s = g[i];
@@ -270,7 +289,52 @@ fn solve_spd(h: &[f64], g: &[f64], n: usize) -> Option<Vec<f64>> {
         }
         x[i] = s / l[i * n + i];
     }
-    Some(x)
+    x
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The step `x` of the quadratic program `min 1/2 x^T H x - g^T x` subject to `a_k . x >= b_k`,
+/// given its unconstrained solution `x` and `hinv(v) = H^-1 v`: projected Gauss-Seidel on the
+/// dual (`lambda >= 0`), exact enough for the handful of constraints one frame has.
+fn constrained_step(
+    mut x: Vec<f64>,
+    rows: &[(Vec<f64>, f64)],
+    hinv: &dyn Fn(&[f64]) -> Vec<f64>,
+) -> Vec<f64> {
+    let residual: Vec<f64> = rows.iter().map(|(a, b)| b - dot(a, &x)).collect();
+    if residual.iter().all(|&r| r <= 0.0) {
+        return x;
+    }
+    let hinv_rows: Vec<Vec<f64>> = rows.iter().map(|(a, _)| hinv(a)).collect();
+    let m = rows.len();
+    let mut mm = vec![0.0; m * m];
+    for k in 0..m {
+        for j in 0..m {
+            mm[k * m + j] = dot(&rows[k].0, &hinv_rows[j]);
+        }
+    }
+    let mut lambda = vec![0.0; m];
+    for _ in 0..CONSTRAINT_SWEEPS {
+        for k in 0..m {
+            let diag = mm[k * m + k];
+            if diag <= 1e-12 {
+                continue;
+            }
+            let mlam: f64 = (0..m).map(|j| mm[k * m + j] * lambda[j]).sum();
+            lambda[k] = (lambda[k] + (residual[k] - mlam) / diag).max(0.0);
+        }
+    }
+    for (l, hr) in lambda.iter().zip(&hinv_rows) {
+        if *l > 0.0 {
+            for (xi, v) in x.iter_mut().zip(hr) {
+                *xi += l * v;
+            }
+        }
+    }
+    x
 }
 
 impl Retargeter {
@@ -392,6 +456,18 @@ impl Retargeter {
         let filters = (0..active.len() + 7)
             .map(|_| OneEuroFilter::new(f.min_cutoff_hz, f.beta, f.d_cutoff_hz))
             .collect();
+        // Upper-body mode plays on the fixed-base scene: the base is welded to the world there,
+        // which changes MuJoCo's parent filter for the base's children.
+        let fixed_base = mode == RetargetMode::UpperBody;
+        let mut moving = vec![false; model.nv()];
+        for &d in base_dofs.iter().chain(active.iter().map(|a| &a.dof)) {
+            moving[d] = true;
+        }
+        let avoidance = preset
+            .self_collision
+            .enabled
+            .then(|| SelfCollision::new(&model, fixed_base, &moving));
+        let collision_report = SelfCollision::new(&model, fixed_base, &vec![true; model.nv()]);
         Ok(Retargeter {
             model,
             preset,
@@ -404,7 +480,24 @@ impl Retargeter {
             calibration: None,
             previous: None,
             filters,
+            avoidance,
+            collision_report,
         })
+    }
+
+    /// The self-collision pairs the IK keeps apart (`None` when the preset turns avoidance off).
+    pub fn self_collision(&self) -> Option<&SelfCollision> {
+        self.avoidance.as_ref()
+    }
+
+    /// Signed distances (m) of every geom pair MuJoCo would collide in this mode (fixed base in
+    /// upper-body mode), whether or not avoidance is on.
+    pub fn self_collision_distances(
+        &self,
+        qpos: &[f64],
+    ) -> Result<Vec<PairDistance>, RetargetError> {
+        let fk = self.model.forward(qpos)?;
+        Ok(self.collision_report.distances(&fk))
     }
 
     /// The robot model.
@@ -577,6 +670,8 @@ impl Retargeter {
                 q[adr + 3..adr + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
             }
         }
+        // The filter's lag can cut a corner between two clear poses: push pairs back out.
+        self.project_out_of_collision(&mut q, dt_s)?;
         self.previous = Some(q.clone());
         Ok(q)
     }
@@ -591,6 +686,66 @@ impl Retargeter {
         v
     }
 
+    /// The dofs the IK moves, in its column order: the base's, then the active joints'.
+    fn ik_dofs(&self) -> Vec<usize> {
+        self.base_dofs
+            .iter()
+            .copied()
+            .chain(self.active.iter().map(|a| a.dof))
+            .collect()
+    }
+
+    /// Collision constraints `a . dx >= b` on a step over `dofs`, from the pairs closer than
+    /// `within`: `a` is the normal times the witness points' Jacobian difference, `b` the part
+    /// `gain` of the way to the margin.
+    fn collision_rows(
+        &self,
+        sc: &SelfCollision,
+        fk: &ForwardKinematics,
+        dofs: &[usize],
+        within: f64,
+        gain: f64,
+    ) -> Result<Vec<(Vec<f64>, f64)>, RetargetError> {
+        let margin = self.preset.self_collision.margin_m;
+        let mut near = Vec::new();
+        sc.near(fk, within, &mut near);
+        let mut rows = Vec::with_capacity(near.len());
+        for c in &near {
+            let ja = self.model.jacobian_point(fk, c.bodies.0, c.point_a)?;
+            let jb = self.model.jacobian_point(fk, c.bodies.1, c.point_b)?;
+            let a: Vec<f64> = dofs
+                .iter()
+                .map(|&d| c.normal.dot(ja.pos_column(d) - jb.pos_column(d)))
+                .collect();
+            if dot(&a, &a) > 1e-12 {
+                rows.push((a, gain * (margin - c.distance)));
+            }
+        }
+        Ok(rows)
+    }
+
+    /// Moves the active joints the least (in joint space) that brings every pair back to the
+    /// margin, within the joint ranges and velocity limits.
+    fn project_out_of_collision(&self, q: &mut [f64], dt_s: f64) -> Result<(), RetargetError> {
+        let Some(sc) = &self.avoidance else {
+            return Ok(());
+        };
+        let margin = self.preset.self_collision.margin_m;
+        let dofs: Vec<usize> = self.active.iter().map(|a| a.dof).collect();
+        for _ in 0..PROJECTION_ITERATIONS {
+            let fk = self.model.forward(q)?;
+            let rows = self.collision_rows(sc, &fk, &dofs, margin, 1.0)?;
+            if rows.is_empty() {
+                break;
+            }
+            let dx = constrained_step(vec![0.0; dofs.len()], &rows, &|v| v.to_vec());
+            for (a, d) in self.active.iter().zip(&dx) {
+                q[a.qpos] = self.limit(a, q[a.qpos] + d, dt_s);
+            }
+        }
+        Ok(())
+    }
+
     fn ik_iteration(
         &self,
         q: &mut [f64],
@@ -600,12 +755,7 @@ impl Retargeter {
     ) -> Result<(), RetargetError> {
         let fk = self.model.forward(q)?;
         // Columns: the base dofs, then the active joints.
-        let dofs: Vec<usize> = self
-            .base_dofs
-            .iter()
-            .copied()
-            .chain(self.active.iter().map(|a| a.dof))
-            .collect();
+        let dofs = self.ik_dofs();
         let n = dofs.len();
         if n == 0 {
             return Ok(());
@@ -668,9 +818,23 @@ impl Retargeter {
             h[i * n + i] += wpost;
             g[i] += wpost * (a.reference - q[a.qpos]);
         }
-        let Some(dx) = solve_spd(&h, &g, n) else {
+        let Some(l) = cholesky(&h, n) else {
             return Ok(());
         };
+        let mut dx = cholesky_solve(&l, &g, n);
+        if let Some(sc) = &self.avoidance {
+            let s = &self.preset.self_collision;
+            let rows = self.collision_rows(
+                sc,
+                &fk,
+                &dofs,
+                s.margin_m + s.influence_m,
+                SELF_COLLISION_GAIN,
+            )?;
+            if !rows.is_empty() {
+                dx = constrained_step(dx, &rows, &|v| cholesky_solve(&l, v, n));
+            }
+        }
         let mut qvel = vec![0.0; self.model.nv()];
         for (i, &d) in dofs.iter().enumerate() {
             qvel[d] = dx[i];
