@@ -6,6 +6,7 @@ lock-step (a fixed number of steps per sync write of goal positions: determinist
 the controller talks) or in real time (physics follows the wall clock). Bus_Watchdog runs on
 the wall clock in both modes, like the servo's own timer. On SIGTERM / SIGINT or at the end of
 `--duration-s`, the JSON report is written atomically and the link removed.
+With `--zenoh` the bus is zenoh JointState instead of a pty (see zenoh_bridge.py).
 """
 
 from __future__ import annotations
@@ -278,6 +279,23 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     bus.add_argument("--slcan-pty", metavar="LINK_PATH",
                      help="symlink to create, pointing at an emulated SLCAN adapter with the "
                           "MIT motors of --can-bus behind it")
+    bus.add_argument("--zenoh", action="store_true",
+                     help="serve JointState commands and feedback over zenoh (see zenoh_bridge.py) "
+                          "instead of a pty bus")
+    ap.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                    help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    ap.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                    help="zenoh endpoint to connect to (repeatable)")
+    ap.add_argument("--zenoh-namespace", default="/",
+                    help="ROS namespace of the keys, as zenoh-bridge-ros2dds's (default /)")
+    ap.add_argument("--zenoh-command-topic", default="/joint_command")
+    ap.add_argument("--zenoh-feedback-topic", default="/joint_states")
+    ap.add_argument("--zenoh-feedback-encoding", choices=["cdr", "compact", "both"],
+                    default="both", help="encoding(s) of the published feedback (default both)")
+    ap.add_argument("--zenoh-rate-hz", type=float, default=100.0,
+                    help="feedback rate in real-time mode (default 100)")
+    ap.add_argument("--ready-file", type=Path, default=None, metavar="PATH",
+                    help="create PATH once the bus is serving (for scripts and tests)")
     ap.add_argument("--can-bus", default="can3",
                     help="which bus of driver.toml the SLCAN adapter carries (default can3)")
     ap.add_argument("--can-feedback-id", type=lambda v: int(v, 0), default=0,
@@ -296,11 +314,54 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if args.steps_per_sync < 1:
         ap.error("--steps-per-sync must be >= 1")
+    if args.zenoh and not (args.zenoh_listen or args.zenoh_connect):
+        ap.error("--zenoh needs --zenoh-listen or --zenoh-connect (scouting is off)")
+    if not 0.0 < args.zenoh_rate_hz <= 10_000.0:
+        ap.error("--zenoh-rate-hz must be in (0, 10000]")
     return args
+
+
+def touch_ready(path: Path | None) -> None:
+    if path is not None:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(f"{os.getpid()}\n")
+        os.replace(tmp, path)
+
+
+def main_zenoh(args: argparse.Namespace) -> int:
+    from .zenoh_bridge import ZenohBridge
+
+    try:
+        bridge = ZenohBridge(args)
+    except Exception as e:  # noqa: BLE001 - zenoh raises its own ZError; report and exit 2
+        print(f"symoflow_sim: {e}", file=sys.stderr)
+        return 2
+    stop = False
+
+    def request_stop(*_: object) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGTERM, request_stop)
+    signal.signal(signal.SIGINT, request_stop)
+    print(f"symoflow_sim: zenoh commands {bridge.command_keys}, feedback "
+          f"{[k for _, k in bridge.feedback_keys]}", flush=True)
+    touch_ready(args.ready_file)
+    try:
+        bridge.run(lambda: stop, args.duration_s)
+    finally:
+        if args.report is not None:
+            write_json_atomic(args.report, bridge.report())
+        bridge.close()
+        if args.ready_file is not None and args.ready_file.exists():
+            args.ready_file.unlink()
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.zenoh:
+        return main_zenoh(args)
     try:
         sidecar = Sidecar(args)
     except (OSError, ValueError, KeyError) as e:
@@ -309,6 +370,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, sidecar.request_stop)
     signal.signal(signal.SIGINT, sidecar.request_stop)
     print(f"symoflow_sim: {sidecar.link.link} -> {sidecar.link.slave_path}", flush=True)
+    touch_ready(args.ready_file)
     try:
         sidecar.run()
     finally:

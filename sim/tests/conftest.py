@@ -27,7 +27,10 @@ class SidecarProcess:
         # `--slcan` (test shorthand) puts the link on an SLCAN adapter instead of the
         # Dynamixel bus; a later --robot overrides the default op3.
         link_flag = "--dynamixel-pty"
-        if "--slcan" in extra:
+        if "--zenoh" in extra:
+            # No pty: the path is the ready file the zenoh bridge creates once it serves.
+            link_flag = "--ready-file"
+        elif "--slcan" in extra:
             extra = [x for x in extra if x != "--slcan"]
             link_flag = "--slcan-pty"
         self.proc = subprocess.Popen(
@@ -39,7 +42,7 @@ class SidecarProcess:
             stderr=subprocess.PIPE,
         )
         deadline = time.monotonic() + START_TIMEOUT_S
-        while not self.link.is_symlink():
+        while not (self.link.is_symlink() or self.link.exists()):
             if self.proc.poll() is not None:
                 raise RuntimeError(f"sidecar exited: {self.proc.communicate()[1].decode()}")
             if time.monotonic() > deadline:
