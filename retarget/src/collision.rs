@@ -22,9 +22,10 @@ use glam::DVec3;
 
 use crate::model::{ForwardKinematics, GeomType, Pose, RobotModel};
 
-/// Golden-section iterations of the segment-box search: 0.618^40 of the segment length, well
-/// below a micrometre for any robot link.
-const SEGMENT_BOX_ITERATIONS: usize = 40;
+/// Golden-section iterations of the segment-box search: 0.618^16 (5e-4) of the segment
+/// length, a tenth of a millimetre on a robot link (the distance's error is at most that, and
+/// second order where the minimum is smooth).
+const SEGMENT_BOX_ITERATIONS: usize = 16;
 /// Most capsules that replace one box in a box-box pair.
 const MAX_BOX_CAPSULES: usize = 8;
 /// Below this (m) a witness direction is not trusted.
@@ -457,7 +458,8 @@ impl SelfCollision {
         &self.skipped
     }
 
-    /// Signed distances of every pair.
+    /// Signed distances of every pair (a box-box pair gives one per capsule of the smaller box;
+    /// the pair's distance is their minimum).
     pub fn distances(&self, fk: &ForwardKinematics) -> Vec<PairDistance> {
         let mut out = Vec::with_capacity(self.pairs.len());
         self.near(fk, f64::INFINITY, &mut out);
@@ -471,40 +473,73 @@ impl SelfCollision {
         out.iter().map(|d| d.distance).fold(f64::INFINITY, f64::min)
     }
 
-    /// Appends to `out` the pairs closer than `within` (m); pairs whose bounding spheres are
-    /// farther apart are not measured.
+    /// Appends to `out` the pairs closer than `within` (m) (box-box pairs: each capsule of the
+    /// smaller box that is); pairs whose bounding volumes are farther apart are not measured.
     pub fn near(&self, fk: &ForwardKinematics, within: f64, out: &mut Vec<PairDistance>) {
         let bodies = fk.bodies();
+        let centers: Vec<DVec3> = self
+            .geoms
+            .iter()
+            .map(|g| bodies[g.body].transform_point(g.bound_center))
+            .collect();
         for p in &self.pairs {
             let (ga, gb) = (&self.geoms[p.a], &self.geoms[p.b]);
-            let (pa, pb) = (&bodies[ga.body], &bodies[gb.body]);
-            let ca = pa.transform_point(ga.bound_center);
-            let cb = pb.transform_point(gb.bound_center);
+            let (ca, cb) = (centers[p.a], centers[p.b]);
             let gap = ca.distance(cb) - ga.bound_radius - gb.bound_radius;
             if gap >= within {
                 continue;
             }
-            let fallback = (ca - cb).try_normalize().unwrap_or(DVec3::Z);
+            let (pa, pb) = (&bodies[ga.body], &bodies[gb.body]);
             let y = gb.shape.to_world(pb);
-            let best = if p.a_as_capsules {
-                ga.capsules
-                    .iter()
-                    .filter_map(|s| shape_distance(&s.to_world(pa), &y, fallback))
-                    .min_by(|x, y| x.0.total_cmp(&y.0))
-            } else {
-                shape_distance(&ga.shape.to_world(pa), &y, fallback)
+            // A box's bounding sphere is loose: the box's own signed distance to the other
+            // geom's bounding sphere is a tighter lower bound, and cheap.
+            if let Shape::Box { pose, half } = &y {
+                let local = pose.rot.inverse() * (ca - pose.pos);
+                if point_box_local(local, *half).0 - ga.bound_radius >= within {
+                    continue;
+                }
+            }
+            if let Shape::Box { pose, half } = ga.shape.to_world(pa) {
+                let local = pose.rot.inverse() * (cb - pose.pos);
+                if point_box_local(local, half).0 - gb.bound_radius >= within {
+                    continue;
+                }
+            }
+            let fallback = (ca - cb).try_normalize().unwrap_or(DVec3::Z);
+            let mut emit = |(distance, point_a, point_b, normal): (f64, DVec3, DVec3, DVec3)| {
+                if distance < within {
+                    out.push(PairDistance {
+                        geoms: (ga.geom, gb.geom),
+                        bodies: (ga.body, gb.body),
+                        distance,
+                        point_a,
+                        point_b,
+                        normal,
+                    });
+                }
             };
-            if let Some((distance, point_a, point_b, normal)) = best
-                && distance < within
-            {
-                out.push(PairDistance {
-                    geoms: (ga.geom, gb.geom),
-                    bodies: (ga.body, gb.body),
-                    distance,
-                    point_a,
-                    point_b,
-                    normal,
-                });
+            if p.a_as_capsules {
+                let Shape::Box { pose, half } = &y else {
+                    continue;
+                };
+                let inv = pose.rot.inverse();
+                // Every close capsule, not only the closest: pushing one out would push another
+                // in, and the IK's step must see them all.
+                for s in ga.capsules.iter().map(|s| s.to_world(pa)) {
+                    if let Shape::Capsule { a, b, radius } = s {
+                        // Each capsule's own bound first: most of them are far.
+                        let local = inv * ((a + b) * 0.5 - pose.pos);
+                        if point_box_local(local, *half).0 - 0.5 * a.distance(b) - radius >= within
+                        {
+                            continue;
+                        }
+                    }
+                    if let Some(d) = shape_distance(&s, &y, fallback) {
+                        emit(d);
+                    }
+                }
+            } else if let Some(d) = shape_distance(&ga.shape.to_world(pa), &y, fallback) {
+                emit(d);
             }
         }
     }

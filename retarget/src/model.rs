@@ -527,6 +527,49 @@ impl RobotModel {
         Ok(jac)
     }
 
+    /// Adds `scale * dir . J(point)` to `out[dof]` for every dof moving body `body` (`out` has nv
+    /// entries): one row of the position Jacobian of a point rigidly attached to the body, seen
+    /// along `dir`, without building the whole Jacobian (the IK's collision constraints need
+    /// only this row).
+    pub(crate) fn add_point_velocity_along(
+        &self,
+        fk: &ForwardKinematics,
+        body: usize,
+        point: DVec3,
+        dir: DVec3,
+        scale: f64,
+        out: &mut [f64],
+    ) {
+        let mut b = body;
+        while b != 0 && b < self.bodies.len() {
+            for &j in &self.bodies[b].joints {
+                let joint = &self.joints[j];
+                let d = joint.dof_adr;
+                let arm = point - fk.joint_anchor[j];
+                match joint.kind {
+                    JointKind::Hinge => {
+                        out[d] += scale * dir.dot(fk.joint_axis[j].cross(arm));
+                    }
+                    JointKind::Slide => out[d] += scale * dir.dot(fk.joint_axis[j]),
+                    JointKind::Ball => {
+                        for k in 0..3 {
+                            let axis = fk.joint_frame[j] * DVec3::AXES[k];
+                            out[d + k] += scale * dir.dot(axis.cross(arm));
+                        }
+                    }
+                    JointKind::Free => {
+                        for k in 0..3 {
+                            out[d + k] += scale * dir[k];
+                            let axis = fk.joint_frame[j] * DVec3::AXES[k];
+                            out[d + 3 + k] += scale * dir.dot(axis.cross(arm));
+                        }
+                    }
+                }
+            }
+            b = self.bodies[b].parent;
+        }
+    }
+
     /// Jacobians of body `body`'s origin.
     pub fn jacobian_body(
         &self,

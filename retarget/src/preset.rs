@@ -20,7 +20,7 @@ pub const DEFAULT_IK_ITERATIONS: usize = 12;
 /// at least this far apart (surface to surface).
 pub const DEFAULT_SELF_COLLISION_MARGIN_M: f64 = 0.015;
 /// Pairs closer than margin + this (m) enter the IK's step as constraints.
-pub const DEFAULT_SELF_COLLISION_INFLUENCE_M: f64 = 0.05;
+pub const DEFAULT_SELF_COLLISION_INFLUENCE_M: f64 = 0.02;
 /// Largest accepted self-collision margin (m): more keeps a hand off the body it must reach.
 pub const MAX_SELF_COLLISION_MARGIN_M: f64 = 0.2;
 /// Largest accepted influence distance (m).
@@ -206,7 +206,8 @@ impl Default for FilterSettings {
 }
 
 /// Self-collision avoidance: the IK keeps the MJCF's collision geoms apart (the pairs MuJoCo
-/// would collide), by at least `margin_m`.
+/// would collide), by at least `margin_m`; in upper-body mode unless `enabled = false`, in
+/// full-body mode only with `full_body = true`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SelfCollisionSettings {
@@ -220,6 +221,12 @@ pub struct SelfCollisionSettings {
     /// measured beyond a bounding-sphere test.
     #[serde(default = "default_self_collision_influence")]
     pub influence_m: f64,
+    /// Also in full-body mode (upper-body mode, the fixed base, always has it when `enabled`).
+    /// Off by default: with the floating base, the constraints switching on and off frame to
+    /// frame on lying and rolling clips raised the robot's jitter above the human's on 3 of the
+    /// 15 DeepMimic clips (g1 getup_faceup 145 -> 655 m/s^3).
+    #[serde(default)]
+    pub full_body: bool,
 }
 
 fn default_true() -> bool {
@@ -238,6 +245,7 @@ impl Default for SelfCollisionSettings {
             enabled: true,
             margin_m: DEFAULT_SELF_COLLISION_MARGIN_M,
             influence_m: DEFAULT_SELF_COLLISION_INFLUENCE_M,
+            full_body: false,
         }
     }
 }

@@ -40,6 +40,9 @@ const FIRST_FRAME_ITERATION_FACTOR: usize = 5;
 const SELF_COLLISION_GAIN: f64 = 0.5;
 /// Projected Gauss-Seidel sweeps over the (few) active collision constraints of one step.
 const CONSTRAINT_SWEEPS: usize = 30;
+/// A collision constraint that the unconstrained step satisfies by more than this (m) is not
+/// part of the step's quadratic program.
+const INACTIVE_CONSTRAINT_SLACK_M: f64 = 0.01;
 /// Iterations of the post-filter projection that pushes pairs back out to the margin.
 const PROJECTION_ITERATIONS: usize = 4;
 
@@ -271,8 +274,8 @@ fn cholesky(h: &[f64], n: usize) -> Option<Vec<f64>> {
     Some(l)
 }
 
-/// Solves `l l^T x = g` with the factor of [`cholesky`].
-fn cholesky_solve(l: &[f64], g: &[f64], n: usize) -> Vec<f64> {
+/// `l^-1 g` (forward substitution) with the factor of [`cholesky`].
+fn forward_substitute(l: &[f64], g: &[f64], n: usize) -> Vec<f64> {
     let mut y = vec![0.0; n];
     for i in 0..n {
         let mut s = g[i];
@@ -281,6 +284,11 @@ fn cholesky_solve(l: &[f64], g: &[f64], n: usize) -> Vec<f64> {
         }
         y[i] = s / l[i * n + i];
     }
+    y
+}
+
+/// `l^-T y` (back substitution) with the factor of [`cholesky`].
+fn back_substitute(l: &[f64], y: &[f64], n: usize) -> Vec<f64> {
     let mut x = vec![0.0; n];
     for i in (0..n).rev() {
         let mut s = y[i];
@@ -292,28 +300,46 @@ fn cholesky_solve(l: &[f64], g: &[f64], n: usize) -> Vec<f64> {
     x
 }
 
+/// Solves `l l^T x = g` with the factor of [`cholesky`].
+fn cholesky_solve(l: &[f64], g: &[f64], n: usize) -> Vec<f64> {
+    back_substitute(l, &forward_substitute(l, g, n), n)
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// The step `x` of the quadratic program `min 1/2 x^T H x - g^T x` subject to `a_k . x >= b_k`,
-/// given its unconstrained solution `x` and `hinv(v) = H^-1 v`: projected Gauss-Seidel on the
-/// dual (`lambda >= 0`), exact enough for the handful of constraints one frame has.
+/// given its unconstrained solution `x` and `H = L L^T` through `forward(v) = L^-1 v` and
+/// `back(y) = L^-T y`: projected Gauss-Seidel on the dual (`lambda >= 0`), exact enough for the
+/// handful of constraints one frame has. With `y_k = L^-1 a_k` the dual's matrix is
+/// `y_k . y_j` and the correction `L^-T sum lambda_k y_k`: one forward substitution per
+/// constraint and one back substitution in all.
 fn constrained_step(
     mut x: Vec<f64>,
     rows: &[(Vec<f64>, f64)],
-    hinv: &dyn Fn(&[f64]) -> Vec<f64>,
+    forward: &dyn Fn(&[f64]) -> Vec<f64>,
+    back: &dyn Fn(&[f64]) -> Vec<f64>,
 ) -> Vec<f64> {
     let residual: Vec<f64> = rows.iter().map(|(a, b)| b - dot(a, &x)).collect();
     if residual.iter().all(|&r| r <= 0.0) {
         return x;
     }
-    let hinv_rows: Vec<Vec<f64>> = rows.iter().map(|(a, _)| hinv(a)).collect();
+    // Constraints the unconstrained step leaves well clear are left out: the corrections of the
+    // others move a pair by millimetres, not by this much.
+    let (rows, residual): (Vec<&(Vec<f64>, f64)>, Vec<f64>) = rows
+        .iter()
+        .zip(residual)
+        .filter(|(_, r)| *r > -INACTIVE_CONSTRAINT_SLACK_M)
+        .unzip();
+    let y: Vec<Vec<f64>> = rows.iter().map(|(a, _)| forward(a)).collect();
     let m = rows.len();
     let mut mm = vec![0.0; m * m];
     for k in 0..m {
-        for j in 0..m {
-            mm[k * m + j] = dot(&rows[k].0, &hinv_rows[j]);
+        for j in 0..=k {
+            let v = dot(&y[k], &y[j]);
+            mm[k * m + j] = v;
+            mm[j * m + k] = v;
         }
     }
     let mut lambda = vec![0.0; m];
@@ -327,12 +353,16 @@ fn constrained_step(
             lambda[k] = (lambda[k] + (residual[k] - mlam) / diag).max(0.0);
         }
     }
-    for (l, hr) in lambda.iter().zip(&hinv_rows) {
+    let mut sum = vec![0.0; x.len()];
+    for (l, yk) in lambda.iter().zip(&y) {
         if *l > 0.0 {
-            for (xi, v) in x.iter_mut().zip(hr) {
-                *xi += l * v;
+            for (s, v) in sum.iter_mut().zip(yk) {
+                *s += l * v;
             }
         }
+    }
+    for (xi, v) in x.iter_mut().zip(back(&sum)) {
+        *xi += v;
     }
     x
 }
@@ -463,9 +493,8 @@ impl Retargeter {
         for &d in base_dofs.iter().chain(active.iter().map(|a| &a.dof)) {
             moving[d] = true;
         }
-        let avoidance = preset
-            .self_collision
-            .enabled
+        let sc = &preset.self_collision;
+        let avoidance = (sc.enabled && (mode == RetargetMode::UpperBody || sc.full_body))
             .then(|| SelfCollision::new(&model, fixed_base, &moving));
         let collision_report = SelfCollision::new(&model, fixed_base, &vec![true; model.nv()]);
         Ok(Retargeter {
@@ -704,21 +733,23 @@ impl Retargeter {
         fk: &ForwardKinematics,
         dofs: &[usize],
         within: f64,
+        target: f64,
         gain: f64,
     ) -> Result<Vec<(Vec<f64>, f64)>, RetargetError> {
-        let margin = self.preset.self_collision.margin_m;
         let mut near = Vec::new();
         sc.near(fk, within, &mut near);
         let mut rows = Vec::with_capacity(near.len());
+        let mut full = vec![0.0; self.model.nv()];
         for c in &near {
-            let ja = self.model.jacobian_point(fk, c.bodies.0, c.point_a)?;
-            let jb = self.model.jacobian_point(fk, c.bodies.1, c.point_b)?;
-            let a: Vec<f64> = dofs
-                .iter()
-                .map(|&d| c.normal.dot(ja.pos_column(d) - jb.pos_column(d)))
-                .collect();
+            full.fill(0.0);
+            let (ba, bb) = c.bodies;
+            self.model
+                .add_point_velocity_along(fk, ba, c.point_a, c.normal, 1.0, &mut full);
+            self.model
+                .add_point_velocity_along(fk, bb, c.point_b, c.normal, -1.0, &mut full);
+            let a: Vec<f64> = dofs.iter().map(|&d| full[d]).collect();
             if dot(&a, &a) > 1e-12 {
-                rows.push((a, gain * (margin - c.distance)));
+                rows.push((a, gain * (target - c.distance)));
             }
         }
         Ok(rows)
@@ -730,15 +761,19 @@ impl Retargeter {
         let Some(sc) = &self.avoidance else {
             return Ok(());
         };
-        let margin = self.preset.self_collision.margin_m;
+        let s = &self.preset.self_collision;
         let dofs: Vec<usize> = self.active.iter().map(|a| a.dof).collect();
         for _ in 0..PROJECTION_ITERATIONS {
             let fk = self.model.forward(q)?;
-            let rows = self.collision_rows(sc, &fk, &dofs, margin, 1.0)?;
-            if rows.is_empty() {
+            // Pairs just outside the margin are constraints too: pushing one pair out must not
+            // push its neighbour in (a hand between hip and thigh).
+            let rows =
+                self.collision_rows(sc, &fk, &dofs, s.margin_m + s.influence_m, s.margin_m, 1.0)?;
+            if rows.iter().all(|(_, b)| *b <= 0.0) {
                 break;
             }
-            let dx = constrained_step(vec![0.0; dofs.len()], &rows, &|v| v.to_vec());
+            let identity = |v: &[f64]| v.to_vec();
+            let dx = constrained_step(vec![0.0; dofs.len()], &rows, &identity, &identity);
             for (a, d) in self.active.iter().zip(&dx) {
                 q[a.qpos] = self.limit(a, q[a.qpos] + d, dt_s);
             }
@@ -829,10 +864,13 @@ impl Retargeter {
                 &fk,
                 &dofs,
                 s.margin_m + s.influence_m,
+                s.margin_m,
                 SELF_COLLISION_GAIN,
             )?;
             if !rows.is_empty() {
-                dx = constrained_step(dx, &rows, &|v| cholesky_solve(&l, v, n));
+                dx = constrained_step(dx, &rows, &|v| forward_substitute(&l, v, n), &|y| {
+                    back_substitute(&l, y, n)
+                });
             }
         }
         let mut qvel = vec![0.0; self.model.nv()];

@@ -104,12 +104,9 @@ fn pairs_follow_mujoco_filters() {
             .mjcf_path(),
     )
     .unwrap();
-    let r = Retargeter::new(
-        model,
-        RetargetPreset::from_file(preset_path("g1")).unwrap(),
-        RetargetMode::FullBody,
-    )
-    .unwrap();
+    let mut preset = RetargetPreset::from_file(preset_path("g1")).unwrap();
+    preset.self_collision.full_body = true;
+    let r = Retargeter::new(model, preset, RetargetMode::FullBody).unwrap();
     let geoms = r.model().geoms();
     let name = |g: usize| geoms[g].name.as_str();
     let pairs: Vec<(String, String)> = r
@@ -157,6 +154,15 @@ fn the_preset_turns_avoidance_off_and_rejects_bad_margins() {
     let p = write("enabled = false");
     let preset = RetargetPreset::from_file(&p).unwrap();
     assert!(!preset.self_collision.enabled);
+    // Without the table: on in upper-body mode, off in full-body mode.
+    std::fs::write(&p, &text).unwrap();
+    let preset = RetargetPreset::from_file(&p).unwrap();
+    assert!(preset.self_collision.enabled && !preset.self_collision.full_body);
+    let model = RobotModel::from_file(preset_path("op3").with_file_name("op3.xml")).unwrap();
+    let full = Retargeter::new(model.clone(), preset.clone(), RetargetMode::FullBody).unwrap();
+    assert!(full.self_collision().is_none());
+    let upper = Retargeter::new(model, preset, RetargetMode::UpperBody).unwrap();
+    assert!(!upper.self_collision().unwrap().pairs().is_empty());
     for (bad, key) in [
         ("margin_m = -0.01", "self_collision.margin_m"),
         ("margin_m = 0.5", "self_collision.margin_m"),

@@ -237,12 +237,14 @@ fn venv_python() -> PathBuf {
 }
 
 /// Fraction of all trajectory frames (15 DeepMimic clips, upper-body mode, fixed base) in which
-/// the robot touches itself, measured 2026-12-14: op3 133 / 1620 = 0.082 (elbows against hips
-/// and torso in punch, spin, dance_b, kick), g1 226 / 1620 = 0.14 (elbows and wrists against the
-/// torso in punch, spin, crawl, roll). The retargeter has no self-collision avoidance, so this
-/// is not 0; the bound (about 1.2x) guards against it getting worse.
+/// the robot touches itself in MuJoCo. Without self-collision avoidance (2026-12-14): op3 133 /
+/// 1620 = 0.082 (elbows against hips and torso), g1 226 / 1620 = 0.14 (elbows and wrists against
+/// the torso). With the IK's avoidance (presets' [self_collision], margin op3 1 cm, g1 4 cm):
+/// op3 0 / 1620, g1 4 / 1620 = 0.0025 (right elbow / torso in backflip, right wrist / pelvis in
+/// spin: the commanded poses keep 4 cm, but the position actuators lag these fast arm motions by
+/// up to 0.6 rad). Bounds: op3 at most 3 frames, g1 about 2x.
 fn self_contact_fraction_bound(robot: &str) -> f64 {
-    if robot == "op3" { 0.10 } else { 0.17 }
+    if robot == "op3" { 0.002 } else { 0.005 }
 }
 
 #[test]
