@@ -15,8 +15,10 @@
 //! are not modelled ([`SelfCollision::skipped_geoms`] names them). Box against capsule or sphere
 //! is exact (the signed distance of a box is convex along a segment, so a golden-section search
 //! finds its minimum); of a box-box pair, the smaller box is replaced by a row of capsules along
-//! its longest axis, radius its smallest half-size (this rounds its edges by up to about 0.3 of
-//! that half-size).
+//! its longest axis, radius its smallest half-size: its edges are rounded off, so the distance
+//! can read up to (sqrt(2) - 1) of that half-size too far at an edge and (sqrt(3) - 1) at a
+//! corner (g1 hands: 1.5 cm; retarget/tests/mujoco_self_collision.rs measures it against
+//! MuJoCo). Never too near: the capsules lie inside the box.
 
 use glam::DVec3;
 
