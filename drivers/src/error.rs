@@ -121,6 +121,16 @@ pub enum DriverError {
         motor_id: u8,
         code: u8,
     },
+    /// No joint feedback arrived on a zenoh key within the timeout.
+    #[error("no joint feedback on `{key}` within {timeout_ms} ms")]
+    FeedbackTimeout { key: String, timeout_ms: u64 },
+    /// A feedback message does not name one of the group's joints.
+    #[error("feedback on `{key}` has no joint `{joint}`")]
+    FeedbackMissingJoint { key: String, joint: String },
+    /// The zenoh session, a key or a JointState payload failed.
+    #[cfg(feature = "zenoh")]
+    #[error(transparent)]
+    Zenoh(#[from] crate::zenoh::ZenohError),
     /// The CAN transport failed.
     #[error(transparent)]
     Transport(#[from] TransportError),

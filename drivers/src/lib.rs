@@ -50,6 +50,10 @@
 //! - [`can::MitMotorGroup`] over any [`can::CanTransport`] ([`can::SocketCanTransport`],
 //!   [`can::SlcanTransport`], [`can::FakeCanTransport`]); codecs [`can::mit`],
 //!   [`can::cybergear`], [`can::odrive`], [`can::slcan`].
+//! - [`zenoh::ZenohJointGroup`]: JointState commands and feedback over zenoh (CDR under the
+//!   zenoh-bridge-ros2dds key, or the compact encoding); codecs [`zenoh::encode_cdr`],
+//!   [`zenoh::encode_compact`]; key builders [`zenoh::ros2dds_key`]; plain pub/sub for
+//!   telemetry. Feature `zenoh` (default) for everything that opens a session.
 
 mod error;
 mod fake;
@@ -57,6 +61,7 @@ mod joint;
 
 pub mod can;
 pub mod dynamixel;
+pub mod zenoh;
 
 pub use error::{CodecError, DriverError, GroupState, PacketError, TransportError};
 pub use fake::{FakeJointGroup, FakeOperation, JointGroupCall, ScriptedFailure};
