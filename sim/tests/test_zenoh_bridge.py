@@ -113,3 +113,39 @@ def test_plain_zenoh_peer_drives_op3_through_the_bridge(sidecar_factory):
     assert rep["physics_steps"] >= (SETTLE_ROUNDS + 1) * 5
     assert rep["limit_violations"] == 0
     assert all(not j["torque_on"] for j in rep["joints"].values())
+
+
+def test_real_time_bridge_publishes_at_its_rate_and_reaches_a_goal(sidecar_factory):
+    port = free_port()
+    sc = sidecar_factory("--zenoh", "--zenoh-listen", f"tcp/127.0.0.1:{port}",
+                         "--zenoh-feedback-encoding", "compact")
+    session = zenoh.open(zenoh_config([], [f"tcp/127.0.0.1:{port}"]))
+    inbox: queue.Queue[bytes] = queue.Queue()
+    sub = session.declare_subscriber("symoflow/joint_states",
+                                     lambda s: inbox.put(s.payload.to_bytes()))
+    pub = session.declare_publisher("joint_command")
+    dec = js.CompactDecoder()
+    try:
+        cmd = js.JointState(name=["l_el"], position=[0.4])
+        err = None
+        # Feedback comes at 100 Hz of wall time whether or not commands do; physics follows
+        # the wall clock, so the elbow gets there within some hundreds of messages.
+        for _ in range(600):
+            pub.put(js.encode_cdr(cmd))
+            try:
+                _, m = dec.decode(inbox.get(timeout=RECV_TIMEOUT_S))
+            except js.CodecError:
+                continue  # joined between two names-carrying messages
+            err = abs(m.position[m.name.index("l_el")] - 0.4)
+            if err < 0.01:
+                break
+        assert err is not None and err < 0.01, err
+    finally:
+        sub.undeclare()
+        session.close()
+    rep = sc.stop()
+    assert rep["mode"] == "real_time"
+    assert rep["zenoh"]["feedback_published"] >= 10
+    assert rep["zenoh"]["commands_cdr"] >= 1
+    assert rep["joints"]["l_el"]["torque_on"] is True
+    assert not rep["joints"]["r_el"]["torque_on"]
