@@ -46,6 +46,16 @@
 //!   table; then damped-least-squares IK (warm-started from the previous frame, more iterations on
 //!   the first) on position and orientation targets with posture regularisation; joint ranges and
 //!   velocity limits are enforced after every iteration and after the [`OneEuroFilter`].
+//! - Self-collision avoidance ([`SelfCollision`], preset `[self_collision]`): the MJCF's
+//!   collision geoms (capsules, spheres, boxes; cylinders and ellipsoids as enclosing capsules
+//!   and spheres) and exactly the pairs MuJoCo would collide (contype / conaffinity, welds, the
+//!   parent filter, `<contact><exclude>`, `<pair>`; cross-checked against MuJoCo in
+//!   `tests/mujoco_self_collision.rs`). Each IK step is a small quadratic program: pairs closer
+//!   than margin + influence add `n . (J_a - J_b) dx >= 0.5 (margin - d)` (witness points'
+//!   Jacobians along the normal), solved by projected Gauss-Seidel on the dual; after the
+//!   output filter, a projection pushes any pair back out to the margin. On in upper-body mode
+//!   (the fixed base) by default, in full-body mode only with `full_body = true`.
+//!   [`closest_points_segments`] is the segment-segment kernel.
 //! - [`RetargetMode::FullBody`] moves the free base and every joint;
 //!   [`RetargetMode::UpperBody`] moves only the preset's `upper_body_joints`, the rest hold the
 //!   posture reference and the base stays.
@@ -58,8 +68,9 @@
 //! # Quality and export
 //! - [`mean_abs_jerk`] (m/s^3) / [`mean_abs_jerk_scalar`]: the jitter measure, the same on the
 //!   human targets and on the robot; [`ErrorStats`]: mean / max end-effector error;
-//!   [`assess`]`(&retargeter, &motion, &traj) -> QualityReport` puts errors, jitter and limit
-//!   violations of one retargeted motion together.
+//!   [`assess`]`(&retargeter, &motion, &traj) -> QualityReport` puts errors, jitter, limit
+//!   violations and self-penetrating frames ([`Retargeter::self_collision_distances`]) of one
+//!   retargeted motion together.
 //! - [`trajectory_csv`] and [`trajectory_npz`] (numpy-loadable), columns named by
 //!   [`qpos_names`].
 
