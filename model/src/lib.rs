@@ -37,6 +37,7 @@ pub mod config;
 pub mod error;
 pub mod flow;
 pub mod net;
+pub mod text;
 pub mod vqvae;
 
 pub use config::{FlowConfig, ModelConfig, PRESET_NAMES, TransformerConfig, VqVaeConfig};
