@@ -38,6 +38,7 @@ fn time_ms(enc: &MiniLm, batch: &[&str], repeats: usize) -> Result<f64, ModelErr
     Ok(median(ms))
 }
 
+#[allow(clippy::print_stdout)] // the example's output
 fn main() -> Result<(), ModelError> {
     let args: Vec<String> = std::env::args().collect();
     let backend = args.get(1).map_or("flex", String::as_str);
@@ -54,13 +55,11 @@ fn main() -> Result<(), ModelError> {
     } else {
         "release"
     };
-    #[allow(clippy::print_stdout)] // the example's output
-    {
-        println!(
-            "{{\"backend\": \"{backend}\", \"profile\": \"{profile}\", \"load_ms\": {load_ms:.1}, \
-             \"one_caption_ms\": {one:.2}, \"batch32_ms\": {b32:.2}, \"batch32_per_caption_ms\": {:.2}}}",
-            b32 / 32.0
-        );
-    }
+    println!(
+        "{{\"backend\": \"{backend}\", \"profile\": \"{profile}\", \"load_ms\": {load_ms:.1}, \
+         \"one_caption_ms\": {one:.2}, \"batch32_ms\": {b32:.2}, \"batch32_per_caption_ms\": {:.2}}}",
+        b32 / 32.0
+    );
+
     Ok(())
 }

@@ -93,7 +93,6 @@ impl TextAdapter {
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
-    use burn::module::AutodiffModule;
     use burn::optim::GradientsParams;
 
     use super::*;
@@ -127,6 +126,5 @@ mod tests {
         let grads = GradientsParams::from_grads(loss.backward(), &adapter);
         // Every parameter (LayerNorm gamma, beta; both Linears' weight, bias) gets a gradient.
         assert_eq!(grads.len(), 6);
-        let _inference: TextAdapter = adapter.valid();
     }
 }
