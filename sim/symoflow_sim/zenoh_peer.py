@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import queue
+import struct
 import sys
 import time
 
@@ -56,6 +57,10 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({"encoding": enc, "sec": m.sec, "nanosec": m.nanosec,
                               "frame_id": m.frame_id, "name": m.name, "position": m.position,
                               "velocity": m.velocity, "effort": m.effort,
+                              # Exact IEEE bits: JSON floats may lose an ulp in a parser.
+                              **{f"{k}_bits": [struct.unpack("<Q", struct.pack("<d", x))[0]
+                                               for x in getattr(m, k)]
+                                 for k in ("position", "velocity", "effort")},
                               "bytes": len(payload)}), flush=True)
             done += 1
     finally:
