@@ -101,7 +101,7 @@ impl Writer {
     }
 
     fn align(&mut self, n: usize) {
-        while (self.buf.len() - CDR_LE_HEADER.len()) % n != 0 {
+        while !(self.buf.len() - CDR_LE_HEADER.len()).is_multiple_of(n) {
             self.buf.push(0);
         }
     }

@@ -350,7 +350,7 @@ impl ZenohJointGroup {
 
     /// Maps a feedback message onto the group's joints; `None` (counted) if it has no
     /// positions. A joint missing from it is an error.
-    fn to_state(&mut self, msg: &JointStateMessage) -> Result<Option<JointState>, DriverError> {
+    fn map_feedback(&mut self, msg: &JointStateMessage) -> Result<Option<JointState>, DriverError> {
         if msg.positions_rad.is_empty() {
             self.counters.feedback_rejected += 1;
             return Ok(None);
@@ -396,7 +396,7 @@ impl ZenohJointGroup {
     ) -> Result<Option<()>, DriverError> {
         match r {
             Ok(Some(m)) => {
-                if let Some(s) = self.to_state(&m.message)? {
+                if let Some(s) = self.map_feedback(&m.message)? {
                     self.counters.feedback_received += 1;
                     self.latest = Some(s);
                     self.fresh = true;
