@@ -2,8 +2,8 @@
 //!
 //! Subcommands so far: `symoflow data synth` (the synthetic interaction dataset),
 //! `symoflow data inspect` (a summary of any motion file or dataset folder), `symoflow retarget`
-//! (a human motion onto a robot's joint trajectory) and `symoflow bench retarget`. Later issues add
-//! `train`, `generate`, `retarget`, `eval`, `bench` and `run` (the daemon itself).
+//! (a human motion onto a robot's joint trajectory), `symoflow train vq|flow`, `symoflow generate`
+//! and `symoflow bench retarget`. Later issues add `eval` and `run` (the daemon itself).
 
 use clap::{Parser, Subcommand};
 
@@ -28,6 +28,11 @@ enum Command {
     /// Retarget a human motion file (.bvh, .npy, DeepMimic .txt) onto a robot (op3, g1) and
     /// write its joint trajectory (.csv or .npz) with a quality report.
     Retarget(cli::retarget::RetargetArgs),
+    /// Train the model: `vq` (motion tokens), then `flow` (the transformer).
+    #[command(subcommand)]
+    Train(cli::train::TrainCommand),
+    /// Generate an interaction from text, or the reaction to a partner's motion.
+    Generate(cli::generate::GenerateArgs),
     /// Speed measurements, written as JSON.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -38,6 +43,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Data(cmd) => cli::data::run(cmd),
         Command::Retarget(args) => cli::retarget::run(args),
+        Command::Train(cmd) => cli::train::run(cmd),
+        Command::Generate(args) => cli::generate::run(args),
         Command::Bench(cmd) => cli::bench::run(cmd),
     };
     match result {

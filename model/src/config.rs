@@ -194,6 +194,10 @@ pub struct FlowConfig {
     /// Text (condition) dropout in training (0.1).
     #[config(default = 0.1)]
     pub text_drop_prob: f32,
+    /// The interaction-symmetric path (either person may lead). `false` is the naive
+    /// decomposition of the paper's ablation: person 1 always leads, person 2 follows.
+    #[config(default = true)]
+    pub symmetric: bool,
     /// Motion-consistency loss weights (InterHuman: 100 / 500 / 5).
     #[config(default = 100.0)]
     pub lambda_vel: f32,

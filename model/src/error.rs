@@ -103,4 +103,20 @@ pub enum ModelError {
 
     #[error("checkpoint {}: weights do not fit the model: {reason}", path.display())]
     CheckpointWeights { path: PathBuf, reason: String },
+
+    #[error("dataset: {0}")]
+    Dataset(#[from] symoflow_motion::error::ReadError),
+
+    #[error("dataset {}: {reason}", path.display())]
+    DatasetContent { path: PathBuf, reason: String },
+
+    #[error("run folder {}: {source}", path.display())]
+    RunIo {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+
+    #[error("run folder {}: {reason}", path.display())]
+    RunState { path: PathBuf, reason: String },
 }

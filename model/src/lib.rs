@@ -37,6 +37,8 @@ pub mod config;
 pub mod error;
 pub mod flow;
 pub mod net;
+pub mod pipeline;
+pub mod train;
 pub mod text;
 pub mod vqvae;
 

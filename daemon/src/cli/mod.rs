@@ -1,4 +1,6 @@
 //! Subcommand implementations.
 pub mod bench;
 pub mod data;
+pub mod generate;
 pub mod retarget;
+pub mod train;

@@ -79,6 +79,9 @@ pub struct SymmetricPathOptions {
     pub cond_noise_prob: f32,
     /// Probability that the example is a follower example (the other agent's tokens as source).
     pub follower_prob: f32,
+    /// The naive decomposition (the paper's Table 3 baseline) instead of the symmetric path:
+    /// the first person always leads and the second always follows.
+    pub roles_by_person: bool,
 }
 
 impl Default for SymmetricPathOptions {
@@ -86,6 +89,7 @@ impl Default for SymmetricPathOptions {
         Self {
             cond_noise_prob: 0.5,
             follower_prob: 0.5,
+            roles_by_person: false,
         }
     }
 }
@@ -135,7 +139,13 @@ pub fn symmetric_example(
         (second, first)
     };
     let t = rng.f32();
-    let role = if rng.bool(options.follower_prob) {
+    let role = if options.roles_by_person {
+        if generated_is_first {
+            Role::Leader
+        } else {
+            Role::Follower
+        }
+    } else if rng.bool(options.follower_prob) {
         Role::Follower
     } else {
         Role::Leader

@@ -486,6 +486,35 @@ impl InterM {
         )
     }
 
+    /// Save weights, config and the name of the text encoder whose embeddings it was trained
+    /// on (a model must be run with the same encoder).
+    pub fn save_checkpoint_with_text(
+        &self,
+        path: &std::path::Path,
+        config: &crate::config::ModelConfig,
+        text_encoder: &str,
+    ) -> Result<(), ModelError> {
+        crate::checkpoint::save(
+            path,
+            TRANSFORMER_CHECKPOINT_KIND,
+            config,
+            serde_json::json!({ "text_encoder": text_encoder }),
+            self.clone(),
+        )
+    }
+
+    /// The text encoder a transformer checkpoint was trained with, when it records one.
+    pub fn checkpoint_text_encoder(path: &std::path::Path) -> Result<Option<String>, ModelError> {
+        let ckpt = crate::checkpoint::Checkpoint::read(path)?;
+        ckpt.expect_kind(TRANSFORMER_CHECKPOINT_KIND)?;
+        Ok(ckpt
+            .header
+            .extra
+            .get("text_encoder")
+            .and_then(|v| v.as_str())
+            .map(str::to_string))
+    }
+
     /// Load a transformer checkpoint with the config it carries.
     pub fn load_checkpoint(
         path: &std::path::Path,

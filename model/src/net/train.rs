@@ -54,6 +54,7 @@ pub fn make_flow_batch(
     let scheduler = PolynomialScheduler::new(flow.scheduler_exponent)?;
     let options = SymmetricPathOptions {
         cond_noise_prob: flow.cond_noise_prob,
+        roles_by_person: !flow.symmetric,
         ..SymmetricPathOptions::default()
     };
     let (mut x_t, mut z_cond, mut target) = (Vec::new(), Vec::new(), Vec::new());

@@ -1,0 +1,171 @@
+//! `symoflow generate`: text -> a two-person interaction, or text + a partner's motion -> the
+//! reaction to it, written as InterHuman person files (.npy) or BVH.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Serialize;
+use symoflow_model::flow::SamplerOptions;
+use symoflow_model::pipeline::{GeneratedPair, SymoflowModel, text_encoder_by_name};
+use symoflow_motion::{Motion, bvh, interhuman};
+
+/// Environment variable naming the default model folder.
+pub const MODEL_DIR_ENV: &str = "SYMOFLOW_MODEL_DIR";
+
+/// The shipped default model: `$SYMOFLOW_MODEL_DIR`, else the source tree's `model/default/`.
+pub fn default_model_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os(MODEL_DIR_ENV) {
+        return PathBuf::from(d);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../model/default")
+}
+
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// What happens, e.g. "Two people shake hands."
+    #[arg(long)]
+    pub text: String,
+    /// The partner's motion (.npy InterHuman person file, .bvh, DeepMimic .txt): generate the
+    /// reaction to it instead of a whole interaction.
+    #[arg(long)]
+    pub partner: Option<PathBuf>,
+    /// Output: FILE.npy or FILE.bvh; writes FILE.p1.EXT and FILE.p2.EXT (with .sK before them
+    /// for more than one sample).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Model folder (vq.ckpt + flow.ckpt) [default: $SYMOFLOW_MODEL_DIR, else model/default].
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    #[arg(long, default_value_t = 1)]
+    pub samples: usize,
+    /// Euler steps per agent [default: the model's config].
+    #[arg(long)]
+    pub nfe: Option<usize>,
+    /// Classifier-free guidance scale [default: the model's config].
+    #[arg(long)]
+    pub cfg: Option<f32>,
+    #[arg(long)]
+    pub temperature: Option<f32>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Frames to generate (a multiple of 4) [default: 64; a reaction: the partner's length
+    /// rounded down to a multiple of 4, at most the model's limit].
+    #[arg(long)]
+    pub frames: Option<usize>,
+    #[arg(long, default_value = symoflow_model::backend::DEFAULT_BACKEND)]
+    pub backend: String,
+}
+
+#[derive(Debug, Serialize)]
+struct Summary {
+    mode: &'static str,
+    text: String,
+    frames: usize,
+    samples: usize,
+    nfe: usize,
+    cfg_scale: f32,
+    files: Vec<PathBuf>,
+    seconds: f64,
+}
+
+fn output_path(out: &Path, sample: Option<usize>, person: usize) -> Result<PathBuf> {
+    let ext = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    if ext != "npy" && ext != "bvh" {
+        bail!("--out {}: expected a .npy or .bvh file name", out.display());
+    }
+    let stem = out.with_extension("");
+    let mut name = stem.as_os_str().to_os_string();
+    if let Some(k) = sample {
+        name.push(format!(".s{k}"));
+    }
+    name.push(format!(".p{person}.{ext}"));
+    Ok(PathBuf::from(name))
+}
+
+fn write_motion(path: &Path, motion: &Motion) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("bvh") => std::fs::write(path, bvh::bvh_string(motion))
+            .with_context(|| format!("writing {}", path.display()))?,
+        _ => interhuman::write_person(path, motion)?,
+    }
+    Ok(())
+}
+
+pub fn run(args: GenerateArgs) -> Result<()> {
+    output_path(&args.out, None, 1)?;
+    if args.samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    let dir = args.model.clone().unwrap_or_else(default_model_dir);
+    let device = symoflow_model::backend::device_by_name(&args.backend)?;
+    let model = SymoflowModel::load(&dir, &device)
+        .with_context(|| format!("loading the model in {}", dir.display()))?;
+    let encoder = text_encoder_by_name(&model.text_encoder, &device)
+        .with_context(|| format!("the text encoder '{}' the model was trained with", model.text_encoder))?;
+    let text = encoder
+        .embed(&[args.text.as_str()])?
+        .pop()
+        .context("the text encoder returned no embedding")?;
+    let mut options: SamplerOptions = model.config.flow.sampler_options()?;
+    options.nfe = args.nfe.unwrap_or(options.nfe);
+    options.cfg_scale = args.cfg.unwrap_or(options.cfg_scale);
+    options.temperature = args.temperature.unwrap_or(options.temperature);
+    options.validate()?;
+    let started = Instant::now();
+    let (mode, frames, pairs): (&str, usize, Vec<GeneratedPair>) = match &args.partner {
+        None => {
+            let frames = args.frames.unwrap_or(64);
+            let pairs = model.generate_interaction(&text, frames, args.samples, &options, args.seed)?;
+            ("interaction", frames, pairs)
+        }
+        Some(path) => {
+            let partner = super::retarget::read_motion(path)?;
+            let partner = if (partner.fps() - symoflow_model::pipeline::MODEL_FPS).abs() > 1e-3 {
+                bail!(
+                    "--partner {}: {} fps; the model runs at {} fps (resample it first)",
+                    path.display(),
+                    partner.fps(),
+                    symoflow_model::pipeline::MODEL_FPS
+                );
+            } else {
+                partner
+            };
+            let have = partner.frames().len().saturating_sub(1) / 4 * 4;
+            let frames = args.frames.unwrap_or(have.min(model.max_frames()));
+            let pairs = model
+                .generate_reaction(&partner, &text, frames, args.samples, &options, args.seed)
+                .with_context(|| format!("reacting to {}", path.display()))?;
+            ("reaction", frames, pairs)
+        }
+    };
+    let mut files = Vec::new();
+    for (k, pair) in pairs.iter().enumerate() {
+        let sample = (args.samples > 1).then_some(k);
+        for (p, motion) in pair.persons.iter().enumerate() {
+            let path = output_path(&args.out, sample, p + 1)?;
+            write_motion(&path, motion)?;
+            files.push(path);
+        }
+    }
+    let summary = Summary {
+        mode,
+        text: args.text,
+        frames,
+        samples: args.samples,
+        nfe: options.nfe,
+        cfg_scale: options.cfg_scale,
+        files,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}

@@ -1,0 +1,202 @@
+//! `symoflow train vq|flow`: train the VQ-VAE, then the flow transformer, on a dataset in the
+//! InterHuman layout, with a progress bar, checkpoints, loss curves (CSV + PNG) and `--resume`.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use symoflow_model::ModelConfig;
+use symoflow_model::pipeline::{MINILM_NAME, text_encoder_by_name};
+use symoflow_model::train::{
+    FlowTrainOptions, LrSchedule, RunDir, StepReport, VqTrainOptions, train_flow, train_vq,
+};
+
+#[derive(Debug, Subcommand)]
+pub enum TrainCommand {
+    /// Stage 1: the motion VQ-VAE.
+    Vq(VqArgs),
+    /// Stage 2: the Inter-M flow transformer over a trained VQ-VAE's tokens.
+    Flow(FlowArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct Common {
+    /// Dataset folder in the InterHuman layout (e.g. from `symoflow data synth`).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Model config preset: tiny, small or paper.
+    #[arg(long, default_value = "small")]
+    pub config: String,
+    /// Run folder (checkpoints, train_state.json, loss.csv, loss.png).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue the run in --out from its last checkpoint (same options required).
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    /// Batch size [default: the paper's for `paper` (512 VQ / 36 flow), else 32 / 16].
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Frames per training window (a multiple of 4).
+    #[arg(long, default_value_t = 64)]
+    pub window: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Peak learning rate [default: 2e-4, the paper's].
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Warm-up fraction of the steps [default: VQ 0.25, flow 0].
+    #[arg(long)]
+    pub warmup: Option<f64>,
+    /// Decay milestones as fractions of the steps, comma separated [default: VQ 0.7,0.85;
+    /// flow 0.5,0.7,0.85].
+    #[arg(long, value_delimiter = ',')]
+    pub milestones: Option<Vec<f64>>,
+    /// Decay factor at each milestone [default: VQ 0.1, flow 1/3].
+    #[arg(long)]
+    pub gamma: Option<f64>,
+    #[arg(long, default_value_t = 250)]
+    pub checkpoint_every: usize,
+    #[arg(long, default_value_t = 10)]
+    pub log_every: usize,
+    /// Backend: flex (default), ndarray, cuda, wgpu (as compiled in).
+    #[arg(long, default_value = symoflow_model::backend::DEFAULT_BACKEND)]
+    pub backend: String,
+    /// No swap / mirror augmentation.
+    #[arg(long)]
+    pub no_augment: bool,
+    /// No progress bar (log lines every 10 % instead).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct VqArgs {
+    #[command(flatten)]
+    pub common: Common,
+}
+
+#[derive(Debug, Args)]
+pub struct FlowArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// The trained VQ-VAE checkpoint (RUN/vq.ckpt of `train vq`).
+    #[arg(long)]
+    pub vq: PathBuf,
+    /// Text encoder: minilm-l6-v2 (default) or hash-N (tests only).
+    #[arg(long, default_value = MINILM_NAME)]
+    pub text_encoder: String,
+    /// Ablation: cross-entropy only, without the motion-consistency loss.
+    #[arg(long)]
+    pub no_consistency: bool,
+    /// Ablation: the naive decomposition (person 1 always leads) instead of the symmetric path.
+    #[arg(long)]
+    pub naive: bool,
+}
+
+fn model_config(name: &str) -> Result<ModelConfig> {
+    Ok(ModelConfig::preset(name)?)
+}
+
+fn schedule(c: &Common, base: LrSchedule) -> LrSchedule {
+    LrSchedule {
+        lr: c.lr.unwrap_or(base.lr),
+        warmup_frac: c.warmup.unwrap_or(base.warmup_frac),
+        milestones: c.milestones.clone().unwrap_or(base.milestones),
+        gamma: c.gamma.unwrap_or(base.gamma),
+    }
+}
+
+fn progress_bar(c: &Common, what: &str) -> impl FnMut(&StepReport) -> bool + use<> {
+    let quiet = c.quiet;
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(c.steps as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {bar:30} {pos}/{len} ({per_sec}, eta {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(what.to_string());
+    let what = what.to_string();
+    move |r: &StepReport| {
+        bar.set_position(r.step as u64);
+        bar.set_message(format!("loss {:.4} lr {:.1e}", r.loss, r.lr));
+        let tenth = (r.total / 10).max(1);
+        if quiet && (r.step % tenth == 0 || r.step == r.total) {
+            eprintln!("{what}: step {}/{} loss {:.4} lr {:.1e}", r.step, r.total, r.loss, r.lr);
+        }
+        if r.step == r.total {
+            bar.finish();
+        }
+        true
+    }
+}
+
+pub fn run(cmd: TrainCommand) -> Result<()> {
+    match cmd {
+        TrainCommand::Vq(a) => {
+            let c = &a.common;
+            let config = model_config(&c.config)?;
+            let mut opts = VqTrainOptions::defaults(&config, c.steps);
+            opts.run.batch = c.batch.unwrap_or(opts.run.batch);
+            opts.run.window = c.window;
+            opts.run.seed = c.seed;
+            opts.run.schedule = schedule(c, LrSchedule::vq_paper());
+            opts.run.checkpoint_every = c.checkpoint_every;
+            opts.run.log_every = c.log_every;
+            opts.run.backend = c.backend.clone();
+            opts.augment = !c.no_augment;
+            let run = RunDir::new(&c.out);
+            let mut progress = progress_bar(c, "vq");
+            let summary = train_vq(&c.data, &config, &opts, &run, c.resume, &mut progress)
+                .with_context(|| format!("training the VQ-VAE into {}", c.out.display()))?;
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+        }
+        TrainCommand::Flow(a) => {
+            let c = &a.common;
+            let mut config = model_config(&c.config)?;
+            if a.no_consistency {
+                config.flow.lambda_vel = 0.0;
+                config.flow.lambda_fc = 0.0;
+                config.flow.lambda_bl = 0.0;
+            }
+            config.flow.symmetric = !a.naive;
+            let device = symoflow_model::backend::device_by_name(&c.backend)?;
+            let encoder = text_encoder_by_name(&a.text_encoder, &device)?;
+            if encoder.dim() != config.transformer.text_dim {
+                config.transformer.text_dim = encoder.dim();
+            }
+            let mut opts = FlowTrainOptions::defaults(&config, c.steps, &a.text_encoder);
+            opts.run.batch = c.batch.unwrap_or(opts.run.batch);
+            opts.run.window = c.window;
+            opts.run.seed = c.seed;
+            opts.run.schedule = schedule(c, LrSchedule::flow_paper());
+            opts.run.checkpoint_every = c.checkpoint_every;
+            opts.run.log_every = c.log_every;
+            opts.run.backend = c.backend.clone();
+            opts.augment = !c.no_augment;
+            let run = RunDir::new(&c.out);
+            let mut progress = progress_bar(c, "flow");
+            let embed = |s: &[&str]| encoder.embed(s);
+            let summary = train_flow(
+                &c.data,
+                &a.vq,
+                &config,
+                &opts,
+                &embed,
+                &run,
+                c.resume,
+                &mut progress,
+            )
+            .with_context(|| format!("training the flow transformer into {}", c.out.display()))?;
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,336 @@
+//! A trained SyMoFlow model as one value: the VQ-VAE with its normalisation statistics, the
+//! Inter-M transformer and the name of the text encoder it was trained with, loaded from a
+//! run folder (`vq.ckpt` + `flow.ckpt`); motion in and out in the project's types.
+//!
+//! Frames: a generated pair lives in person 1's canonical frame (InterHuman's relative
+//! canonicalisation). For a reaction, person 1 is the given partner: its canonical frame is
+//! computed from its first frame, and the reaction is decoded back into the partner's world
+//! frame, so it stands where it should relative to the partner.
+
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use symoflow_motion::Motion;
+use symoflow_motion::features::{
+    Canonicalisation, Feature262, JointFeatures, decode_motion, encode_in_frame, from_joint_layout,
+    to_joint_layout,
+};
+use symoflow_motion::rng::Rng;
+use symoflow_motion::stats::NormStats;
+
+use crate::config::{ModelConfig, VqVaeConfig};
+use crate::error::ModelError;
+use crate::flow::SamplerOptions;
+use crate::net::{InterM, TokenGrid, generate_interaction, generate_reaction, infill};
+use crate::train::{FLOW_CKPT, VQ_CKPT};
+use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts};
+
+/// A loaded model on one device.
+#[derive(Debug)]
+pub struct SymoflowModel {
+    pub config: ModelConfig,
+    pub vq: VqVae,
+    pub net: InterM,
+    pub stats: NormStats,
+    pub norm: JointNorm,
+    /// The text encoder the transformer was trained with (`minilm-l6-v2`, `hash-32`, ...).
+    pub text_encoder: String,
+    pub device: Device,
+}
+
+/// One generated two-person clip.
+#[derive(Debug, Clone)]
+pub struct GeneratedPair {
+    /// Person 1 and person 2 (the reaction, for a reaction), world frame, model fps.
+    pub persons: [Motion; 2],
+    /// Their 262-d features in person 1's canonical frame (InterGen's evaluation contract).
+    pub features: [Vec<Feature262>; 2],
+    /// Their tokens, `steps x latent_joints` each, time-major.
+    pub tokens: [Vec<u32>; 2],
+}
+
+/// Frames per second of the model's data (InterHuman: 30).
+pub const MODEL_FPS: f32 = symoflow_motion::interhuman::INTERHUMAN_FPS;
+
+impl SymoflowModel {
+    /// Load `dir/vq.ckpt` and `dir/flow.ckpt`; their configs must agree.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, ModelError> {
+        let flow_path = dir.join(FLOW_CKPT);
+        let (net, config) = InterM::load_checkpoint(&flow_path, device)?;
+        let vq_path = dir.join(VQ_CKPT);
+        let vq = VqVae::load_checkpoint_expecting(&vq_path, &config.vq, device)?;
+        let stats = vq.stats.ok_or_else(|| ModelError::CheckpointFormat {
+            path: vq_path.clone(),
+            reason: "holds no normalisation statistics".into(),
+        })?;
+        let text_encoder = InterM::checkpoint_text_encoder(&flow_path)?.ok_or_else(|| {
+            ModelError::CheckpointFormat {
+                path: flow_path.clone(),
+                reason: "does not record its text encoder".into(),
+            }
+        })?;
+        Ok(Self {
+            norm: JointNorm::from_stats(&stats)?,
+            config,
+            vq: vq.model,
+            net,
+            stats,
+            text_encoder,
+            device: device.clone(),
+        })
+    }
+
+    pub fn latent_joints(&self) -> usize {
+        self.config.vq.latent_joints()
+    }
+
+    /// Longest clip the transformer takes, in frames.
+    pub fn max_frames(&self) -> usize {
+        self.config.transformer.max_latent_steps * VqVaeConfig::TIME_DOWNSAMPLE
+    }
+
+    fn check_frames(&self, frames: usize) -> Result<usize, ModelError> {
+        let d = VqVaeConfig::TIME_DOWNSAMPLE;
+        if frames == 0 || !frames.is_multiple_of(d) || frames > self.max_frames() {
+            return Err(ModelError::InvalidConfig {
+                field: "frames",
+                reason: format!(
+                    "must be a positive multiple of {d} up to {}, got {frames}",
+                    self.max_frames()
+                ),
+            });
+        }
+        Ok(frames / d)
+    }
+
+    /// `(1, text_dim)` tensor of a sentence embedding.
+    pub fn text_tensor(&self, embedding: &[f32]) -> Result<Tensor<2>, ModelError> {
+        let dim = self.config.transformer.text_dim;
+        if embedding.len() != dim {
+            return Err(ModelError::ShapeMismatch {
+                what: "text embedding",
+                expected: dim,
+                got: embedding.len(),
+            });
+        }
+        if embedding.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::NonFiniteInput {
+                what: "text embedding",
+            });
+        }
+        Ok(Tensor::from_data(
+            TensorData::new(embedding.to_vec(), [1, dim]),
+            &self.device,
+        ))
+    }
+
+    /// Raw 262-d features -> normalised joint layout.
+    pub fn normalise(&self, features: &[Feature262]) -> Vec<JointFeatures> {
+        let normed: Vec<Feature262> = features.iter().map(|f| self.stats.normalise(f)).collect();
+        to_joint_layout(&normed)
+    }
+
+    /// Normalised joint layout -> raw 262-d features (contacts recomputed).
+    pub fn denormalise(&self, layout: &[JointFeatures]) -> Vec<Feature262> {
+        let raw: Vec<JointFeatures> = layout
+            .iter()
+            .map(|f| {
+                let mut o = *f;
+                for (j, row) in o.iter_mut().enumerate() {
+                    for (k, v) in row.iter_mut().enumerate() {
+                        *v = *v * self.norm.std[j][k] + self.norm.mean[j][k];
+                    }
+                }
+                // The root has no local rotation in the layout.
+                o[0][6..12].fill(0.0);
+                o
+            })
+            .collect();
+        from_joint_layout(&raw)
+    }
+
+    /// Tokens of a normalised layout whose length is a multiple of 4 frames.
+    pub fn encode_tokens(&self, layout: &[JointFeatures]) -> Result<Vec<u32>, ModelError> {
+        self.check_frames(layout.len())?;
+        let x = layouts_to_tensor(&[layout], &self.device)?;
+        let ids = self.vq.encode(x)?.into_data().convert::<i64>();
+        let ids = ids.as_slice::<i64>().map_err(|e| ModelError::TensorShape {
+            what: "token ids",
+            expected: "i64".into(),
+            got: format!("{e:?}"),
+        })?;
+        Ok(ids.iter().map(|&v| v as u32).collect())
+    }
+
+    /// Normalised layout of `tokens` (`steps x latent_joints`).
+    pub fn decode_tokens(&self, tokens: &[u32]) -> Result<Vec<JointFeatures>, ModelError> {
+        let j = self.latent_joints();
+        if tokens.is_empty() || !tokens.len().is_multiple_of(j) {
+            return Err(ModelError::ShapeMismatch {
+                what: "tokens (a multiple of the latent joints)",
+                expected: j,
+                got: tokens.len(),
+            });
+        }
+        let data: Vec<i64> = tokens.iter().map(|&t| i64::from(t)).collect();
+        let t = burn::tensor::Tensor::<3, burn::tensor::Int>::from_data(
+            TensorData::new(data, [1, tokens.len() / j, j]),
+            &self.device,
+        );
+        let mut out = tensor_to_layouts(self.vq.decode_tokens(t)?)?;
+        Ok(out.remove(0))
+    }
+
+    fn pair_from_tokens(
+        &self,
+        tokens: [Vec<u32>; 2],
+        frame1: &Canonicalisation,
+    ) -> Result<GeneratedPair, ModelError> {
+        let f1 = self.denormalise(&self.decode_tokens(&tokens[0])?);
+        let f2 = self.denormalise(&self.decode_tokens(&tokens[1])?);
+        let persons = [
+            decode_motion(&f1, frame1, MODEL_FPS)?,
+            decode_motion(&f2, frame1, MODEL_FPS)?,
+        ];
+        Ok(GeneratedPair {
+            persons,
+            features: [f1, f2],
+            tokens,
+        })
+    }
+
+    /// `samples` interactions of `frames` frames for one text embedding (A then B: NFE x 2).
+    pub fn generate_interaction(
+        &self,
+        text: &[f32],
+        frames: usize,
+        samples: usize,
+        options: &SamplerOptions,
+        seed: u64,
+    ) -> Result<Vec<GeneratedPair>, ModelError> {
+        let steps = self.check_frames(frames)?;
+        let grid = TokenGrid {
+            batch: 1,
+            steps,
+            latent_joints: self.latent_joints(),
+        };
+        let text = self.text_tensor(text)?;
+        let origin = Canonicalisation {
+            floor_y: 0.0,
+            origin_x: 0.0,
+            origin_z: 0.0,
+            yaw_rad: 0.0,
+        };
+        (0..samples)
+            .map(|k| {
+                let mut rng = Rng::derive(seed, k as u64);
+                let (a, b) = generate_interaction(&self.net, grid, text.clone(), options, &mut rng)?;
+                self.pair_from_tokens([a, b], &origin)
+            })
+            .collect()
+    }
+
+    /// The partner's tokens and canonical frame: its first `frames` frames (+1 for the
+    /// velocities), in its own canonical frame.
+    pub fn partner_tokens(
+        &self,
+        partner: &Motion,
+        frames: usize,
+    ) -> Result<(Vec<u32>, Canonicalisation), ModelError> {
+        self.check_frames(frames)?;
+        let have = partner.frames().len();
+        if have < frames + 1 {
+            return Err(ModelError::InvalidConfig {
+                field: "partner",
+                reason: format!("needs at least {} frames for {frames} generated, has {have}", frames + 1),
+            });
+        }
+        let frame1 = Canonicalisation::of_person(partner);
+        let feats = encode_in_frame(partner, &frame1)?;
+        let layout = self.normalise(&feats[..frames]);
+        Ok((self.encode_tokens(&layout)?, frame1))
+    }
+
+    /// `samples` reactions to `partner` (its first `frames` frames), in the partner's world
+    /// frame. Person 1 of each result is the partner as the VQ-VAE reconstructs it.
+    pub fn generate_reaction(
+        &self,
+        partner: &Motion,
+        text: &[f32],
+        frames: usize,
+        samples: usize,
+        options: &SamplerOptions,
+        seed: u64,
+    ) -> Result<Vec<GeneratedPair>, ModelError> {
+        let (partner_tokens, frame1) = self.partner_tokens(partner, frames)?;
+        let grid = TokenGrid {
+            batch: 1,
+            steps: frames / VqVaeConfig::TIME_DOWNSAMPLE,
+            latent_joints: self.latent_joints(),
+        };
+        let text = self.text_tensor(text)?;
+        (0..samples)
+            .map(|k| {
+                let mut rng = Rng::derive(seed, k as u64);
+                let b = generate_reaction(&self.net, grid, &partner_tokens, text.clone(), options, &mut rng)?;
+                self.pair_from_tokens([partner_tokens.clone(), b], &frame1)
+            })
+            .collect()
+    }
+
+    /// Infill the robot's tokens of one window: `partner` and `own` are `steps x j` tokens,
+    /// `known[i]` says whether `own[i]` is fixed (already executed); the rest is generated
+    /// starting from the partner's tokens (the follower's source).
+    pub fn infill_reaction(
+        &self,
+        partner: &[u32],
+        own: &[u32],
+        known: &[bool],
+        text: &[f32],
+        options: &SamplerOptions,
+        rng: &mut Rng,
+    ) -> Result<Vec<u32>, ModelError> {
+        let j = self.latent_joints();
+        if partner.len() != own.len() || known.len() != own.len() || !own.len().is_multiple_of(j) {
+            return Err(ModelError::ShapeMismatch {
+                what: "window tokens (partner, own, known)",
+                expected: partner.len(),
+                got: own.len(),
+            });
+        }
+        let grid = TokenGrid {
+            batch: 1,
+            steps: own.len() / j,
+            latent_joints: j,
+        };
+        let z0: Vec<u32> = own
+            .iter()
+            .zip(partner)
+            .zip(known)
+            .map(|((&o, &p), &k)| if k { o } else { p })
+            .collect();
+        infill(&self.net, grid, z0, Some(known), partner, self.text_tensor(text)?, options, rng)
+    }
+}
+
+/// Name under which the MiniLM encoder is recorded in checkpoints.
+pub const MINILM_NAME: &str = "minilm-l6-v2";
+
+/// The text encoder a name stands for: `minilm-l6-v2` (the default; needs its files, see
+/// [`crate::text::MiniLm::locate`]) or `hash-N` (the hashed bag of words of N numbers,
+/// for tests and for training without the MiniLM files).
+pub fn text_encoder_by_name(
+    name: &str,
+    device: &Device,
+) -> Result<Box<dyn crate::text::TextEncoder>, ModelError> {
+    if name == MINILM_NAME {
+        return Ok(Box::new(crate::text::MiniLm::load_default(device)?));
+    }
+    if let Some(dim) = name.strip_prefix("hash-").and_then(|d| d.parse::<usize>().ok()) {
+        return Ok(Box::new(crate::text::HashTextEncoder::new(dim, 0)?));
+    }
+    Err(ModelError::InvalidConfig {
+        field: "text_encoder",
+        reason: format!("unknown text encoder '{name}': expected {MINILM_NAME} or hash-N"),
+    })
+}
