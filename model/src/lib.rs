@@ -35,6 +35,7 @@ pub mod backend;
 pub mod checkpoint;
 pub mod config;
 pub mod error;
+pub mod eval;
 pub mod flow;
 pub mod net;
 pub mod pipeline;
