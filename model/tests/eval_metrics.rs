@@ -110,8 +110,8 @@ fn diag(sd: &[f32]) -> nalgebra::DMatrix<f64> {
 #[test]
 fn fid_with_full_covariances_matches_the_two_by_two_formula() {
     // For 2x2 SPD A, B: Tr sqrt(A B) = sqrt(tr(AB) + 2 sqrt(det(AB))).
-    let a = nalgebra::DMatrix::from_row_slice(2, 2, &[2.0, 0.6, 0.6, 1.0]);
-    let b = nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, -0.3, -0.3, 0.5]);
+    let a = nalgebra::DMatrix::<f64>::from_row_slice(2, 2, &[2.0, 0.6, 0.6, 1.0]);
+    let b = nalgebra::DMatrix::<f64>::from_row_slice(2, 2, &[1.0, -0.3, -0.3, 0.5]);
     let ab = &a * &b;
     let tr_sqrt = (ab.trace() + 2.0 * ab.determinant().sqrt()).sqrt();
     let want = a.trace() + b.trace() - 2.0 * tr_sqrt;
@@ -259,14 +259,15 @@ fn bad_embeddings_are_typed_errors() {
 
 #[test]
 fn replications_are_deterministic_and_summarised() {
-    let n = 3 * R_PRECISION_BATCH + 10;
+    // Four full batches: 384 drop-last embeddings, enough for 300 diversity pairs.
+    let n = 4 * R_PRECISION_BATCH + 10;
     let reference = unit_rows(n, 8, 8);
     let texts = unit_rows(n, 8, 9);
     // Motions near their texts: far above chance.
     let motions: Vec<Vec<f32>> = texts
         .iter()
         .zip(unit_rows(n, 8, 10))
-        .map(|(t, noise)| t.iter().zip(&noise).map(|(a, b)| a + 0.2 * b).collect())
+        .map(|(t, noise)| t.iter().zip(&noise).map(|(a, b)| a + 0.7 * b).collect())
         .collect();
     let groups: Vec<Vec<Vec<f32>>> = (0..20).map(|g| unit_rows(30, 8, 100 + g)).collect();
     let input = ReplicationInput {
@@ -284,12 +285,27 @@ fn replications_are_deterministic_and_summarised() {
     let b = score_replication(&input, &protocol, 1).unwrap();
     assert_ne!(a, b, "replications draw different batches");
     assert!(a.r_precision[0] > 0.5, "{:?}", a.r_precision);
+    // Three full batches keep only 288 embeddings: too few for the diversity's 300 pairs.
+    let few = ReplicationInput {
+        texts: &texts[..3 * R_PRECISION_BATCH + 10],
+        motions: &motions[..3 * R_PRECISION_BATCH + 10],
+        ..input
+    };
+    assert!(matches!(
+        score_replication(&few, &protocol, 0),
+        Err(EvalError::TooFewSamples {
+            need: 300,
+            got: 288,
+            ..
+        })
+    ));
     let values: Vec<_> = (0..protocol.replications)
         .map(|r| score_replication(&input, &protocol, r).unwrap())
         .collect();
     let s = MetricSummary::of(&values).unwrap();
     assert_eq!(s.replications, 20);
-    assert!(s.r_precision[0].conf > 0.0 && s.r_precision[0].conf < 0.1);
+    let r1 = s.r_precision[0];
+    assert!(r1.conf > 0.0 && r1.conf < 0.1, "{r1:?}");
     assert!(s.multimodality.is_some());
     let std = s.fid.std;
     assert!((s.fid.conf - 1.96 * std / 20f64.sqrt()).abs() < 1e-12);

@@ -127,6 +127,10 @@ fn embeddings_have_the_configured_shape_and_unit_length() {
 #[test]
 fn the_clip_loss_falls_over_training() {
     let s = &trained().summary;
+    eprintln!(
+        "tiny evaluator, 100 steps: loss {} -> {}, logit scale {}",
+        s.first_loss, s.final_loss, s.logit_scale
+    );
     assert_eq!(s.steps_done, 100);
     assert_eq!(s.losses.len(), 100);
     // Batch 16: an untrained model starts near ln 16 = 2.77.
@@ -217,6 +221,10 @@ fn ground_truth_retrieval_is_above_chance_after_training() {
     assert_eq!(q.split, "train");
     assert!((q.chance_top1 - 1.0 / 16.0).abs() < 1e-12);
     let r1 = q.r_precision[0].mean;
+    eprintln!(
+        "GT quality (train split, batch 16): R@1/2/3 {:.3}/{:.3}/{:.3}, MM-Dist {:.3}",
+        r1, q.r_precision[1].mean, q.r_precision[2].mean, q.mm_dist.mean
+    );
     assert!(
         r1 > 3.0 * q.chance_top1,
         "GT R@1 {r1} vs chance {}",
