@@ -19,10 +19,11 @@
 //! # Batches
 //! R-precision and MM-Dist are computed within consecutive batches of [`R_PRECISION_BATCH`]
 //! (96) pairs, the last incomplete batch dropped, as the paper and `model.md` state. (The
-//! released `eval.py` builds its loaders with `batch_size * 3` while its comment fixes
-//! `batch_size = 96`; the batch is a parameter here so either can be reproduced.) In
-//! InterGen the FID and diversity of a set use the same drop-last embeddings; so does
-//! [`score_replication`].
+//! released code fixes `batch_size = 96` in `tools/eval.py` but its loaders in
+//! `datasets/evaluator.py` batch `batch_size * 3`; the batch is a parameter here so either
+//! can be reproduced.) In InterGen the FID and diversity of a set use the same drop-last
+//! embeddings; so does [`score_replication`]. InterGen asserts more samples than diversity
+//! pairs; [`diversity`] needs at least as many (what drawing without replacement needs).
 //!
 //! # Determinism
 //! Every random choice (the shuffle that forms the batches, the pairs of the diversity and
