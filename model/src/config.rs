@@ -7,10 +7,14 @@ use burn::config::Config;
 use crate::error::ModelError;
 
 /// Preset names accepted by [`ModelConfig::preset`].
-pub const PRESET_NAMES: &[&str] = &["tiny", "small", "paper"];
+pub const PRESET_NAMES: &[&str] = &["tiny", "small", "paper", "paper-interx"];
 
 /// Joints of the SMPL-22 skeleton (InterHuman).
 pub const SMPL_JOINTS: usize = 22;
+/// Spatial tokens a person per latent time step (the paper's j = 5, for InterHuman and Inter-X).
+pub const LATENT_JOINTS: usize = 5;
+/// Inter-X's skeleton (paper Table 4: j/J = 5/56).
+pub const INTERX_JOINTS: usize = 56;
 
 /// Output length of a `Conv2d(kernel 4, stride 2, padding 1)` along one axis:
 /// `floor((n + 2 - 4) / 2) + 1`. For joints it gives 22 -> 11 -> 5 (11 + 2 - 4 = 9, and
@@ -62,9 +66,23 @@ pub struct VqVaeConfig {
 }
 
 impl VqVaeConfig {
-    /// Latent joints `j` after two stride-2 convs (5 for 22 joints).
+    /// Latent joints `j`: 5 for 22 joints (two stride-2 convs) and for 56 (a third,
+    /// joint-only stage); skeletons whose two stride-2 stages already end at <= 5 keep that.
     pub fn latent_joints(&self) -> usize {
-        downsampled_len(downsampled_len(self.joints))
+        self.joint_plan().last().copied().unwrap_or(0)
+    }
+
+    /// Joint rows at the encoder's input and after each down-sampling stage: `[22, 11, 5]`,
+    /// `[56, 28, 14, 5]` (the joint-only third stage whenever two stages leave more than
+    /// [`LATENT_JOINTS`]).
+    pub fn joint_plan(&self) -> Vec<usize> {
+        let one = downsampled_len(self.joints);
+        let two = downsampled_len(one);
+        let mut plan = vec![self.joints, one, two];
+        if two > LATENT_JOINTS {
+            plan.push(LATENT_JOINTS);
+        }
+        plan
     }
 
     /// Temporal downsampling factor (`n / N = 1/4`).
@@ -262,6 +280,7 @@ impl ModelConfig {
             "paper" => Ok(Self::paper()),
             "small" => Ok(Self::small()),
             "tiny" => Ok(Self::tiny()),
+            "paper-interx" => Ok(Self::paper_interx()),
             _ => Err(ModelError::UnknownPreset {
                 name: name.to_string(),
                 known: PRESET_NAMES,
@@ -280,13 +299,46 @@ impl ModelConfig {
         }
     }
 
-    /// For training on the synthetic data on a CPU: a quarter of the paper's widths.
+    /// The paper's Inter-X model: 56 joints -> 5 latent joints, otherwise `paper`. The
+    /// geometric losses (VQ and motion consistency) are off: ours are written for the SMPL-22
+    /// skeleton (the paper uses 100 / 100 / 5 on Inter-X; see model/README.md).
+    pub fn paper_interx() -> Self {
+        let paper = Self::paper();
+        Self {
+            name: "paper-interx".into(),
+            vq: paper
+                .vq
+                .with_joints(INTERX_JOINTS)
+                .with_lambda_vel(0.0)
+                .with_lambda_fc(0.0)
+                .with_lambda_bl(0.0),
+            transformer: paper.transformer,
+            flow: paper
+                .flow
+                .with_lambda_vel(0.0)
+                .with_lambda_fc(0.0)
+                .with_lambda_bl(0.0),
+        }
+    }
+
+    /// What these 2 CPU cores train to useful quality on the synthetic data (the shipped
+    /// default model): tiny's VQ-VAE widths with a 512-code codebook (64 codes cap the
+    /// reconstruction: model/README.md), and a 2-block, 128-wide transformer fed by MiniLM
+    /// (384-d). The VQ's geometric weights are tiny's (the paper's / 100), for the same reason.
     pub fn small() -> Self {
         Self {
             name: "small".into(),
-            vq: VqVaeConfig::new(128, 128, 512),
-            transformer: TransformerConfig::new(192, 4, 3, 512, 128),
-            flow: FlowConfig::new(),
+            vq: VqVaeConfig::new(32, 32, 512)
+                .with_dropout(0.0)
+                .with_resnet_depth(1)
+                .with_lambda_vel(1.0)
+                .with_lambda_fc(5.0)
+                .with_lambda_bl(0.05),
+            transformer: TransformerConfig::new(128, 4, 2, 256, 128).with_dropout(0.1),
+            flow: FlowConfig::new()
+                .with_lambda_vel(1.0)
+                .with_lambda_fc(5.0)
+                .with_lambda_bl(0.05),
         }
     }
 
@@ -357,7 +409,7 @@ mod tests {
         let err = ModelConfig::preset("huge").unwrap_err();
         let msg = err.to_string();
         assert!(
-            msg.contains("huge") && msg.contains("tiny, small, paper"),
+            msg.contains("huge") && msg.contains("tiny, small, paper, paper-interx"),
             "{msg}"
         );
     }
@@ -368,6 +420,11 @@ mod tests {
         assert_eq!(downsampled_len(11), 5);
         assert_eq!(downsampled_len(64), 32);
         assert_eq!(downsampled_len(32), 16);
+        let plan = |j| VqVaeConfig::new(8, 8, 8).with_joints(j).joint_plan();
+        assert_eq!(plan(22), vec![22, 11, 5]);
+        assert_eq!(plan(INTERX_JOINTS), vec![56, 28, 14, 5]);
+        assert_eq!(plan(8), vec![8, 4, 2]);
+        assert_eq!(ModelConfig::paper_interx().vq.latent_joints(), 5);
     }
 
     #[test]

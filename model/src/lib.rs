@@ -32,6 +32,7 @@
 //! `model/README.md`.
 
 pub mod backend;
+pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod error;
@@ -39,8 +40,8 @@ pub mod eval;
 pub mod flow;
 pub mod net;
 pub mod pipeline;
-pub mod train;
 pub mod text;
+pub mod train;
 pub mod vqvae;
 
 pub use config::{FlowConfig, ModelConfig, PRESET_NAMES, TransformerConfig, VqVaeConfig};

@@ -224,7 +224,8 @@ impl SymoflowModel {
         (0..samples)
             .map(|k| {
                 let mut rng = Rng::derive(seed, k as u64);
-                let (a, b) = generate_interaction(&self.net, grid, text.clone(), options, &mut rng)?;
+                let (a, b) =
+                    generate_interaction(&self.net, grid, text.clone(), options, &mut rng)?;
                 self.pair_from_tokens([a, b], &origin)
             })
             .collect()
@@ -242,7 +243,10 @@ impl SymoflowModel {
         if have < frames + 1 {
             return Err(ModelError::InvalidConfig {
                 field: "partner",
-                reason: format!("needs at least {} frames for {frames} generated, has {have}", frames + 1),
+                reason: format!(
+                    "needs at least {} frames for {frames} generated, has {have}",
+                    frames + 1
+                ),
             });
         }
         let frame1 = Canonicalisation::of_person(partner);
@@ -272,7 +276,14 @@ impl SymoflowModel {
         (0..samples)
             .map(|k| {
                 let mut rng = Rng::derive(seed, k as u64);
-                let b = generate_reaction(&self.net, grid, &partner_tokens, text.clone(), options, &mut rng)?;
+                let b = generate_reaction(
+                    &self.net,
+                    grid,
+                    &partner_tokens,
+                    text.clone(),
+                    options,
+                    &mut rng,
+                )?;
                 self.pair_from_tokens([partner_tokens.clone(), b], &frame1)
             })
             .collect()
@@ -309,7 +320,16 @@ impl SymoflowModel {
             .zip(known)
             .map(|((&o, &p), &k)| if k { o } else { p })
             .collect();
-        infill(&self.net, grid, z0, Some(known), partner, self.text_tensor(text)?, options, rng)
+        infill(
+            &self.net,
+            grid,
+            z0,
+            Some(known),
+            partner,
+            self.text_tensor(text)?,
+            options,
+            rng,
+        )
     }
 }
 
@@ -326,7 +346,10 @@ pub fn text_encoder_by_name(
     if name == MINILM_NAME {
         return Ok(Box::new(crate::text::MiniLm::load_default(device)?));
     }
-    if let Some(dim) = name.strip_prefix("hash-").and_then(|d| d.parse::<usize>().ok()) {
+    if let Some(dim) = name
+        .strip_prefix("hash-")
+        .and_then(|d| d.parse::<usize>().ok())
+    {
         return Ok(Box::new(crate::text::HashTextEncoder::new(dim, 0)?));
     }
     Err(ModelError::InvalidConfig {

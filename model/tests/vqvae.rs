@@ -169,6 +169,30 @@ fn first_ema_update_seeds_the_codebook_from_data() {
 }
 
 #[test]
+fn interx_56_joints_go_to_five_latent_joints_and_back() {
+    // Inter-X (paper Table 4: j/J = 5/56): 56 -> 28 -> 14 -> 5 joints, T -> T/4, and back.
+    let dev = device();
+    let paper = ModelConfig::paper_interx().vq;
+    assert_eq!(paper.joint_plan(), vec![56, 28, 14, 5]);
+    let cfg = tiny()
+        .with_joints(56)
+        .with_lambda_vel(0.0)
+        .with_lambda_fc(0.0)
+        .with_lambda_bl(0.0);
+    cfg.validate().unwrap();
+    assert_eq!(cfg.latent_joints(), 5);
+    let vq = cfg.init(&dev).unwrap();
+    let x = Tensor::<4>::random([2, 12, 56, 16], Distribution::Normal(0.0, 1.0), &dev);
+    let z = vq.encoder.forward(x.clone());
+    assert_eq!(z.dims(), [2, cfg.code_dim, 5, 4]);
+    let out = vq.forward(x.clone()).unwrap();
+    assert_eq!(out.reconstruction.dims(), [2, 12, 56, 16]);
+    assert_eq!(vq.encode(x).unwrap().dims(), [2, 4, 5]);
+    // The 22-joint path is unchanged by the extra stage.
+    assert_eq!(tiny().joint_plan(), vec![22, 11, 5]);
+}
+
+#[test]
 fn tiny_vq_training_lowers_the_loss() {
     let (layouts, stats) = clips(4, 16);
     let refs: Vec<&[JointFeatures]> = layouts.iter().map(|c| c.as_slice()).collect();

@@ -1,6 +1,7 @@
 //! `symoflow bench ...`: speed measurements written as JSON. `bench retarget` times the
 //! retargeter (one thread: it never spawns any) on a fixed set of clips, for every shipped robot
-//! and both modes, and reports the median frames/s over several repetitions.
+//! and both modes, and reports the median frames/s over several repetitions. `bench model`
+//! times the Inter-M transformer and the reaction sampler on each CPU backend compiled in.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -8,6 +9,9 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Subcommand;
 use serde::Serialize;
+use symoflow_model::ModelConfig;
+use symoflow_model::backend::available_backends;
+use symoflow_model::bench::{BackendBench, ModelBenchOptions, bench_backend};
 use symoflow_motion::{Motion, deepmimic, synth};
 use symoflow_retarget::{RetargetMode, Retargeter};
 
@@ -33,6 +37,33 @@ pub enum BenchCommand {
         /// Robots folder [default: as for `symoflow retarget`].
         #[arg(long)]
         robots_dir: Option<PathBuf>,
+    },
+    /// The model's speed on this CPU: the Inter-M forward of one two-person window with the CFG
+    /// pair batched (ms, GFLOP/s), a whole reaction generation, and the backend's f32 matmul
+    /// ceiling, for every backend compiled in (build with `--features
+    /// symoflow-model/ndarray` or `symoflow-model/openblas` to add those).
+    Model {
+        /// Also write the JSON report here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Model config preset: paper (the figures), small or tiny.
+        #[arg(long, default_value = "paper")]
+        config: String,
+        /// Frames of the window (a multiple of 4).
+        #[arg(long, default_value_t = 64)]
+        frames: usize,
+        /// Sampler steps of the reaction generation.
+        #[arg(long, default_value_t = 20)]
+        nfe: usize,
+        /// Timed forwards (the median is reported).
+        #[arg(long, default_value_t = 10)]
+        repetitions: usize,
+        /// Timed reaction generations.
+        #[arg(long, default_value_t = 3)]
+        reaction_repetitions: usize,
+        /// Backends to measure [default: every one compiled in].
+        #[arg(long, value_delimiter = ',')]
+        backends: Option<Vec<String>>,
     },
 }
 
@@ -71,7 +102,86 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             deepmimic_dir,
             robots_dir,
         ),
+        BenchCommand::Model {
+            out,
+            config,
+            frames,
+            nfe,
+            repetitions,
+            reaction_repetitions,
+            backends,
+        } => {
+            let opts = ModelBenchOptions {
+                frames,
+                forward_repetitions: repetitions,
+                reaction_repetitions,
+                nfe,
+                ..ModelBenchOptions::default()
+            };
+            bench_model(out.as_deref(), &config, backends, &opts)
+        }
     }
+}
+
+fn build_profile() -> &'static str {
+    if cfg!(debug_assertions) {
+        "debug"
+    } else {
+        "release"
+    }
+}
+
+fn write_report(out: Option<&Path>, report: &impl Serialize) -> Result<()> {
+    let json = serde_json::to_string_pretty(report)?;
+    #[allow(clippy::print_stdout)] // printing the report is this command's job
+    {
+        println!("{json}");
+    }
+    if let Some(path) = out {
+        std::fs::write(path, format!("{json}\n"))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+#[derive(Debug, Serialize)]
+struct ModelBenchReport {
+    build: &'static str,
+    cpu_threads: usize,
+    /// The goals for this machine at the paper config.
+    goal_forward_ms: f64,
+    goal_hop_ms: f64,
+    results: Vec<BackendBench>,
+}
+
+fn bench_model(
+    out: Option<&Path>,
+    config: &str,
+    backends: Option<Vec<String>>,
+    opts: &ModelBenchOptions,
+) -> Result<()> {
+    let config = ModelConfig::preset(config)?;
+    let backends = backends.unwrap_or_else(|| {
+        available_backends()
+            .into_iter()
+            .filter(|b| matches!(*b, "flex" | "ndarray"))
+            .map(str::to_string)
+            .collect()
+    });
+    let mut results = Vec::new();
+    for b in &backends {
+        eprintln!("bench model: {} on {b} ...", config.name);
+        results.push(bench_backend(&config, b, opts).with_context(|| format!("backend {b}"))?);
+    }
+    let report = ModelBenchReport {
+        build: build_profile(),
+        cpu_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        goal_forward_ms: 56.0,
+        // 8 frames at 30 fps.
+        goal_hop_ms: 8.0 / 30.0 * 1e3,
+        results,
+    };
+    write_report(out, &report)
 }
 
 fn clip_set(synth_clips: usize, deepmimic_dir: Option<PathBuf>) -> Result<Vec<(String, Motion)>> {
@@ -99,7 +209,6 @@ fn clip_set(synth_clips: usize, deepmimic_dir: Option<PathBuf>) -> Result<Vec<(S
     Ok(clips)
 }
 
-#[allow(clippy::print_stdout)] // printing the report is this command's job
 fn bench_retarget(
     out: Option<&Path>,
     repetitions: usize,
@@ -143,20 +252,10 @@ fn bench_retarget(
         }
     }
     let report = RetargetBenchReport {
-        build: if cfg!(debug_assertions) {
-            "debug"
-        } else {
-            "release"
-        },
+        build: build_profile(),
         threads: 1,
         clips: clips.into_iter().map(|(n, _)| n).collect(),
         results,
     };
-    let json = serde_json::to_string_pretty(&report)?;
-    println!("{json}");
-    if let Some(path) = out {
-        std::fs::write(path, format!("{json}\n"))
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    Ok(())
+    write_report(out, &report)
 }

@@ -100,6 +100,7 @@ fn write_motion(path: &Path, motion: &Motion) -> Result<()> {
     Ok(())
 }
 
+#[allow(clippy::print_stdout)] // the summary on stdout is this command's result
 pub fn run(args: GenerateArgs) -> Result<()> {
     output_path(&args.out, None, 1)?;
     if args.samples == 0 {
@@ -109,8 +110,12 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     let device = symoflow_model::backend::device_by_name(&args.backend)?;
     let model = SymoflowModel::load(&dir, &device)
         .with_context(|| format!("loading the model in {}", dir.display()))?;
-    let encoder = text_encoder_by_name(&model.text_encoder, &device)
-        .with_context(|| format!("the text encoder '{}' the model was trained with", model.text_encoder))?;
+    let encoder = text_encoder_by_name(&model.text_encoder, &device).with_context(|| {
+        format!(
+            "the text encoder '{}' the model was trained with",
+            model.text_encoder
+        )
+    })?;
     let text = encoder
         .embed(&[args.text.as_str()])?
         .pop()
@@ -124,7 +129,8 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     let (mode, frames, pairs): (&str, usize, Vec<GeneratedPair>) = match &args.partner {
         None => {
             let frames = args.frames.unwrap_or(64);
-            let pairs = model.generate_interaction(&text, frames, args.samples, &options, args.seed)?;
+            let pairs =
+                model.generate_interaction(&text, frames, args.samples, &options, args.seed)?;
             ("interaction", frames, pairs)
         }
         Some(path) => {

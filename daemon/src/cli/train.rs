@@ -2,6 +2,8 @@
 //! InterHuman layout, with a progress bar, checkpoints, loss curves (CSV + PNG) and `--resume`.
 
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -25,7 +27,8 @@ pub struct Common {
     /// Dataset folder in the InterHuman layout (e.g. from `symoflow data synth`).
     #[arg(long)]
     pub data: PathBuf,
-    /// Model config preset: tiny, small or paper.
+    /// Model config: a preset (tiny, small, paper, paper-interx) or a JSON file with a whole
+    /// model config.
     #[arg(long, default_value = "small")]
     pub config: String,
     /// Run folder (checkpoints, train_state.json, loss.csv, loss.png).
@@ -96,7 +99,19 @@ pub struct FlowArgs {
     pub naive: bool,
 }
 
+/// A preset by name, or a JSON file holding a whole `ModelConfig` (as in a run's
+/// train_state.json `config`).
 fn model_config(name: &str) -> Result<ModelConfig> {
+    if name.ends_with(".json") {
+        let text =
+            std::fs::read_to_string(name).with_context(|| format!("reading --config {name}"))?;
+        let config: ModelConfig =
+            serde_json::from_str(&text).with_context(|| format!("parsing --config {name}"))?;
+        config
+            .validate()
+            .with_context(|| format!("--config {name}"))?;
+        return Ok(config);
+    }
     Ok(ModelConfig::preset(name)?)
 }
 
@@ -109,7 +124,19 @@ fn schedule(c: &Common, base: LrSchedule) -> LrSchedule {
     }
 }
 
-fn progress_bar(c: &Common, what: &str) -> impl FnMut(&StepReport) -> bool + use<> {
+/// Set by SIGINT / SIGTERM: the loop checkpoints at the end of the current step and stops, so
+/// `--resume` continues exactly where it was.
+fn interrupt_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&flag))
+            .context("installing the Ctrl-C handler")?;
+    }
+    Ok(flag)
+}
+
+fn progress_bar(c: &Common, what: &str) -> Result<impl FnMut(&StepReport) -> bool + use<>> {
+    let stop = interrupt_flag()?;
     let quiet = c.quiet;
     let bar = if quiet {
         ProgressBar::hidden()
@@ -124,20 +151,32 @@ fn progress_bar(c: &Common, what: &str) -> impl FnMut(&StepReport) -> bool + use
     );
     bar.set_prefix(what.to_string());
     let what = what.to_string();
-    move |r: &StepReport| {
+    Ok(move |r: &StepReport| {
         bar.set_position(r.step as u64);
         bar.set_message(format!("loss {:.4} lr {:.1e}", r.loss, r.lr));
         let tenth = (r.total / 10).max(1);
-        if quiet && (r.step % tenth == 0 || r.step == r.total) {
-            eprintln!("{what}: step {}/{} loss {:.4} lr {:.1e}", r.step, r.total, r.loss, r.lr);
+        if quiet && (r.step.is_multiple_of(tenth) || r.step == r.total) {
+            eprintln!(
+                "{what}: step {}/{} loss {:.4} lr {:.1e}",
+                r.step, r.total, r.loss, r.lr
+            );
         }
         if r.step == r.total {
             bar.finish();
         }
+        if stop.load(Ordering::Relaxed) {
+            bar.abandon_with_message(format!("interrupted at step {}: checkpointed", r.step));
+            eprintln!(
+                "{what}: interrupted at step {}; checkpoint written, continue with --resume",
+                r.step
+            );
+            return false;
+        }
         true
-    }
+    })
 }
 
+#[allow(clippy::print_stdout)] // the run summary on stdout is this command's result
 pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Vq(a) => {
@@ -153,10 +192,14 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             opts.run.backend = c.backend.clone();
             opts.augment = !c.no_augment;
             let run = RunDir::new(&c.out);
-            let mut progress = progress_bar(c, "vq");
+            let mut progress = progress_bar(c, "vq")?;
             let summary = train_vq(&c.data, &config, &opts, &run, c.resume, &mut progress)
                 .with_context(|| format!("training the VQ-VAE into {}", c.out.display()))?;
             println!("{}", serde_json::to_string_pretty(&summary)?);
+            if summary.stopped_at.is_some() {
+                // 128 + SIGINT, as a shell reports an interrupted command.
+                std::process::exit(130);
+            }
         }
         TrainCommand::Flow(a) => {
             let c = &a.common;
@@ -182,7 +225,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             opts.run.backend = c.backend.clone();
             opts.augment = !c.no_augment;
             let run = RunDir::new(&c.out);
-            let mut progress = progress_bar(c, "flow");
+            let mut progress = progress_bar(c, "flow")?;
             let embed = |s: &[&str]| encoder.embed(s);
             let summary = train_flow(
                 &c.data,
@@ -196,6 +239,10 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             )
             .with_context(|| format!("training the flow transformer into {}", c.out.display()))?;
             println!("{}", serde_json::to_string_pretty(&summary)?);
+            if summary.stopped_at.is_some() {
+                // 128 + SIGINT, as a shell reports an interrupted command.
+                std::process::exit(130);
+            }
         }
     }
     Ok(())

@@ -278,6 +278,39 @@ fn grid_encoding(n: usize, j: usize, width: usize) -> Vec<f32> {
 }
 
 impl TransformerConfig {
+    /// Multiply-add FLOPs (2 per multiply-accumulate) of one [`InterM::forward`] over `batch`
+    /// examples of `steps x latent_joints` tokens a person: every linear layer and both
+    /// attention products; normalisation, activations and softmax are left out (they are a few
+    /// percent). This is the figure `symoflow bench model` divides by the measured time.
+    pub fn forward_flops(
+        &self,
+        codebook_size: usize,
+        latent_joints: usize,
+        steps: usize,
+        batch: usize,
+    ) -> f64 {
+        let (w, f) = (self.width as f64, self.ffn as f64);
+        let (n, j) = (steps as f64, latent_joints as f64);
+        let per = n * j;
+        let len = 2.0 * per + 1.0;
+        // q, k, v, out projections of `tokens` queries over `keys` keys; QK^T and AV products.
+        let attn = |tokens: f64, keys: f64, group: f64| {
+            2.0 * w * w * (2.0 * tokens + 2.0 * keys) + 4.0 * tokens * group * w
+        };
+        let ffn = |tokens: f64| 4.0 * tokens * w * f;
+        let block = 2.0 * w * 3.0 * BLOCK_MODULATIONS as f64 * w
+            + attn(len, len, len)
+            + ffn(len)
+            + attn(2.0 * per, 2.0 * per, j)
+            + attn(2.0 * per, 2.0 * per, n)
+            + attn(per, per, per)
+            + ffn(len);
+        let embed = 2.0 * len * self.code_embed_dim as f64 * w;
+        let cond = 2.0 * self.text_dim as f64 * w + 4.0 * w * w;
+        let head = 2.0 * per * w * w + 2.0 * w * 2.0 * w + 2.0 * per * w * codebook_size as f64;
+        batch as f64 * (self.blocks as f64 * block + embed + cond + head)
+    }
+
     /// Build the network for a codebook of `codebook_size` codes and `latent_joints` spatial
     /// tokens per time step.
     pub fn init(
@@ -536,6 +569,18 @@ impl InterM {
 mod tests {
     use super::*;
     use burn::tensor::Distribution;
+
+    #[test]
+    fn paper_forward_flops_for_the_benchmark_window() {
+        // 64 frames = 16 x 5 tokens a person, the CFG pair batched: counted by hand from Table 4
+        // (W 384, FFN 1024, 6 blocks, 1024 codes, code embedding 512): 15.03 GFLOP, the same
+        // scale as the 16.5 GFLOP of InterMask's 43 M-parameter PyTorch stack.
+        let cfg = crate::config::ModelConfig::paper();
+        let flops = cfg.transformer.forward_flops(1024, 5, 16, 2);
+        assert!((flops / 15.032_272_896e9 - 1.0).abs() < 1e-9, "{flops}");
+        let one = cfg.transformer.forward_flops(1024, 5, 16, 1);
+        assert!((flops - 2.0 * one).abs() < 1.0);
+    }
 
     #[test]
     fn zero_initialised_gates_make_a_block_the_identity() {

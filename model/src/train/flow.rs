@@ -17,11 +17,13 @@ use symoflow_motion::rng::Rng;
 use crate::backend::{device_by_name, training_device};
 use crate::config::{ModelConfig, VqVaeConfig};
 use crate::error::ModelError;
-use crate::net::{ConsistencyTarget, InterM, TokenGrid, TokenPair, flow_train_step, make_flow_batch};
+use crate::net::{
+    ConsistencyTarget, InterM, TokenGrid, TokenPair, flow_train_step, make_flow_batch,
+};
 use crate::train::data::{Augment, MotionDataset};
 use crate::train::{
-    FLOW_CKPT, FLOW_OPTIM, LoopOptions, RunDir, StepReport, TrainState, VQ_CKPT, copy_into,
-    step_seed,
+    FLOW_CKPT, FLOW_OPTIM, LoopOptions, LossMeter, RunDir, StepReport, TrainState, VQ_CKPT,
+    copy_into, step_seed,
 };
 use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor};
 
@@ -88,7 +90,11 @@ pub(crate) fn flow_optimizer() -> ModuleOptimizer {
 }
 
 /// Tokens of every person of every clip, from the frozen VQ-VAE.
-fn tokenise(vq: &VqVae, dataset: &MotionDataset, min_steps: usize) -> Result<Vec<Vec<u32>>, ModelError> {
+fn tokenise(
+    vq: &VqVae,
+    dataset: &MotionDataset,
+    min_steps: usize,
+) -> Result<Vec<Vec<u32>>, ModelError> {
     let device = vq.devices().first().cloned().unwrap_or_default();
     let d = VqVaeConfig::TIME_DOWNSAMPLE;
     let mut out = Vec::with_capacity(dataset.clips.len() * 2);
@@ -161,11 +167,10 @@ pub fn train_flow(
     } else {
         run.create_fresh()?;
         ad.seed(o.seed);
-        let net = config.transformer.init(
-            config.vq.codebook_size,
-            config.vq.latent_joints(),
-            &ad,
-        )?;
+        let net =
+            config
+                .transformer
+                .init(config.vq.codebook_size, config.vq.latent_joints(), &ad)?;
         (net, flow_optimizer(), 0, vq_path.to_path_buf())
     };
     let vq = VqVae::load_checkpoint_expecting(&vq_source, &config.vq, &device)?;
@@ -245,7 +250,8 @@ pub fn train_flow(
     };
     let flow_cfg = config.flow.clone();
     // With all three weights 0 (the ablation without it) the consistency loss is not computed.
-    let consistency_on = flow_cfg.lambda_vel > 0.0 || flow_cfg.lambda_fc > 0.0 || flow_cfg.lambda_bl > 0.0;
+    let consistency_on =
+        flow_cfg.lambda_vel > 0.0 || flow_cfg.lambda_fc > 0.0 || flow_cfg.lambda_bl > 0.0;
     run.prepare_csv(
         "step,lr,total,cross_entropy,velocity,foot_contact,bone_length",
         start,
@@ -257,6 +263,11 @@ pub fn train_flow(
         next_step: start,
         train_clips: clips.len(),
         crate_version: env!("CARGO_PKG_VERSION").into(),
+        pending: if resume {
+            run.read_state()?.pending
+        } else {
+            LossMeter::default()
+        },
     };
     let (mut last, mut last_ce) = (f32::NAN, f32::NAN);
     let mut stopped_at = None;
@@ -277,7 +288,14 @@ pub fn train_flow(
             });
             spans.push((c.clip, s * d));
         }
-        let batch = make_flow_batch(&pairs, grid, config.vq.codebook_size, &flow_cfg, &mut rng, &ad)?;
+        let batch = make_flow_batch(
+            &pairs,
+            grid,
+            config.vq.codebook_size,
+            &flow_cfg,
+            &mut rng,
+            &ad,
+        )?;
         let consistency = if consistency_on {
             let motions: Vec<&[JointFeatures]> = spans
                 .iter()
@@ -300,11 +318,17 @@ pub fn train_flow(
         net = next;
         (last, last_ce) = (l.total, l.cross_entropy);
         let done = step + 1;
-        if done % o.log_every == 0 || done == o.steps {
-            run.append_csv(&format!(
-                "{done},{lr:.3e},{},{},{},{},{}",
-                l.total, l.cross_entropy, l.velocity, l.foot_contact, l.bone_length
-            ))?;
+        state.pending.add(&[
+            l.total,
+            l.cross_entropy,
+            l.velocity,
+            l.foot_contact,
+            l.bone_length,
+        ]);
+        if (done.is_multiple_of(o.log_every) || done == o.steps)
+            && let Some(means) = state.pending.take_csv()
+        {
+            run.append_csv(&format!("{done},{lr:.3e},{means}"))?;
         }
         let report = StepReport {
             step: done,
@@ -317,10 +341,12 @@ pub fn train_flow(
         let checkpoint = done % o.checkpoint_every == 0 || done == o.steps || !keep_going;
         if checkpoint {
             net.save_checkpoint_with_text(&run.path(FLOW_CKPT), config, &opts.text_encoder)?;
-            let bytes = optim.into_bytes().map_err(|e| ModelError::CheckpointWeights {
-                path: run.path(FLOW_OPTIM),
-                reason: format!("optimiser state: {e}"),
-            })?;
+            let bytes = optim
+                .into_bytes()
+                .map_err(|e| ModelError::CheckpointWeights {
+                    path: run.path(FLOW_OPTIM),
+                    reason: format!("optimiser state: {e}"),
+                })?;
             run.write_atomic(FLOW_OPTIM, &bytes)?;
             state.next_step = done;
             run.write_state(&state)?;

@@ -96,6 +96,47 @@ pub struct TrainState {
     pub next_step: usize,
     pub train_clips: usize,
     pub crate_version: String,
+    /// The loss sums of the steps since the last CSV row, so a resumed run logs the same means.
+    #[serde(default)]
+    pub pending: LossMeter,
+}
+
+/// Averages each loss component over the steps of one log interval: a single batch's loss is
+/// too noisy to read a curve from at small batch sizes.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LossMeter {
+    sums: Vec<f64>,
+    count: usize,
+}
+
+impl LossMeter {
+    pub fn add(&mut self, values: &[f32]) {
+        if self.sums.len() != values.len() {
+            self.sums = vec![0.0; values.len()];
+            self.count = 0;
+        }
+        for (s, v) in self.sums.iter_mut().zip(values) {
+            *s += f64::from(*v);
+        }
+        self.count += 1;
+    }
+
+    /// The means as CSV fields, and a reset; `None` before any step was added.
+    pub fn take_csv(&mut self) -> Option<String> {
+        if self.count == 0 {
+            return None;
+        }
+        let n = self.count as f64;
+        let row = self
+            .sums
+            .iter()
+            .map(|s| format!("{}", (s / n) as f32))
+            .collect::<Vec<_>>()
+            .join(",");
+        self.sums.iter_mut().for_each(|s| *s = 0.0);
+        self.count = 0;
+        Some(row)
+    }
 }
 
 /// A run folder.
@@ -183,7 +224,11 @@ impl RunDir {
             ));
         }
         if &state.options != options {
-            return Err(mismatch("options", state.options.to_string(), options.to_string()));
+            return Err(mismatch(
+                "options",
+                state.options.to_string(),
+                options.to_string(),
+            ));
         }
         Ok(())
     }

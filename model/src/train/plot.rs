@@ -133,7 +133,7 @@ fn tick_label(v: f64) -> String {
         return "0".into();
     }
     let e = v.abs().log10().floor();
-    if (-2.0..4.0).contains(&e) {
+    if (-3.0..4.0).contains(&e) {
         let s = format!("{v:.3}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     } else {
@@ -209,8 +209,17 @@ pub fn write_loss_plot(path: &Path, title: &str, series: &[Series]) -> Result<()
         ((W - RIGHT) as f64, (H - BOTTOM) as f64),
         ink,
     );
-    c.line((LEFT as f64, TOP as f64), (LEFT as f64, (H - BOTTOM) as f64), ink);
-    c.text(LEFT, H - 18, &format!("{title}   x: step   y: loss (log)"), ink);
+    c.line(
+        (LEFT as f64, TOP as f64),
+        (LEFT as f64, (H - BOTTOM) as f64),
+        ink,
+    );
+    c.text(
+        LEFT,
+        H - 18,
+        &format!("{title}   x: step   y: loss (log)"),
+        ink,
+    );
     for (i, s) in series.iter().enumerate() {
         let color = COLORS[i % COLORS.len()];
         let mut last: Option<(f64, f64)> = None;
@@ -272,7 +281,9 @@ mod tests {
         let series = vec![
             Series {
                 name: "total".into(),
-                points: (0..100).map(|i| (i as f64, 1.0 / (1.0 + i as f64))).collect(),
+                points: (0..100)
+                    .map(|i| (i as f64, 1.0 / (1.0 + i as f64)))
+                    .collect(),
             },
             Series {
                 name: "nan is skipped".into(),

@@ -59,7 +59,10 @@ impl LrSchedule {
             if !(m > last && m < 1.0) {
                 return bad(
                     "schedule.milestones",
-                    format!("must be ascending fractions in (0, 1), got {:?}", self.milestones),
+                    format!(
+                        "must be ascending fractions in (0, 1), got {:?}",
+                        self.milestones
+                    ),
                 );
             }
             last = m;

@@ -17,7 +17,7 @@ use crate::config::ModelConfig;
 use crate::error::ModelError;
 use crate::train::data::{Augment, MotionDataset};
 use crate::train::{
-    LoopOptions, RunDir, StepReport, TrainState, VQ_CKPT, VQ_OPTIM, step_seed,
+    LoopOptions, LossMeter, RunDir, StepReport, TrainState, VQ_CKPT, VQ_OPTIM, step_seed,
 };
 use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts, vq_train_step};
 
@@ -147,6 +147,11 @@ pub fn train_vq(
         next_step: start,
         train_clips: dataset.clips.len(),
         crate_version: env!("CARGO_PKG_VERSION").into(),
+        pending: if resume {
+            run.read_state()?.pending
+        } else {
+            LossMeter::default()
+        },
     };
     let mut last_loss = f32::NAN;
     let mut stopped_at = None;
@@ -162,11 +167,18 @@ pub fn train_vq(
         let l = out.loss;
         last_loss = l.total;
         let done = step + 1;
-        if done % o.log_every == 0 || done == o.steps {
-            run.append_csv(&format!(
-                "{done},{lr:.3e},{},{},{},{},{},{}",
-                l.total, l.recon, l.commitment, l.velocity, l.foot_contact, l.bone_length
-            ))?;
+        state.pending.add(&[
+            l.total,
+            l.recon,
+            l.commitment,
+            l.velocity,
+            l.foot_contact,
+            l.bone_length,
+        ]);
+        if (done.is_multiple_of(o.log_every) || done == o.steps)
+            && let Some(means) = state.pending.take_csv()
+        {
+            run.append_csv(&format!("{done},{lr:.3e},{means}"))?;
         }
         let report = StepReport {
             step: done,
@@ -199,11 +211,11 @@ pub fn train_vq(
         })
     } else {
         MotionDataset::load(
-        data,
-        Split::Val,
-        Some(&dataset.stats),
-        Augment::NONE,
-        crate::config::VqVaeConfig::TIME_DOWNSAMPLE,
+            data,
+            Split::Val,
+            Some(&dataset.stats),
+            Augment::NONE,
+            crate::config::VqVaeConfig::TIME_DOWNSAMPLE,
         )
     };
     let val_mpjpe_m = match val {

@@ -1,9 +1,15 @@
 //! The conv stacks of the VQ-VAE: residual blocks, encoder and decoder (InterMask's 2D design).
 //!
-//! Layout `(B, C, J, T)`: channels, joints (the "height"), frames (the "width"). Every
-//! down-sampling conv is `Conv2d(kernel (4, 4), stride 2, padding 1)`, so joints go
+//! Layout `(B, C, J, T)`: channels, joints (the "height"), frames (the "width"). The two
+//! down-sampling convs are `Conv2d(kernel (4, 4), stride 2, padding 1)`, so joints go
 //! 22 -> 11 -> 5 and time T -> T/2 -> T/4; the decoder mirrors it with nearest upsampling to
 //! explicit sizes (5 -> 11 -> 22 joints, i.e. InterMask's scale (2.2, 2) then (2, 2)).
+//!
+//! Larger skeletons (Inter-X's 56 joints: 56 -> 28 -> 14) get one more joint-only stage to the
+//! paper's 5 latent joints: a conv over joints with stride `s = floor(n / 5)` and kernel
+//! `n - 4 s` (no padding; 14 -> 5 with stride 2, kernel 6), time untouched; the decoder
+//! upsamples joints only (5 -> 14) before its two joint-and-time stages. See
+//! [`VqVaeConfig::joint_plan`].
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
@@ -14,7 +20,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 
-use crate::config::{VqVaeConfig, downsampled_len};
+use crate::config::VqVaeConfig;
 
 fn conv(c_in: usize, c_out: usize, kernel: usize, dilation: usize, device: &Device) -> Conv2d {
     let pad = dilation * (kernel - 1) / 2;
@@ -90,7 +96,8 @@ pub struct Encoder {
 
 impl Encoder {
     pub fn new(config: &VqVaeConfig, device: &Device) -> Self {
-        let down = (0..2)
+        let plan = config.joint_plan();
+        let mut down: Vec<DownBlock> = (0..2)
             .map(|_| DownBlock {
                 conv: Conv2dConfig::new([config.width, config.width], [4, 4])
                     .with_stride([2, 2])
@@ -99,6 +106,18 @@ impl Encoder {
                 res: ResStack::new(config, device),
             })
             .collect();
+        if plan.len() == 4 {
+            let before = plan[2];
+            let stride = before / crate::config::LATENT_JOINTS;
+            let kernel = before - (crate::config::LATENT_JOINTS - 1) * stride;
+            down.push(DownBlock {
+                conv: Conv2dConfig::new([config.width, config.width], [kernel, 3])
+                    .with_stride([stride, 1])
+                    .with_padding(PaddingConfig2d::Explicit(0, 1, 0, 1))
+                    .init(device),
+                res: ResStack::new(config, device),
+            });
+        }
         Self {
             input: conv(config.joint_features, config.width, 1, 1, device),
             down,
@@ -122,6 +141,8 @@ pub struct UpBlock {
     conv: Conv2d,
     /// Joint rows after the upsampling (11, then 22).
     joints_out: usize,
+    /// Time upsampling of this block: 2, or 1 for the joint-only stage of large skeletons.
+    time_scale: usize,
 }
 
 /// Latents `(B, d', j, n)` -> motion `(B, d, J, 4n)`.
@@ -135,13 +156,19 @@ pub struct Decoder {
 
 impl Decoder {
     pub fn new(config: &VqVaeConfig, device: &Device) -> Self {
-        let mid = downsampled_len(config.joints);
-        let up = [mid, config.joints]
-            .into_iter()
-            .map(|joints_out| UpBlock {
+        // The encoder's sizes backwards: [.., 11, 22] (or [14, 28, 56]); the first of three
+        // stages is the joint-only one.
+        let plan = config.joint_plan();
+        let stages = plan.len() - 1;
+        let up = plan[..stages]
+            .iter()
+            .rev()
+            .enumerate()
+            .map(|(i, &joints_out)| UpBlock {
                 res: ResStack::new(config, device),
                 conv: conv(config.width, config.width, 3, 1, device),
                 joints_out,
+                time_scale: if stages == 3 && i == 0 { 1 } else { 2 },
             })
             .collect();
         Self {
@@ -159,7 +186,7 @@ impl Decoder {
             h = block.res.forward(h);
             let [_, _, _, steps] = h.dims();
             let options = InterpolateOptions::new(InterpolateMode::Nearest)
-                .with_output_size([block.joints_out, steps * 2]);
+                .with_output_size([block.joints_out, steps * block.time_scale]);
             h = block.conv.forward(interpolate(h, options));
         }
         self.output.forward(relu(self.post.forward(h)))

@@ -1,0 +1,248 @@
+//! Speed measurements behind `symoflow bench model`: the transformer forward of one sliding
+//! window with the CFG pair batched, a whole reaction generation, and the backend's own f32
+//! matmul ceiling, each the median of several timed repetitions after warm-up runs. Weights are
+//! random (speed does not depend on them); the figures are returned, never asserted.
+
+use std::time::Instant;
+
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use serde::Serialize;
+use symoflow_motion::rng::Rng;
+
+use crate::backend::device_by_name;
+use crate::config::ModelConfig;
+use crate::error::ModelError;
+use crate::net::denoiser::{TokenGrid, generate_reaction};
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct ModelBenchOptions {
+    /// Frames of the two-person window (a multiple of 4): 64 in the figures.
+    pub frames: usize,
+    /// Timed forwards (the median is reported); two more run first as warm-up.
+    pub forward_repetitions: usize,
+    /// Timed reaction generations.
+    pub reaction_repetitions: usize,
+    /// Sampler steps of the reaction (the paper: 20).
+    pub nfe: usize,
+    /// Side of the square f32 matmul for the ceiling.
+    pub matmul_size: usize,
+    pub seed: u64,
+}
+
+impl Default for ModelBenchOptions {
+    fn default() -> Self {
+        Self {
+            frames: 64,
+            forward_repetitions: 10,
+            reaction_repetitions: 3,
+            nfe: 20,
+            matmul_size: 1024,
+            seed: 0,
+        }
+    }
+}
+
+/// Median, minimum and maximum of timed repetitions, in milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Timing {
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
+    pub repetitions: usize,
+}
+
+impl Timing {
+    fn of(mut ms: Vec<f64>) -> Self {
+        ms.sort_by(f64::total_cmp);
+        let n = ms.len();
+        let median = if n == 0 {
+            f64::NAN
+        } else if n % 2 == 1 {
+            ms[n / 2]
+        } else {
+            0.5 * (ms[n / 2 - 1] + ms[n / 2])
+        };
+        Self {
+            median_ms: median,
+            min_ms: ms.first().copied().unwrap_or(f64::NAN),
+            max_ms: ms.last().copied().unwrap_or(f64::NAN),
+            repetitions: n,
+        }
+    }
+}
+
+/// One backend's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct BackendBench {
+    pub backend: String,
+    /// `ndarray` built with the system OpenBLAS (cargo feature `openblas`).
+    pub blas: bool,
+    pub config: String,
+    /// Tokens a person: latent steps x latent joints.
+    pub tokens_per_person: [usize; 2],
+    /// The batch of one guided forward (the conditional and unconditional halves).
+    pub forward_batch: usize,
+    pub forward_gflop: f64,
+    pub forward: Timing,
+    pub forward_gflop_per_s: f64,
+    pub reaction_nfe: usize,
+    /// A whole reaction (B given A) of one window: `nfe` guided forwards plus sampling.
+    pub reaction: Timing,
+    pub matmul_size: usize,
+    pub matmul: Timing,
+    pub matmul_gflop_per_s: f64,
+}
+
+fn time_ms(f: &mut dyn FnMut() -> Result<(), ModelError>) -> Result<f64, ModelError> {
+    let start = Instant::now();
+    f()?;
+    Ok(start.elapsed().as_secs_f64() * 1e3)
+}
+
+fn repeat(
+    warmup: usize,
+    runs: usize,
+    f: &mut dyn FnMut() -> Result<(), ModelError>,
+) -> Result<Timing, ModelError> {
+    for _ in 0..warmup {
+        f()?;
+    }
+    let mut ms = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        ms.push(time_ms(f)?);
+    }
+    Ok(Timing::of(ms))
+}
+
+fn sync<const D: usize>(t: Tensor<D>) -> Result<(), ModelError> {
+    // Reading the values back waits for the backend (lazy or asynchronous ones included).
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map(|_| ())
+        .map_err(|e| ModelError::TensorShape {
+            what: "benchmark output",
+            expected: "f32 values".into(),
+            got: format!("{e:?}"),
+        })
+}
+
+fn random_tokens(rng: &mut Rng, len: usize, vocab: usize) -> Vec<u32> {
+    (0..len).map(|_| rng.below(vocab) as u32).collect()
+}
+
+/// Measure `config` on the named backend.
+pub fn bench_backend(
+    config: &ModelConfig,
+    backend: &str,
+    opts: &ModelBenchOptions,
+) -> Result<BackendBench, ModelError> {
+    config.validate()?;
+    let d = crate::config::VqVaeConfig::TIME_DOWNSAMPLE;
+    if opts.frames == 0 || !opts.frames.is_multiple_of(d) {
+        return Err(ModelError::InvalidConfig {
+            field: "frames",
+            reason: format!("must be a positive multiple of {d}, got {}", opts.frames),
+        });
+    }
+    let device: Device = device_by_name(backend)?;
+    device.seed(opts.seed);
+    let codebook = config.vq.codebook_size;
+    let joints = config.vq.latent_joints();
+    let steps = opts.frames / d;
+    let net = config.transformer.init(codebook, joints, &device)?;
+    let grid = TokenGrid {
+        batch: 1,
+        steps,
+        latent_joints: joints,
+    };
+    let mut rng = Rng::new(opts.seed);
+    let text_dim = config.transformer.text_dim;
+    let text = || Tensor::<2>::random([1, text_dim], Distribution::Normal(0.0, 1.0), &device);
+    let ids = |rng: &mut Rng| -> Tensor<3, Int> {
+        let v: Vec<i64> = random_tokens(rng, grid.len(), codebook)
+            .into_iter()
+            .map(i64::from)
+            .collect();
+        Tensor::from_data(TensorData::new(v, [1, steps, joints]), &device)
+    };
+    let (x_t, z_cond) = (ids(&mut rng), ids(&mut rng));
+    let t = Tensor::<1>::from_data(TensorData::new(vec![0.5f32], [1]), &device);
+    let forward = repeat(2, opts.forward_repetitions.max(1), &mut || {
+        let g = net.forward_guided(x_t.clone(), z_cond.clone(), text(), t.clone())?;
+        sync(g.cond)?;
+        sync(g.uncond)
+    })?;
+
+    let mut sampler = config.flow.sampler_options()?;
+    sampler.nfe = opts.nfe.max(1);
+    let partner = random_tokens(&mut rng, grid.len(), codebook);
+    let reaction = repeat(1, opts.reaction_repetitions.max(1), &mut || {
+        let mut r = Rng::new(opts.seed);
+        generate_reaction(&net, grid, &partner, text(), &sampler, &mut r).map(|_| ())
+    })?;
+
+    let n = opts.matmul_size.max(1);
+    let a = Tensor::<2>::random([n, n], Distribution::Normal(0.0, 1.0), &device);
+    let b = Tensor::<2>::random([n, n], Distribution::Normal(0.0, 1.0), &device);
+    let matmul = repeat(2, opts.forward_repetitions.max(1), &mut || {
+        sync(a.clone().matmul(b.clone()))
+    })?;
+
+    let flops = config.transformer.forward_flops(codebook, joints, steps, 2);
+    let per_s = |flop: f64, t: &Timing| flop / (t.median_ms * 1e-3) / 1e9;
+    Ok(BackendBench {
+        backend: backend.to_string(),
+        blas: cfg!(feature = "openblas") && backend == "ndarray",
+        config: config.name.clone(),
+        tokens_per_person: [steps, joints],
+        forward_batch: 2,
+        forward_gflop: flops / 1e9,
+        forward_gflop_per_s: per_s(flops, &forward),
+        forward,
+        reaction_nfe: sampler.nfe,
+        reaction,
+        matmul_size: n,
+        matmul_gflop_per_s: per_s(2.0 * (n as f64).powi(3), &matmul),
+        matmul,
+    })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn medians_of_odd_and_even_runs() {
+        let t = Timing::of(vec![3.0, 1.0, 2.0]);
+        assert_eq!(
+            (t.median_ms, t.min_ms, t.max_ms, t.repetitions),
+            (2.0, 1.0, 3.0, 3)
+        );
+        assert_eq!(Timing::of(vec![4.0, 1.0, 2.0, 3.0]).median_ms, 2.5);
+    }
+
+    #[test]
+    #[cfg(feature = "flex")]
+    fn tiny_bench_reports_consistent_figures() {
+        let opts = ModelBenchOptions {
+            frames: 16,
+            forward_repetitions: 2,
+            reaction_repetitions: 1,
+            nfe: 2,
+            matmul_size: 32,
+            seed: 1,
+        };
+        let b = bench_backend(&ModelConfig::tiny(), "flex", &opts).unwrap();
+        assert_eq!(b.tokens_per_person, [4, 5]);
+        assert_eq!(b.reaction_nfe, 2);
+        assert!(b.forward.median_ms > 0.0 && b.forward_gflop_per_s.is_finite());
+        let expected = ModelConfig::tiny().transformer.forward_flops(64, 5, 4, 2) / 1e9;
+        assert_eq!(b.forward_gflop, expected);
+        let bad = ModelBenchOptions { frames: 10, ..opts };
+        assert!(bench_backend(&ModelConfig::tiny(), "flex", &bad).is_err());
+        assert!(bench_backend(&ModelConfig::tiny(), "tpu", &ModelBenchOptions::default()).is_err());
+    }
+}
