@@ -39,6 +39,23 @@ fn message() -> JointStateMessage {
     }
 }
 
+/// Publish until a message comes back decoded. Until the route exists messages are lost, and
+/// a compact one that refers to names sent before is `UnknownNames`: both mean "not yet".
+fn wait_for_route(
+    publ: &mut JointStatePublisher,
+    sub: &mut JointStateSubscriber,
+    msg: &JointStateMessage,
+) -> BenchResult<()> {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline {
+        publ.publish(msg)?;
+        if let Ok(Some(_)) = sub.recv_timeout(Duration::from_millis(20)) {
+            return Ok(());
+        }
+    }
+    Err("no route between the two sessions within 10 s".into())
+}
+
 /// Median and p99 round trip in microseconds.
 fn round_trip(encoding: JointStateEncoding) -> BenchResult<(f64, f64)> {
     let port = free_loopback_port()?;
@@ -60,12 +77,7 @@ fn round_trip(encoding: JointStateEncoding) -> BenchResult<(f64, f64)> {
     let mut publ = JointStatePublisher::declare(&a, "bench/ping", encoding)?;
     let msg = message();
     // Wait for the route in both directions.
-    loop {
-        publ.publish(&msg)?;
-        if sub.recv_timeout(Duration::from_millis(20))?.is_some() {
-            break;
-        }
-    }
+    wait_for_route(&mut publ, &mut sub, &msg)?;
     while sub.try_recv()?.is_some() {}
     let mut lat = Vec::with_capacity(ROUND_TRIPS);
     for _ in 0..ROUND_TRIPS {
@@ -91,12 +103,7 @@ fn throughput(encoding: JointStateEncoding) -> BenchResult<(f64, f64)> {
     let mut sub = JointStateSubscriber::declare(&b, "bench/burst", BURST)?;
     let mut publ = JointStatePublisher::declare(&a, "bench/burst", encoding)?;
     let msg = message();
-    loop {
-        publ.publish(&msg)?;
-        if sub.recv_timeout(Duration::from_millis(20))?.is_some() {
-            break;
-        }
-    }
+    wait_for_route(&mut publ, &mut sub, &msg)?;
     while sub.try_recv()?.is_some() {}
     let t0 = Instant::now();
     for _ in 0..BURST {
