@@ -33,6 +33,8 @@ enum Command {
     Train(cli::train::TrainCommand),
     /// Generate an interaction from text, or the reaction to a partner's motion.
     Generate(cli::generate::GenerateArgs),
+    /// Evaluate a model with the InterGen protocol; `eval train-evaluator` trains the evaluator.
+    Eval(cli::eval::EvalArgs),
     /// Speed measurements, written as JSON.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -45,6 +47,7 @@ fn main() -> std::process::ExitCode {
         Command::Retarget(args) => cli::retarget::run(args),
         Command::Train(cmd) => cli::train::run(cmd),
         Command::Generate(args) => cli::generate::run(args),
+        Command::Eval(args) => cli::eval::run(args),
         Command::Bench(cmd) => cli::bench::run(cmd),
     };
     match result {
