@@ -560,6 +560,22 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         a.batch,
         a.diversity_pairs
     );
+    // The library would see an empty set after dropping the incomplete batch; say why here.
+    let scored = if a.batch == 0 {
+        0
+    } else {
+        n / a.batch * a.batch
+    };
+    if a.batch == 0 || scored == 0 {
+        bail!("--batch {}: {hint}", a.batch);
+    }
+    if a.diversity_pairs > scored {
+        bail!(
+            "--diversity-pairs {}: only {scored} clips are scored (full batches of {}); {hint}",
+            a.diversity_pairs,
+            a.batch
+        );
+    }
     let gt_summary = evaluate_fixed(
         &ReplicationInput {
             reference: &gt_emb,

@@ -1,0 +1,261 @@
+//! End-to-end: `symoflow eval train-evaluator` and `symoflow eval --task interaction|reaction`
+//! as a user runs them, on a small synthetic set with a tiny model and evaluator trained for a
+//! few steps with the hashed text encoder (the numbers are meaningless; the plumbing, the
+//! report's shape, the ground-truth row's FID and the errors are what is checked).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use symoflow_tests::symoflow_bin;
+
+fn symoflow(args: &[&str]) -> Output {
+    Command::new(symoflow_bin())
+        .args(args)
+        .env_remove("SYMOFLOW_EVALUATOR_DIR")
+        .output()
+        .expect("the symoflow binary runs (build it with cargo build -p symoflow-daemon)")
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn failed(out: &Output) -> String {
+    assert!(!out.status.success(), "expected a failure");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn train(stage: &str, data: &Path, out: &Path, extra: &[&str]) {
+    let mut args = vec![
+        "train",
+        stage,
+        "--data",
+        s(data),
+        "--config",
+        "tiny",
+        "--out",
+        s(out),
+        "--steps",
+        "4",
+        "--batch",
+        "4",
+        "--window",
+        "16",
+        "--log-every",
+        "2",
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    ok(&symoflow(&args));
+}
+
+fn mean(v: &serde_json::Value) -> f64 {
+    v["mean"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no mean in {v}"))
+}
+
+#[test]
+fn train_an_evaluator_and_score_a_model_from_the_command_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    ok(&symoflow(&[
+        "data",
+        "synth",
+        "--out",
+        s(&data),
+        "--clips",
+        "40",
+        "--seed",
+        "2",
+    ]));
+    let test_clips = std::fs::read_to_string(data.join("test.txt"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .count();
+    assert!(test_clips >= 2, "{test_clips}");
+    let vq = tmp.path().join("vq");
+    train("vq", &data, &vq, &[]);
+    // The model folder's sibling `evaluator` is the default evaluator folder.
+    let runs = tmp.path().join("runs");
+    let model = runs.join("model");
+    train(
+        "flow",
+        &data,
+        &model,
+        &["--vq", s(&vq.join("vq.ckpt")), "--text-encoder", "hash-32"],
+    );
+
+    let evaluator = runs.join("evaluator");
+    let out = ok(&symoflow(&[
+        "eval",
+        "train-evaluator",
+        "--data",
+        s(&data),
+        "--out",
+        s(&evaluator),
+        "--config",
+        "tiny",
+        "--text-encoder",
+        "hash-32",
+        "--steps",
+        "30",
+        "--quiet",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["steps_done"], 30, "{v}");
+    assert!(evaluator.join("evaluator.ckpt").is_file());
+    let q = &v["ground_truth_quality"];
+    // The test split is smaller than 96: one batch of all of it, and the JSON says so.
+    assert_eq!(q["batch"].as_u64(), Some(test_clips as u64), "{v}");
+    assert_eq!(v["ground_truth_batch"].as_u64(), Some(test_clips as u64));
+    assert!(v["notes"][0].as_str().unwrap().contains("96"), "{v}");
+    let r = q["r_precision"].as_array().unwrap();
+    assert_eq!(r.len(), 3);
+    let (r1, r3) = (mean(&r[0]), mean(&r[2]));
+    assert!((0.0..=1.0).contains(&r1) && r1 <= r3, "{q}");
+    assert!((q["chance_top1"].as_f64().unwrap() - 1.0 / test_clips as f64).abs() < 1e-9);
+
+    let batch = test_clips.to_string();
+    let score = |task: &str, base: &Path, extra: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "eval",
+            "--task",
+            task,
+            "--model",
+            s(&model),
+            "--data",
+            s(&data),
+            "--nfe",
+            "2",
+            "--replications",
+            "3",
+            "--batch",
+            &batch,
+            "--diversity-pairs",
+            "2",
+            "--mm-texts",
+            "2",
+            "--mm-generations",
+            "3",
+            "--mm-pairs",
+            "2",
+            "--out",
+            s(base),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let stdout = ok(&symoflow(&args));
+        let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        let file: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(base.with_extension("json")).unwrap())
+                .unwrap();
+        assert_eq!(v, file, "stdout and BASENAME.json agree");
+        v
+    };
+
+    let reports = tmp.path().join("reports");
+    let npz = reports.join("gen/interaction.npz");
+    for task in ["interaction", "reaction"] {
+        let base = reports.join(task);
+        let extra: Vec<&str> = if task == "interaction" {
+            vec!["--export", s(&npz)]
+        } else {
+            vec![]
+        };
+        let v = score(task, &base, &extra);
+        assert_eq!(v["task"], task);
+        assert_eq!(v["clips"].as_u64(), Some(test_clips as u64));
+        assert_eq!(v["protocol"]["replications"], 3);
+        assert_eq!(v["evaluator_text_encoder"], "hash-32");
+        let rows = v["rows"].as_array().unwrap();
+        assert_eq!(rows.len(), 2, "{v}");
+        assert_eq!(rows[0]["name"], "Ground truth");
+        let gt = &rows[0]["metrics"];
+        let m = &rows[1]["metrics"];
+        // Ground truth against itself (every clip scored: the batch is the whole split).
+        assert!(mean(&gt["fid"]).abs() < 1e-3, "{gt}");
+        assert!(gt["multimodality"].is_null(), "{gt}");
+        assert_eq!(m["replications"], 3);
+        for k in ["fid", "mm_dist", "diversity", "multimodality"] {
+            let x = mean(&m[k]);
+            assert!(x.is_finite() && x >= 0.0, "{k}: {m}");
+        }
+        assert!(mean(&m["fid"]) > mean(&gt["fid"]), "{m}");
+        for k in 0..3 {
+            let x = mean(&m["r_precision"][k]);
+            assert!((0.0..=1.0).contains(&x), "{m}");
+        }
+        let md = std::fs::read_to_string(base.with_extension("md")).unwrap();
+        assert!(
+            md.contains("| Method | R@1") && md.contains("| Ground truth |"),
+            "{md}"
+        );
+        assert_eq!(
+            md.lines().filter(|l| l.starts_with("| ")).count(),
+            3,
+            "{md}"
+        );
+        assert!(md.contains(" ± "), "{md}");
+    }
+    // The export: an npz with the four InterGen members.
+    let zip = zip::ZipArchive::new(std::fs::File::open(&npz).unwrap()).unwrap();
+    let mut names: Vec<&str> = zip.file_names().collect();
+    names.sort_unstable();
+    assert_eq!(names, ["lens.npy", "m1.npy", "m2.npy", "texts.npy"]);
+
+    // Too large a batch for the split: a clear error naming the flag and the split's size.
+    let mut args = vec![
+        "eval",
+        "--task",
+        "interaction",
+        "--model",
+        s(&model),
+        "--data",
+        s(&data),
+    ];
+    let bad = reports.join("bad");
+    args.extend(["--out", s(&bad), "--batch", "96", "--quiet"]);
+    let err = failed(&symoflow(&args));
+    assert!(
+        err.contains("--batch") && err.contains(&format!("{test_clips} clips")),
+        "{err}"
+    );
+
+    // A model without an evaluator beside it: the error names the path and the command.
+    let lonely = tmp.path().join("alone/model");
+    std::fs::create_dir_all(&lonely).unwrap();
+    for f in ["vq.ckpt", "flow.ckpt"] {
+        std::fs::copy(model.join(f), lonely.join(f)).unwrap();
+    }
+    let err = failed(&symoflow(&[
+        "eval",
+        "--task",
+        "interaction",
+        "--model",
+        s(&lonely),
+        "--data",
+        s(&data),
+        "--out",
+        s(&bad),
+    ]));
+    assert!(
+        err.contains("alone/evaluator") && err.contains("eval train-evaluator"),
+        "{err}"
+    );
+    assert!(!bad.with_extension("json").exists());
+}
