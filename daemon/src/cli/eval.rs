@@ -88,7 +88,24 @@ pub enum Task {
     Interaction,
     /// Person 2 given person 1's ground truth (whole clip known in advance).
     Reaction,
+    /// Person 2 generated causally, as the daemon does: a sliding window, the partner known
+    /// only up to now, the already executed tokens clamped.
+    OnlineReaction,
 }
+
+impl Task {
+    fn name(self) -> &'static str {
+        match self {
+            Task::Interaction => "interaction",
+            Task::Reaction => "reaction",
+            Task::OnlineReaction => "online-reaction",
+        }
+    }
+}
+
+/// The online reaction's sliding window and hop, in frames.
+pub const ONLINE_WINDOW_FRAMES: usize = 64;
+pub const ONLINE_HOP_FRAMES: usize = 8;
 
 #[derive(Debug, Args)]
 pub struct ScoreArgs {
@@ -353,7 +370,7 @@ impl Generator<'_> {
         index: usize,
         samples: usize,
         seed: u64,
-    ) -> Result<Vec<GeneratedPair>> {
+    ) -> Result<Vec<[Vec<Feature262>; 2]>> {
         let text = &self.texts[index];
         let r = match self.task {
             Task::Interaction => {
@@ -368,8 +385,77 @@ impl Generator<'_> {
                 &self.options,
                 seed,
             ),
+            Task::OnlineReaction => {
+                return (0..samples)
+                    .map(|k| {
+                        let mut rng = Rng::derive(seed, k as u64);
+                        self.online_reaction(item, text, &mut rng)
+                    })
+                    .collect::<Result<Vec<_>>>()
+                    .with_context(|| format!("online reaction to clip '{}'", item.clip.id));
+            }
         };
-        r.with_context(|| format!("generating for clip '{}'", item.clip.id))
+        let pairs: Vec<GeneratedPair> =
+            r.with_context(|| format!("generating for clip '{}'", item.clip.id))?;
+        Ok(pairs.into_iter().map(|p| p.features).collect())
+    }
+
+    /// Person 2 generated hop by hop. At decision time `now` (in token steps) the partner is
+    /// known for `[0, now)` only (its tokens encoded from those frames alone); the window is
+    /// the last `W` steps ending at `now + hop` (or the first `W`); person 2's tokens already
+    /// committed are clamped, the rest of the window is infilled, and the steps
+    /// `[committed, now + hop)` are committed. The partner's unknown future inside the window
+    /// is the last known partner token step repeated. The first decision (after one hop)
+    /// also commits the first hop, which a robot would have spent standing still.
+    fn online_reaction(
+        &self,
+        item: &Item,
+        text: &[f32],
+        rng: &mut Rng,
+    ) -> Result<[Vec<Feature262>; 2]> {
+        let m = self.model;
+        let j = m.latent_joints();
+        let d = 4;
+        let steps = item.frames / d;
+        let window = (ONLINE_WINDOW_FRAMES / d).min(m.max_frames() / d).max(1);
+        let hop = (ONLINE_HOP_FRAMES / d).clamp(1, window);
+        let partner = &item.clip.persons[0];
+        let mut own = vec![0u32; steps * j];
+        let mut committed = 0usize;
+        let mut now = hop.min(steps);
+        while committed < steps {
+            // The partner's frames up to now (+1 for the velocities), nothing later.
+            let prefix = symoflow_motion::Motion::new(
+                partner.fps(),
+                partner.frames()[..now * d + 1].to_vec(),
+            )?;
+            let (known_partner, _) = m.partner_tokens(&prefix, now * d)?;
+            let target = (now + hop).min(steps);
+            let end = target.max(window).min(steps);
+            let start = end.saturating_sub(window);
+            let mut partner_win = Vec::with_capacity((end - start) * j);
+            let mut own_win = Vec::with_capacity((end - start) * j);
+            let mut known = Vec::with_capacity((end - start) * j);
+            for t in start..end {
+                let src = t.min(now - 1);
+                partner_win.extend_from_slice(&known_partner[src * j..(src + 1) * j]);
+                own_win.extend_from_slice(&own[t * j..(t + 1) * j]);
+                known.extend(std::iter::repeat_n(t < committed, j));
+            }
+            let filled =
+                m.infill_reaction(&partner_win, &own_win, &known, text, &self.options, rng)?;
+            for t in committed..target {
+                let w = t - start;
+                own[t * j..(t + 1) * j].copy_from_slice(&filled[w * j..(w + 1) * j]);
+            }
+            committed = target;
+            now = (now + hop).min(steps);
+        }
+        // Person 1 as the VQ-VAE reconstructs the whole partner, as in the offline reaction.
+        let (partner_all, _) = m.partner_tokens(partner, item.frames)?;
+        let f1 = m.denormalise(&m.decode_tokens(&partner_all)?);
+        let f2 = m.denormalise(&m.decode_tokens(&own)?);
+        Ok([f1, f2])
     }
 }
 
@@ -424,10 +510,7 @@ fn markdown(r: &EvalReport) -> String {
     let mut s = String::new();
     s.push_str(&format!(
         "# SyMoFlow evaluation: {} ({} split, {} clips)\n\n",
-        match r.task {
-            Task::Interaction => "interaction",
-            Task::Reaction => "reaction",
-        },
+        r.task.name(),
         r.split,
         r.clips
     ));
@@ -600,9 +683,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             let mut set = Vec::with_capacity(n);
             for (i, item) in items.iter().enumerate() {
                 let mut g = generator.generate(item, i, 1, rng.next_u64())?;
-                let pair = g.pop().context("the model returned no sample")?;
-                let [f1, f2] = pair.features;
-                set.push([f1, f2]);
+                set.push(g.pop().context("the model returned no sample")?);
                 pb.inc(1);
             }
             let emb = embed_pairs(&evaluator, &set)?;
@@ -610,11 +691,8 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
                 let order = symoflow_model::eval::metrics::choose_distinct(n, mm_texts, &mut rng);
                 let mut groups = Vec::with_capacity(mm_texts);
                 for &i in &order {
-                    let gen_pairs: Vec<[Vec<Feature262>; 2]> = generator
-                        .generate(&items[i], i, a.mm_generations, rng.next_u64())?
-                        .into_iter()
-                        .map(|p| p.features)
-                        .collect();
+                    let gen_pairs: Vec<[Vec<Feature262>; 2]> =
+                        generator.generate(&items[i], i, a.mm_generations, rng.next_u64())?;
                     groups.push(embed_pairs(&evaluator, &gen_pairs)?);
                     pb.inc(a.mm_generations as u64);
                 }
@@ -691,6 +769,17 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
              person 1 is scored as the VQ-VAE reconstructs it."
                 .to_string(),
         );
+    }
+    if task == Task::OnlineReaction {
+        notes.push(format!(
+            "Online reaction: person 2 generated causally in a sliding window of \
+             {ONLINE_WINDOW_FRAMES} frames with a hop of {ONLINE_HOP_FRAMES} frames; at each \
+             hop the partner is known only up to now (its tokens encoded from those frames \
+             alone) and person 2's already committed tokens are clamped (infill). \
+             Simplifications: the partner's unknown future inside the window is filled by \
+             repeating its last known token step; the first decision also commits the first \
+             hop; clips are capped at the model's limit like the offline tasks."
+        ));
     }
     if a.generate_once {
         notes.push(
