@@ -14,7 +14,10 @@ export SYMOFLOW_CACHE="${SYMOFLOW_CACHE:-$HOME/.cache/symoflow}"
 if [ -x scripts/setup-python.sh ]; then scripts/setup-python.sh; fi
 scripts/fetch-mocap.sh
 
-cargo build --workspace --bins
+# One invocation for the binary the e2e tests start and every test target: cargo resolves
+# features per invocation (dev-dependencies count only when a test target is built), and a
+# bins-only build first would compile the burn and zenoh stacks a second time.
+cargo build --workspace --all-targets
 if cargo nextest --version >/dev/null 2>&1; then
   cargo nextest run --workspace --no-fail-fast "$@"
 else

@@ -86,7 +86,7 @@ fn train_resume_and_generate_from_the_command_line() {
     // Ctrl-C: the run checkpoints at the end of its step, exits 130, and --resume finishes it.
     let mut args: Vec<String> = vec!["train".into(), "vq".into()];
     args.extend(common(&vq, "4000"));
-    let mut child = Command::new(symoflow_bin())
+    let child = Command::new(symoflow_bin())
         .args(&args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -129,7 +129,7 @@ fn train_resume_and_generate_from_the_command_line() {
     // Resume, to a stop soon after: the interrupt again, once more steps are logged.
     let mut resume = common(&vq, "4000");
     resume.push("--resume".into());
-    let mut child = Command::new(symoflow_bin())
+    let child = Command::new(symoflow_bin())
         .args(
             std::iter::once("train")
                 .chain(["vq"])

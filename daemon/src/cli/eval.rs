@@ -28,6 +28,9 @@ use symoflow_motion::rng::Rng;
 /// Environment variable naming the default evaluator folder.
 pub const EVALUATOR_DIR_ENV: &str = "SYMOFLOW_EVALUATOR_DIR";
 
+/// One generated set reused across replications (`--generate-once`): motion embeddings and,
+/// when MultiModality is scored, the groups of generations per text.
+type FixedSet = (Vec<Vec<f32>>, Option<Vec<Vec<Vec<f32>>>>);
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct EvalArgs {
@@ -467,9 +470,9 @@ fn embed_pairs(evaluator: &Evaluator, pairs: &[[Vec<Feature262>; 2]]) -> Result<
             person2: &p[1],
         })
         .collect();
-    Ok(evaluator
+    evaluator
         .embed_motions(&refs)
-        .context("embedding motions with the evaluator")?)
+        .context("embedding motions with the evaluator")
 }
 
 #[derive(Debug, Serialize)]
@@ -617,7 +620,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     let generator = Generator {
         model: &model,
         task,
-        options: options.clone(),
+        options,
         texts: model_encoder
             .embed(&captions)
             .context("embedding the captions with the model's text encoder")?,
@@ -644,11 +647,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         a.diversity_pairs
     );
     // The library would see an empty set after dropping the incomplete batch; say why here.
-    let scored = if a.batch == 0 {
-        0
-    } else {
-        n / a.batch * a.batch
-    };
+    let scored = n.checked_div(a.batch).map_or(0, |k| k * a.batch);
     if a.batch == 0 || scored == 0 {
         bail!("--batch {}: {hint}", a.batch);
     }
@@ -676,7 +675,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     let pb = bar(sets * per_set, "generate", a.quiet);
     let mut values: Vec<MetricValues> = Vec::with_capacity(a.replications);
     let mut first_set: Option<Vec<[Vec<Feature262>; 2]>> = None;
-    let mut fixed: Option<(Vec<Vec<f32>>, Option<Vec<Vec<Vec<f32>>>>)> = None;
+    let mut fixed: Option<FixedSet> = None;
     for rep in 0..a.replications {
         if fixed.is_none() || !a.generate_once {
             let mut rng = Rng::derive(a.seed ^ 0x5eed_e7a1, rep as u64);

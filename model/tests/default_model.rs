@@ -1,0 +1,86 @@
+//! The shipped default model (`model/default/`): it loads, its VQ-VAE reconstructs the
+//! synthetic test split (the README's `symoflow data synth --clips 240 --seed 0`, regenerated
+//! here) within the error recorded in model/default/README.md, and it generates a finite
+//! interaction and a reaction from a MiniLM caption.
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+
+use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
+use symoflow_model::train::{Augment, MotionDataset, vq_reconstruction_error};
+use symoflow_model::vqvae::VqVae;
+use symoflow_motion::interhuman::Split;
+use symoflow_motion::synth::{SynthOptions, write_dataset};
+
+/// Test-split MPJPE of the shipped VQ-VAE as measured when it was trained, plus 5 % for
+/// backend rounding (model/default/README.md). The goal is 0.04 m; see the README for
+/// where the shipped model stands against it.
+const SHIPPED_TEST_MPJPE_M: f32 = 0.1156;
+
+fn default_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("default")
+}
+
+#[test]
+fn shipped_vq_reconstructs_the_synthetic_test_split() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("synth");
+    write_dataset(
+        &data,
+        &SynthOptions {
+            clips: 240,
+            seed: 0,
+        },
+    )
+    .unwrap();
+    let device = symoflow_model::backend::default_device().unwrap();
+    let vq = VqVae::load_checkpoint(&default_dir().join("vq.ckpt"), &device).unwrap();
+    let test = MotionDataset::load(
+        &data,
+        Split::Test,
+        vq.stats.as_ref(),
+        Augment::NONE,
+        symoflow_model::VqVaeConfig::TIME_DOWNSAMPLE,
+    )
+    .unwrap();
+    let err = vq_reconstruction_error(&vq.model, &test).unwrap();
+    eprintln!("shipped VQ on the synthetic test split: {err:?}");
+    assert_eq!(err.clips, 24);
+    assert!(
+        err.mpjpe_m < SHIPPED_TEST_MPJPE_M * 1.05,
+        "test MPJPE {} m, recorded {} m",
+        err.mpjpe_m,
+        SHIPPED_TEST_MPJPE_M
+    );
+}
+
+#[test]
+fn shipped_model_generates_from_a_minilm_caption() {
+    let device = symoflow_model::backend::default_device().unwrap();
+    let model = SymoflowModel::load(&default_dir(), &device).unwrap();
+    assert_eq!(model.text_encoder, symoflow_model::pipeline::MINILM_NAME);
+    let encoder = text_encoder_by_name(&model.text_encoder, &device).unwrap();
+    let text = encoder
+        .embed(&["Two people greet each other with a handshake."])
+        .unwrap()
+        .remove(0);
+    let mut opts = model.config.flow.sampler_options().unwrap();
+    opts.nfe = 4;
+    let pair = model
+        .generate_interaction(&text, 32, 1, &opts, 0)
+        .unwrap()
+        .remove(0);
+    for p in &pair.persons {
+        assert_eq!(p.frames().len(), 33);
+        assert!(
+            p.frames()
+                .iter()
+                .all(|f| f.positions.iter().all(|v| v.is_finite()))
+        );
+    }
+    let reaction = model
+        .generate_reaction(&pair.persons[0], &text, 32, 1, &opts, 1)
+        .unwrap()
+        .remove(0);
+    assert_eq!(reaction.persons[1].frames().len(), 33);
+}
