@@ -1,4 +1,5 @@
-//! End-to-end: `symoflow eval train-evaluator` and `symoflow eval --task interaction|reaction`
+//! End-to-end: `symoflow eval train-evaluator` and `symoflow eval --task
+//! interaction|reaction|online-reaction`
 //! as a user runs them, on a small synthetic set with a tiny model and evaluator trained for a
 //! few steps with the hashed text encoder (the numbers are meaningless; the plumbing, the
 //! report's shape, the ground-truth row's FID and the errors are what is checked).
@@ -170,7 +171,7 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
 
     let reports = tmp.path().join("reports");
     let npz = reports.join("gen/interaction.npz");
-    for task in ["interaction", "reaction"] {
+    for task in ["interaction", "reaction", "online-reaction"] {
         let base = reports.join(task);
         let extra: Vec<&str> = if task == "interaction" {
             vec!["--export", s(&npz)]
