@@ -20,7 +20,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let device = symoflow_model::backend::default_device()?;
     let vq = VqVae::load_checkpoint(std::path::Path::new(ckpt), &device)?;
     let stats = vq.stats.as_ref().ok_or("checkpoint holds no statistics")?;
-    let set = MotionDataset::load(std::path::Path::new(data), split, Some(stats), Augment::NONE, 4)?;
+    let set = MotionDataset::load(
+        std::path::Path::new(data),
+        split,
+        Some(stats),
+        Augment::NONE,
+        4,
+    )?;
     let err = vq_reconstruction_error(&vq.model, &set)?;
     println!("{}", serde_json::to_string(&err)?);
     Ok(())
