@@ -39,3 +39,23 @@ pub fn venv_python() -> PathBuf {
     };
     venv.join("bin").join("python")
 }
+
+/// The stdout of a `symoflow` run that must have succeeded; else a panic that shows the status,
+/// stdout and stderr.
+#[allow(clippy::panic)] // a test helper: failing loudly is its job
+pub fn expect_success(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "status {:?}\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The stderr of a `symoflow` run that must have failed.
+pub fn expect_failure(out: &std::process::Output) -> String {
+    assert!(!out.status.success(), "expected a failure");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
