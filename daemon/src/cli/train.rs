@@ -11,7 +11,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use symoflow_model::ModelConfig;
 use symoflow_model::pipeline::{MINILM_NAME, text_encoder_by_name};
 use symoflow_model::train::{
-    FlowTrainOptions, LrSchedule, RunDir, StepReport, VqTrainOptions, train_flow, train_vq,
+    FlowTrainOptions, LoopOptions, LrSchedule, RunDir, StepReport, VqTrainOptions, train_flow,
+    train_vq,
 };
 
 #[derive(Debug, Subcommand)]
@@ -176,30 +177,41 @@ fn progress_bar(c: &Common, what: &str) -> Result<impl FnMut(&StepReport) -> boo
     })
 }
 
+/// The loop options every stage takes from the command line.
+fn apply_common(c: &Common, run: &mut LoopOptions, base: LrSchedule) {
+    run.batch = c.batch.unwrap_or(run.batch);
+    run.window = c.window;
+    run.seed = c.seed;
+    run.schedule = schedule(c, base);
+    run.checkpoint_every = c.checkpoint_every;
+    run.log_every = c.log_every;
+    run.backend = c.backend.clone();
+}
+
+/// Print the run summary; an interrupted run exits 130 (128 + SIGINT, as a shell reports an
+/// interrupted command) after its checkpoint.
 #[allow(clippy::print_stdout)] // the run summary on stdout is this command's result
+fn finish(summary: &impl serde::Serialize, stopped_at: Option<usize>) -> Result<()> {
+    println!("{}", serde_json::to_string_pretty(summary)?);
+    if stopped_at.is_some() {
+        std::process::exit(130);
+    }
+    Ok(())
+}
+
 pub fn run(cmd: TrainCommand) -> Result<()> {
     match cmd {
         TrainCommand::Vq(a) => {
             let c = &a.common;
             let config = model_config(&c.config)?;
             let mut opts = VqTrainOptions::defaults(&config, c.steps);
-            opts.run.batch = c.batch.unwrap_or(opts.run.batch);
-            opts.run.window = c.window;
-            opts.run.seed = c.seed;
-            opts.run.schedule = schedule(c, LrSchedule::vq_paper());
-            opts.run.checkpoint_every = c.checkpoint_every;
-            opts.run.log_every = c.log_every;
-            opts.run.backend = c.backend.clone();
+            apply_common(c, &mut opts.run, LrSchedule::vq_paper());
             opts.augment = !c.no_augment;
             let run = RunDir::new(&c.out);
             let mut progress = progress_bar(c, "vq")?;
             let summary = train_vq(&c.data, &config, &opts, &run, c.resume, &mut progress)
                 .with_context(|| format!("training the VQ-VAE into {}", c.out.display()))?;
-            println!("{}", serde_json::to_string_pretty(&summary)?);
-            if summary.stopped_at.is_some() {
-                // 128 + SIGINT, as a shell reports an interrupted command.
-                std::process::exit(130);
-            }
+            finish(&summary, summary.stopped_at)?;
         }
         TrainCommand::Flow(a) => {
             let c = &a.common;
@@ -216,13 +228,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
                 config.transformer.text_dim = encoder.dim();
             }
             let mut opts = FlowTrainOptions::defaults(&config, c.steps, &a.text_encoder);
-            opts.run.batch = c.batch.unwrap_or(opts.run.batch);
-            opts.run.window = c.window;
-            opts.run.seed = c.seed;
-            opts.run.schedule = schedule(c, LrSchedule::flow_paper());
-            opts.run.checkpoint_every = c.checkpoint_every;
-            opts.run.log_every = c.log_every;
-            opts.run.backend = c.backend.clone();
+            apply_common(c, &mut opts.run, LrSchedule::flow_paper());
             opts.augment = !c.no_augment;
             let run = RunDir::new(&c.out);
             let mut progress = progress_bar(c, "flow")?;
@@ -238,11 +244,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
                 &mut progress,
             )
             .with_context(|| format!("training the flow transformer into {}", c.out.display()))?;
-            println!("{}", serde_json::to_string_pretty(&summary)?);
-            if summary.stopped_at.is_some() {
-                // 128 + SIGINT, as a shell reports an interrupted command.
-                std::process::exit(130);
-            }
+            finish(&summary, summary.stopped_at)?;
         }
     }
     Ok(())
