@@ -146,11 +146,11 @@ fn geometric_losses_vanish_on_identical_motion_and_grow_with_error() {
 fn first_ema_update_seeds_the_codebook_from_data() {
     let dev = device();
     let vq = tiny().init(&dev).unwrap();
-    assert_eq!(vq.quantizer.live_codes(), 0);
+    assert_eq!(vq.quantizer.live_codes(32), 0);
     let out = vq.forward(random_batch(2, 16, &dev)).unwrap();
     let latents: Vec<f32> = out.flat_latents.clone().into_data().try_to_vec().unwrap();
     let vq = vq.ema_update(&out, &mut Rng::new(1));
-    assert_eq!(vq.quantizer.live_codes(), vq.codebook_size());
+    assert_eq!(vq.quantizer.live_codes(32), vq.codebook_size());
     let d = tiny().code_dim;
     let code0: Vec<f32> = vq
         .quantizer
@@ -166,6 +166,17 @@ fn first_ema_update_seeds_the_codebook_from_data() {
         is_a_latent,
         "code 0 should be a copy of one of the batch's latents"
     );
+}
+
+#[test]
+fn dead_code_threshold_scales_down_for_small_batches() {
+    use symoflow_model::vqvae::quantizer::dead_code_threshold;
+    // T2M-GPT's scale (256 x 16 latents over 512 codes) keeps its threshold of one latent.
+    assert_eq!(dead_code_threshold(4096, 512), 1.0);
+    assert_eq!(dead_code_threshold(100_000, 512), 1.0);
+    // Our CPU batches (16 windows x 8 steps x 5 joints over 512 codes): 1/8 of the mean use.
+    assert!((dead_code_threshold(640, 512) - 0.125 * 640.0 / 512.0).abs() < 1e-6);
+    assert!(dead_code_threshold(640, 512) < 1.0);
 }
 
 #[test]
@@ -264,8 +275,8 @@ fn checkpoint_round_trip_gives_identical_outputs() {
     let ids = |t: Tensor<3, Int>| t.into_data().convert::<i64>().try_to_vec::<i64>().unwrap();
     assert_eq!(ids(a.tokens), ids(b.tokens));
     assert_eq!(
-        loaded.model.quantizer.live_codes(),
-        vq.quantizer.live_codes()
+        loaded.model.quantizer.live_codes(32),
+        vq.quantizer.live_codes(32)
     );
 }
 

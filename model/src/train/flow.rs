@@ -23,7 +23,7 @@ use crate::net::{
 use crate::train::data::{Augment, MotionDataset};
 use crate::train::{
     FLOW_CKPT, FLOW_OPTIM, LoopOptions, LossMeter, RunDir, StepReport, TrainState, VQ_CKPT,
-    copy_into, step_seed,
+    copy_into, finish_step, step_seed,
 };
 use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor};
 
@@ -318,40 +318,32 @@ pub fn train_flow(
         net = next;
         (last, last_ce) = (l.total, l.cross_entropy);
         let done = step + 1;
-        state.pending.add(&[
-            l.total,
-            l.cross_entropy,
-            l.velocity,
-            l.foot_contact,
-            l.bone_length,
-        ]);
-        if (done.is_multiple_of(o.log_every) || done == o.steps)
-            && let Some(means) = state.pending.take_csv()
-        {
-            run.append_csv(&format!("{done},{lr:.3e},{means}"))?;
-        }
-        let report = StepReport {
-            step: done,
-            total: o.steps,
+        let keep_going = finish_step(
+            run,
+            &mut state,
+            o,
+            done,
             lr,
-            loss: l.total,
-        };
-        // The callback may stop the run (Ctrl-C, a test simulating a crash): checkpoint first.
-        let keep_going = progress(&report);
-        let checkpoint = done % o.checkpoint_every == 0 || done == o.steps || !keep_going;
-        if checkpoint {
-            net.save_checkpoint_with_text(&run.path(FLOW_CKPT), config, &opts.text_encoder)?;
-            let bytes = optim
-                .into_bytes()
-                .map_err(|e| ModelError::CheckpointWeights {
-                    path: run.path(FLOW_OPTIM),
-                    reason: format!("optimiser state: {e}"),
-                })?;
-            run.write_atomic(FLOW_OPTIM, &bytes)?;
-            state.next_step = done;
-            run.write_state(&state)?;
-            run.plot("flow")?;
-        }
+            &[
+                l.total,
+                l.cross_entropy,
+                l.velocity,
+                l.foot_contact,
+                l.bone_length,
+            ],
+            progress,
+            "flow",
+            || {
+                net.save_checkpoint_with_text(&run.path(FLOW_CKPT), config, &opts.text_encoder)?;
+                let bytes = optim
+                    .into_bytes()
+                    .map_err(|e| ModelError::CheckpointWeights {
+                        path: run.path(FLOW_OPTIM),
+                        reason: format!("optimiser state: {e}"),
+                    })?;
+                run.write_atomic(FLOW_OPTIM, &bytes)
+            },
+        )?;
         if !keep_going {
             stopped_at = Some(done);
             break;

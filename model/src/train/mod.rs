@@ -289,6 +289,46 @@ impl RunDir {
 }
 
 /// A per-step seed for the backend's random source.
+/// The tail of a training step, the same for both stages: the step's losses into the
+/// interval meter (a CSV row every `log_every` steps and at the end), the progress callback,
+/// and — every `checkpoint_every` steps, at the end, or when the callback stops the run — the
+/// checkpoint (`save` writes the weights and the optimiser state), the state file and the plot.
+/// Returns whether to keep going.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish_step(
+    run: &RunDir,
+    state: &mut TrainState,
+    o: &LoopOptions,
+    done: usize,
+    lr: f64,
+    losses: &[f32],
+    progress: &mut dyn FnMut(&StepReport) -> bool,
+    title: &str,
+    save: impl FnOnce() -> Result<(), ModelError>,
+) -> Result<bool, ModelError> {
+    state.pending.add(losses);
+    if (done.is_multiple_of(o.log_every) || done == o.steps)
+        && let Some(means) = state.pending.take_csv()
+    {
+        run.append_csv(&format!("{done},{lr:.3e},{means}"))?;
+    }
+    let report = StepReport {
+        step: done,
+        total: o.steps,
+        lr,
+        loss: losses.first().copied().unwrap_or(f32::NAN),
+    };
+    // The callback may stop the run (Ctrl-C, a test simulating a crash): checkpoint first.
+    let keep_going = progress(&report);
+    if done.is_multiple_of(o.checkpoint_every) || done == o.steps || !keep_going {
+        save()?;
+        state.next_step = done;
+        run.write_state(state)?;
+        run.plot(title)?;
+    }
+    Ok(keep_going)
+}
+
 pub(crate) fn step_seed(seed: u64, step: usize) -> u64 {
     symoflow_motion::rng::Rng::derive(seed, 0x5EED_0000 + step as u64).next_u64()
 }

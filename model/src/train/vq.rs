@@ -17,7 +17,8 @@ use crate::config::ModelConfig;
 use crate::error::ModelError;
 use crate::train::data::{Augment, MotionDataset};
 use crate::train::{
-    LoopOptions, LossMeter, RunDir, StepReport, TrainState, VQ_CKPT, VQ_OPTIM, step_seed,
+    LoopOptions, LossMeter, RunDir, StepReport, TrainState, VQ_CKPT, VQ_OPTIM, finish_step,
+    step_seed,
 };
 use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts, vq_train_step};
 
@@ -167,38 +168,30 @@ pub fn train_vq(
         let l = out.loss;
         last_loss = l.total;
         let done = step + 1;
-        state.pending.add(&[
-            l.total,
-            l.recon,
-            l.commitment,
-            l.velocity,
-            l.foot_contact,
-            l.bone_length,
-        ]);
-        if (done.is_multiple_of(o.log_every) || done == o.steps)
-            && let Some(means) = state.pending.take_csv()
-        {
-            run.append_csv(&format!("{done},{lr:.3e},{means}"))?;
-        }
-        let report = StepReport {
-            step: done,
-            total: o.steps,
+        let keep_going = finish_step(
+            run,
+            &mut state,
+            o,
+            done,
             lr,
-            loss: l.total,
-        };
-        // The callback may stop the run (Ctrl-C, a test simulating a crash): checkpoint first.
-        let keep_going = progress(&report);
-        let checkpoint = done % o.checkpoint_every == 0 || done == o.steps || !keep_going;
-        if checkpoint {
-            model.save_checkpoint(&run.path(VQ_CKPT), &config.vq, Some(&dataset.stats))?;
-            let bytes = optim
-                .into_bytes()
-                .map_err(|e| optim_err(&run.path(VQ_OPTIM), e))?;
-            run.write_atomic(VQ_OPTIM, &bytes)?;
-            state.next_step = done;
-            run.write_state(&state)?;
-            run.plot("vq-vae")?;
-        }
+            &[
+                l.total,
+                l.recon,
+                l.commitment,
+                l.velocity,
+                l.foot_contact,
+                l.bone_length,
+            ],
+            progress,
+            "vq-vae",
+            || {
+                model.save_checkpoint(&run.path(VQ_CKPT), &config.vq, Some(&dataset.stats))?;
+                let bytes = optim
+                    .into_bytes()
+                    .map_err(|e| optim_err(&run.path(VQ_OPTIM), e))?;
+                run.write_atomic(VQ_OPTIM, &bytes)
+            },
+        )?;
         if !keep_going {
             stopped_at = Some(done);
             break;

@@ -11,8 +11,20 @@ use symoflow_motion::rng::Rng;
 
 use crate::config::VqVaeConfig;
 
-/// Codes whose EMA usage falls below this are dead and get re-seeded from the batch.
+/// Codes whose EMA usage falls below this many latents a batch are dead and get re-seeded
+/// from the batch (T2M-GPT / InterMask).
 pub const DEAD_CODE_COUNT: f32 = 1.0;
+/// ... unless the batch is small: then a code is dead below this fraction of the mean usage
+/// `N / |C|`. T2M-GPT's threshold of 1 is 1/8 of its mean usage (256 x 16 latents over 512
+/// codes); at our CPU batches (16 x 8 x 5 = 640 latents over 512 codes, mean 1.25) a fixed
+/// threshold of 1 calls most live codes dead and re-seeds them every step.
+pub const DEAD_CODE_FRACTION: f32 = 0.125;
+
+/// The dead-code threshold for `latents` latents a batch over `codes` codes.
+pub fn dead_code_threshold(latents: usize, codes: usize) -> f32 {
+    let mean_usage = latents as f32 / codes.max(1) as f32;
+    DEAD_CODE_COUNT.min(DEAD_CODE_FRACTION * mean_usage)
+}
 /// Laplace smoothing of the EMA counts.
 const COUNT_EPS: f32 = 1e-5;
 
@@ -135,6 +147,9 @@ impl Quantizer {
     /// One EMA step from a batch's detached latents and their codes; codes used less than
     /// [`DEAD_CODE_COUNT`] times (in EMA) are re-seeded with random latents of the batch. The
     /// first call seeds the whole codebook from the batch. Returns the updated quantizer.
+    ///
+    /// "Dead" is [`dead_code_threshold`]: 1 latent a batch, or 1/8 of the mean usage when the
+    /// batch has fewer than 8 latents a code.
     pub fn ema_update(
         self,
         flat_latents: Tensor<2>,
@@ -173,7 +188,7 @@ impl Quantizer {
             let updated = ema_sum.clone() / smoothed.reshape([k, 1]);
             let alive = ema_count
                 .clone()
-                .greater_equal_elem(DEAD_CODE_COUNT)
+                .greater_equal_elem(dead_code_threshold(n, k))
                 .float()
                 .reshape([k, 1]);
             let dead = alive.clone().neg().add_scalar(1.0);
@@ -189,12 +204,14 @@ impl Quantizer {
         }
     }
 
-    /// Codes with EMA usage of at least one latent per batch.
-    pub fn live_codes(&self) -> usize {
+    /// Codes alive (EMA usage at or above [`dead_code_threshold`]) at batches of
+    /// `latents_per_batch` latents.
+    pub fn live_codes(&self, latents_per_batch: usize) -> usize {
+        let threshold = dead_code_threshold(latents_per_batch, self.codebook_size);
         let counts = self.ema_count.val().into_data();
         counts
             .try_to_vec::<f32>()
-            .map(|v| v.iter().filter(|&&c| c >= DEAD_CODE_COUNT).count())
+            .map(|v| v.iter().filter(|&&c| c >= threshold).count())
             .unwrap_or(0)
     }
 }
