@@ -63,9 +63,20 @@ pub struct VqVaeConfig {
     /// Bone-length loss weight (InterHuman: 5).
     #[config(default = 5.0)]
     pub lambda_bl: f32,
+    /// Weight of an extra joint-position term: mean L1 of the decoded joint positions in
+    /// metres (not in the paper: 0 there). The z-scored reconstruction weighs every feature
+    /// alike, while the position error in metres is what MPJPE measures; far-travelling roots
+    /// (large position spread) are otherwise learnt last (model/README.md, "Configs").
+    /// Optional so that configs written before it existed still load (`None` = 0).
+    pub lambda_pos: Option<f32>,
 }
 
 impl VqVaeConfig {
+    /// The joint-position weight (`lambda_pos`, 0 when unset).
+    pub fn lambda_pos(&self) -> f32 {
+        self.lambda_pos.unwrap_or(0.0)
+    }
+
     /// Latent joints `j`: 5 for 22 joints (two stride-2 convs) and for 56 (a third,
     /// joint-only stage); skeletons whose two stride-2 stages already end at <= 5 keep that.
     pub fn latent_joints(&self) -> usize {
@@ -129,14 +140,18 @@ impl VqVaeConfig {
             self.lambda_vel,
             self.lambda_fc,
             self.lambda_bl,
+            self.lambda_pos(),
         ];
         if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
             return bad("vq.loss weights", "must be finite and >= 0".into());
         }
-        let geometric = self.lambda_vel > 0.0 || self.lambda_fc > 0.0 || self.lambda_bl > 0.0;
+        let geometric = self.lambda_vel > 0.0
+            || self.lambda_fc > 0.0
+            || self.lambda_bl > 0.0
+            || self.lambda_pos() > 0.0;
         if geometric && (self.joints != SMPL_JOINTS || self.joint_features != 12) {
             return bad(
-                "vq.lambda_vel/fc/bl",
+                "vq.lambda_vel/fc/bl/pos",
                 "the geometric losses need the SMPL-22 12-per-joint layout; set them to 0 for others"
                     .into(),
             );

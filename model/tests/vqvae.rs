@@ -7,7 +7,7 @@ use burn::tensor::{Device, Distribution, Int, Tensor};
 use symoflow_model::backend::{default_device, training_device};
 use symoflow_model::vqvae::{
     JointNorm, VqVae, geometric_losses, layouts_to_tensor, motion_to_layout, tensor_to_layouts,
-    vq_train_step,
+    vq_loss, vq_train_step,
 };
 use symoflow_model::{ModelConfig, ModelError, VqVaeConfig};
 use symoflow_motion::features::{JointFeatures, encode_person};
@@ -140,6 +140,33 @@ fn geometric_losses_vanish_on_identical_motion_and_grow_with_error() {
     assert!(v1.into_scalar::<f32>() > 1e-3);
     assert!(bl1.into_scalar::<f32>() > 1e-3);
     assert!(fc1.into_scalar::<f32>() >= fc0);
+}
+
+#[test]
+fn position_term_is_the_joint_position_l1_in_metres() {
+    let (layouts, stats) = clips(2, 16);
+    let refs: Vec<&[JointFeatures]> = layouts.iter().map(|c| c.as_slice()).collect();
+    let dev = device();
+    let x = layouts_to_tensor(&refs, &dev).unwrap();
+    let norm = JointNorm::from_stats(&stats).unwrap();
+    let zero = Tensor::<1>::zeros([1], &dev);
+    let cfg = tiny().with_lambda_pos(Some(2.0));
+    let same = vq_loss(&cfg, x.clone(), x.clone(), zero.clone(), &norm).values();
+    assert!(same.position.abs() < 1e-6);
+    // Every position channel off by 0.1 (z-score units): the term is 0.1 x the mean position
+    // std in metres, and the total carries it at lambda_pos.
+    let [b, _, j, t] = x.dims();
+    let shift = Tensor::<4>::ones([b, 3, j, t], &dev).mul_scalar(0.1);
+    let moved = Tensor::cat(
+        vec![x.clone().narrow(1, 0, 3) + shift, x.clone().narrow(1, 3, 9)],
+        1,
+    );
+    let off = vq_loss(&cfg, x.clone(), moved.clone(), zero.clone(), &norm).values();
+    let mean_std: f32 = norm.std.iter().map(|r| r[0] + r[1] + r[2]).sum::<f32>() / (3.0 * 22.0);
+    assert!((off.position - 0.1 * mean_std).abs() < 1e-4 * mean_std.max(1.0));
+    let unweighted = vq_loss(&tiny(), x.clone(), moved, zero, &norm).values();
+    assert_eq!(unweighted.position, off.position);
+    assert!((off.total - unweighted.total - 2.0 * off.position).abs() < 1e-5);
 }
 
 #[test]
@@ -318,8 +345,12 @@ fn mismatched_or_damaged_checkpoints_are_clear_errors() {
 
     // Another format version.
     let mut bytes = std::fs::read(&path).unwrap();
-    let text = String::from_utf8_lossy(&bytes).into_owned();
-    let at = text.find("\"version\":1").unwrap();
+    // Byte offsets (a lossy UTF-8 copy would shift them past the binary length prefix).
+    let needle = b"\"version\":1";
+    let at = bytes
+        .windows(needle.len())
+        .position(|w| w == needle)
+        .unwrap();
     bytes[at + "\"version\":".len()] = b'7';
     let v7 = dir.path().join("v7.ckpt");
     std::fs::write(&v7, &bytes).unwrap();

@@ -139,7 +139,7 @@ pub fn train_vq(
     };
     let dataset = MotionDataset::load(data, Split::Train, stats.as_ref(), augment, o.window)?;
     let norm = JointNorm::from_stats(&dataset.stats)?;
-    let header = "step,lr,total,recon,commitment,velocity,foot_contact,bone_length";
+    let header = "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position";
     run.prepare_csv(header, start)?;
     let mut state = TrainState {
         stage: "vq".into(),
@@ -181,6 +181,7 @@ pub fn train_vq(
                 l.velocity,
                 l.foot_contact,
                 l.bone_length,
+                l.position,
             ],
             progress,
             "vq-vae",

@@ -83,6 +83,8 @@ pub struct VqLoss {
     pub velocity: Tensor<1>,
     pub foot_contact: Tensor<1>,
     pub bone_length: Tensor<1>,
+    /// Mean L1 of the joint positions in metres ([`VqVaeConfig::lambda_pos`]).
+    pub position: Tensor<1>,
 }
 
 /// Plain numbers of a [`VqLoss`], for logs and curves.
@@ -94,6 +96,7 @@ pub struct VqLossValues {
     pub velocity: f32,
     pub foot_contact: f32,
     pub bone_length: f32,
+    pub position: f32,
 }
 
 impl VqLoss {
@@ -106,6 +109,7 @@ impl VqLoss {
             velocity: v(&self.velocity),
             foot_contact: v(&self.foot_contact),
             bone_length: v(&self.bone_length),
+            position: v(&self.position),
         }
     }
 }
@@ -194,6 +198,15 @@ pub fn vq_loss(
 ) -> VqLoss {
     let recon = smooth_l1(truth.clone(), reconstruction.clone());
     let device = truth.device();
+    let position = if config.joints == NUM_JOINTS {
+        let (mean, std) = norm.position_tensors(&device);
+        let metres = |x: Tensor<4>| x.narrow(1, 0, 3) * std.clone() + mean.clone();
+        (metres(truth.clone()) - metres(reconstruction.clone()))
+            .abs()
+            .mean()
+    } else {
+        Tensor::<1>::zeros([1], &device)
+    };
     let (velocity, foot_contact, bone_length) = if config.joints == NUM_JOINTS {
         geometric_losses(truth, reconstruction, norm)
     } else {
@@ -204,7 +217,8 @@ pub fn vq_loss(
         + commitment.clone().mul_scalar(config.commitment_beta)
         + velocity.clone().mul_scalar(config.lambda_vel)
         + foot_contact.clone().mul_scalar(config.lambda_fc)
-        + bone_length.clone().mul_scalar(config.lambda_bl);
+        + bone_length.clone().mul_scalar(config.lambda_bl)
+        + position.clone().mul_scalar(config.lambda_pos());
     VqLoss {
         total,
         recon,
@@ -212,5 +226,6 @@ pub fn vq_loss(
         velocity,
         foot_contact,
         bone_length,
+        position,
     }
 }
