@@ -274,6 +274,7 @@ impl FlowConfig {
             cfg_scale: self.cfg_scale,
             temperature: self.temperature,
             scheduler: crate::flow::PolynomialScheduler::new(self.scheduler_exponent)?,
+            t_start: 0.0,
         })
     }
 }

@@ -20,7 +20,7 @@ use symoflow_motion::stats::NormStats;
 
 use crate::config::{ModelConfig, VqVaeConfig};
 use crate::error::ModelError;
-use crate::flow::SamplerOptions;
+use crate::flow::{SamplerOptions, warm_start};
 use crate::net::{InterM, TokenGrid, generate_interaction, generate_reaction, infill};
 use crate::train::{FLOW_CKPT, VQ_CKPT};
 use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts};
@@ -289,48 +289,92 @@ impl SymoflowModel {
             .collect()
     }
 
-    /// Infill the robot's tokens of one window: `partner` and `own` are `steps x j` tokens,
-    /// `known[i]` says whether `own[i]` is fixed (already executed); the rest is generated
-    /// starting from the partner's tokens (the follower's source).
+    /// Infill the robot's tokens of one window (the sliding window's primitive): `partner`
+    /// and `own` are `steps x j` tokens. Executed tokens are clamped; the rest is generated
+    /// from the partner's tokens (the follower's source). With `options.t_start > 0` the
+    /// sampler starts at that time from the mixture path around the `Estimated` tokens (the
+    /// previous window's guess of them), so the hop costs `options.nfe` forwards over
+    /// `[t_start, 1)` instead of a whole path; `Unknown` tokens (new at the window's end) start
+    /// from the partner's token either way.
     pub fn infill_reaction(
         &self,
         partner: &[u32],
-        own: &[u32],
-        known: &[bool],
+        own: &[OwnToken],
         text: &[f32],
         options: &SamplerOptions,
         rng: &mut Rng,
     ) -> Result<Vec<u32>, ModelError> {
         let j = self.latent_joints();
-        if partner.len() != own.len() || known.len() != own.len() || !own.len().is_multiple_of(j) {
+        if partner.len() != own.len() || own.is_empty() || !own.len().is_multiple_of(j) {
             return Err(ModelError::ShapeMismatch {
-                what: "window tokens (partner, own, known)",
+                what: "window tokens (partner, own)",
                 expected: partner.len(),
                 got: own.len(),
             });
+        }
+        let vocab = self.vq.codebook_size();
+        for (index, o) in own.iter().enumerate() {
+            if let OwnToken::Executed(t) | OwnToken::Estimated(t) = *o
+                && t as usize >= vocab
+            {
+                return Err(ModelError::TokenOutOfRange {
+                    what: "robot window token",
+                    index,
+                    token: t,
+                    vocab,
+                });
+            }
         }
         let grid = TokenGrid {
             batch: 1,
             steps: own.len() / j,
             latent_joints: j,
         };
-        let z0: Vec<u32> = own
+        let clamped: Vec<Option<u32>> = own
             .iter()
-            .zip(partner)
-            .zip(known)
-            .map(|((&o, &p), &k)| if k { o } else { p })
+            .map(|o| match o {
+                OwnToken::Executed(t) => Some(*t),
+                _ => None,
+            })
             .collect();
+        let estimate: Vec<Option<u32>> = own
+            .iter()
+            .map(|o| match o {
+                OwnToken::Estimated(t) => Some(*t),
+                _ => None,
+            })
+            .collect();
+        let z0 = warm_start(
+            partner,
+            &estimate,
+            &clamped,
+            options.t_start,
+            &options.scheduler,
+            rng,
+        )?;
+        let known: Vec<bool> = clamped.iter().map(Option::is_some).collect();
         infill(
             &self.net,
             grid,
             z0,
-            Some(known),
+            Some(&known),
             partner,
             self.text_tensor(text)?,
             options,
             rng,
         )
     }
+}
+
+/// What the sliding window knows of one of the robot's tokens ([`SymoflowModel::infill_reaction`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OwnToken {
+    /// Already executed (or otherwise fixed): clamped.
+    Executed(u32),
+    /// The previous window's estimate: where a warm start begins.
+    Estimated(u32),
+    /// Nothing known yet.
+    Unknown,
 }
 
 /// Name under which the MiniLM encoder is recorded in checkpoints.

@@ -165,13 +165,16 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
     let npz = reports.join("gen/interaction.npz");
     for task in ["interaction", "reaction", "online-reaction"] {
         let base = reports.join(task);
-        let extra: Vec<&str> = if task == "interaction" {
-            vec!["--export", s(&npz)]
-        } else {
-            vec![]
+        // The online reaction runs warm-started hops (the sliding window's fast path).
+        let extra: Vec<&str> = match task {
+            "interaction" => vec!["--export", s(&npz)],
+            "online-reaction" => vec!["--warm-start", "0.5"],
+            _ => vec![],
         };
         let v = score(task, &base, &extra);
         assert_eq!(v["task"], task);
+        let warm = if task == "online-reaction" { 0.5 } else { 0.0 };
+        assert_eq!(v["warm_start"].as_f64(), Some(warm), "{v}");
         assert_eq!(v["clips"].as_u64(), Some(test_clips as u64));
         assert_eq!(v["protocol"]["replications"], 3);
         assert_eq!(v["evaluator_text_encoder"], "hash-32");
@@ -222,6 +225,12 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
         s(&data),
     ];
     let bad = reports.join("bad");
+    // A warm start outside [0, 1) names the sampler field.
+    let mut warm_args = args.clone();
+    warm_args[2] = "online-reaction";
+    warm_args.extend(["--out", s(&bad), "--warm-start", "1.5", "--quiet"]);
+    let err = failed(&symoflow(&warm_args));
+    assert!(err.contains("t_start"), "{err}");
     args.extend(["--out", s(&bad), "--batch", "96", "--quiet"]);
     let err = failed(&symoflow(&args));
     assert!(

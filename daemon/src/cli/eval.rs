@@ -18,7 +18,9 @@ use symoflow_model::eval::{
 };
 use symoflow_model::eval::{Evaluator, evaluator::SHIPPED_STEPS};
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::pipeline::{GeneratedPair, MINILM_NAME, SymoflowModel, text_encoder_by_name};
+use symoflow_model::pipeline::{
+    GeneratedPair, MINILM_NAME, OwnToken, SymoflowModel, text_encoder_by_name,
+};
 use symoflow_model::text::TextEncoder;
 use symoflow_motion::InteractionClip;
 use symoflow_motion::features::{Feature262, encode_pair};
@@ -134,6 +136,11 @@ pub struct ScoreArgs {
     /// Classifier-free guidance scale [default: the model's config].
     #[arg(long)]
     pub cfg: Option<f32>,
+    /// online-reaction: start each hop's sampler at this time in [0, 1) from the previous
+    /// window's estimate of the tokens it shares with this one (0: every hop from scratch).
+    /// The hop then costs --nfe forwards over [T, 1).
+    #[arg(long, default_value_t = 0.0)]
+    pub warm_start: f32,
     /// Replications (each regenerates the set unless --generate-once).
     #[arg(long, default_value_t = 20)]
     pub replications: usize,
@@ -424,6 +431,8 @@ impl Generator<'_> {
         let hop = (ONLINE_HOP_FRAMES / d).clamp(1, window);
         let partner = &item.clip.persons[0];
         let mut own = vec![0u32; steps * j];
+        // The last window's guess of person 2's tokens not yet committed (warm starts).
+        let mut estimate: Vec<Option<u32>> = vec![None; steps * j];
         let mut committed = 0usize;
         let mut now = hop.min(steps);
         while committed < steps {
@@ -438,18 +447,30 @@ impl Generator<'_> {
             let start = end.saturating_sub(window);
             let mut partner_win = Vec::with_capacity((end - start) * j);
             let mut own_win = Vec::with_capacity((end - start) * j);
-            let mut known = Vec::with_capacity((end - start) * j);
             for t in start..end {
                 let src = t.min(now - 1);
                 partner_win.extend_from_slice(&known_partner[src * j..(src + 1) * j]);
-                own_win.extend_from_slice(&own[t * j..(t + 1) * j]);
-                known.extend(std::iter::repeat_n(t < committed, j));
+                for k in t * j..(t + 1) * j {
+                    own_win.push(if t < committed {
+                        OwnToken::Executed(own[k])
+                    } else if let Some(e) = estimate[k] {
+                        OwnToken::Estimated(e)
+                    } else {
+                        OwnToken::Unknown
+                    });
+                }
             }
-            let filled =
-                m.infill_reaction(&partner_win, &own_win, &known, text, &self.options, rng)?;
-            for t in committed..target {
+            let filled = m.infill_reaction(&partner_win, &own_win, text, &self.options, rng)?;
+            for t in start..end {
                 let w = t - start;
-                own[t * j..(t + 1) * j].copy_from_slice(&filled[w * j..(w + 1) * j]);
+                let (row, out) = (t * j..(t + 1) * j, w * j..(w + 1) * j);
+                if t >= committed && t < target {
+                    own[row].copy_from_slice(&filled[out]);
+                } else if t >= target {
+                    for (e, &f) in estimate[row].iter_mut().zip(&filled[out]) {
+                        *e = Some(f);
+                    }
+                }
             }
             committed = target;
             now = (now + hop).min(steps);
@@ -495,6 +516,8 @@ struct EvalReport {
     frames_max: usize,
     nfe: usize,
     cfg_scale: f32,
+    /// The online reaction's warm start (`SamplerOptions::t_start`; 0 = off).
+    warm_start: f32,
     protocol: Protocol,
     mm_texts: usize,
     mm_generations: usize,
@@ -538,12 +561,13 @@ fn markdown(r: &EvalReport) -> String {
         ));
     }
     s.push_str(&format!(
-        "\nModel `{}`, NFE {}, CFG {}; evaluator `{}` ({}); R-precision batch {}, diversity \
+        "\nModel `{}`, NFE {}, CFG {}, warm start {}; evaluator `{}` ({}); R-precision batch {}, diversity \
          pairs {}, MultiModality {} texts x {} generations x {} pairs; {} replications, mean ± \
          1.96 std / sqrt(n).\n\n",
         r.model.display(),
         r.nfe,
         r.cfg_scale,
+        r.warm_start,
         r.evaluator.display(),
         r.evaluator_text_encoder,
         r.protocol.batch,
@@ -616,6 +640,10 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     let mut options: SamplerOptions = model.config.flow.sampler_options()?;
     options.nfe = a.nfe.unwrap_or(options.nfe);
     options.cfg_scale = a.cfg.unwrap_or(options.cfg_scale);
+    if a.warm_start != 0.0 && task != Task::OnlineReaction {
+        bail!("--warm-start applies to --task online-reaction only");
+    }
+    options.t_start = a.warm_start;
     options.validate()?;
     let generator = Generator {
         model: &model,
@@ -777,7 +805,17 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
              alone) and person 2's already committed tokens are clamped (infill). \
              Simplifications: the partner's unknown future inside the window is filled by \
              repeating its last known token step; the first decision also commits the first \
-             hop; clips are capped at the model's limit like the offline tasks."
+             hop; clips are capped at the model's limit like the offline tasks.{}",
+            if options.t_start > 0.0 {
+                format!(
+                    " Warm start: each hop's sampler starts at t = {} from the mixture path \
+                     around the previous window's estimate of the shared tokens ({} steps over \
+                     [t, 1)); the tokens new to the window start from the partner's.",
+                    options.t_start, options.nfe
+                )
+            } else {
+                String::new()
+            }
         ));
     }
     if a.generate_once {
@@ -813,6 +851,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         frames_max: frames.iter().copied().max().unwrap_or(0),
         nfe: options.nfe,
         cfg_scale: options.cfg_scale,
+        warm_start: options.t_start,
         protocol,
         mm_texts,
         mm_generations: a.mm_generations,

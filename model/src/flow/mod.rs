@@ -13,6 +13,6 @@ pub use path::{
 };
 pub use sampler::{
     LogitsModel, SamplerOptions, StepLogits, StepOutcome, StepTime, euler_step, guide_logits,
-    sample, sample_categorical, softmax_into,
+    sample, sample_categorical, softmax_into, warm_start,
 };
 pub use scheduler::PolynomialScheduler;

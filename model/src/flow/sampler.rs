@@ -38,6 +38,11 @@ pub struct SamplerOptions {
     /// Logits are divided by it before the softmax; `0` means greedy (argmax).
     pub temperature: f32,
     pub scheduler: PolynomialScheduler,
+    /// Where the Euler steps start, in `[0, 1)`: `0` integrates the whole path from the
+    /// source; `t0 > 0` is a warm start (the sliding window's hop: the caller gives `z0` drawn
+    /// from the path at `t0` around an estimate, [`warm_start`]) and the `nfe` steps cover
+    /// `[t0, 1)`.
+    pub t_start: f32,
 }
 
 impl Default for SamplerOptions {
@@ -47,6 +52,7 @@ impl Default for SamplerOptions {
             cfg_scale: DEFAULT_CFG_SCALE,
             temperature: DEFAULT_TEMPERATURE,
             scheduler: PolynomialScheduler::LINEAR,
+            t_start: 0.0,
         }
     }
 }
@@ -69,6 +75,12 @@ impl SamplerOptions {
             return Err(ModelError::InvalidConfig {
                 field: "sampler.temperature",
                 reason: format!("must be finite and >= 0, got {}", self.temperature),
+            });
+        }
+        if !(0.0..1.0).contains(&self.t_start) {
+            return Err(ModelError::InvalidConfig {
+                field: "sampler.t_start",
+                reason: format!("must be in [0, 1), got {}", self.t_start),
             });
         }
         Ok(())
@@ -189,7 +201,8 @@ pub struct StepOutcome {
     pub jumps: usize,
 }
 
-/// Time grid and step: `t_k = k / nfe`, `h = 1 / nfe`, last step at `k = nfe - 1`.
+/// Time grid and step: `t_k = t0 + k h` with `h = (1 - t0) / nfe` (`t0` = `t_start`, 0 by
+/// default), last step at `k = nfe - 1`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepTime {
     pub t: f32,
@@ -274,11 +287,11 @@ pub fn sample(
     options.validate()?;
     check_tokens("z0", &z0, vocab)?;
     let mut x_t = z0;
-    let h = 1.0 / options.nfe as f32;
+    let h = (1.0 - options.t_start) / options.nfe as f32;
     let want_uncond = options.needs_uncond();
     for k in 0..options.nfe {
         let time = StepTime {
-            t: k as f32 * h,
+            t: options.t_start + k as f32 * h,
             h,
             last: k + 1 == options.nfe,
         };
@@ -291,6 +304,45 @@ pub fn sample(
         euler_step(&mut x_t, &logits, vocab, time, clamp, options, rng)?;
     }
     Ok(x_t)
+}
+
+/// A warm start's `z0`: each position not clamped and holding an estimate equals that
+/// estimate with probability `kappa(t0)` and the source token otherwise (the mixture path at
+/// `t0` around the estimate); positions without an estimate keep the source token (the path's
+/// "not yet jumped" state); clamped positions keep `clamped`. With `t0 = 0` this is the cold
+/// start (every free position at its source token).
+pub fn warm_start(
+    source: &[u32],
+    estimate: &[Option<u32>],
+    clamped: &[Option<u32>],
+    t0: f32,
+    scheduler: &PolynomialScheduler,
+    rng: &mut Rng,
+) -> Result<Vec<u32>, ModelError> {
+    if estimate.len() != source.len() || clamped.len() != source.len() {
+        return Err(ModelError::ShapeMismatch {
+            what: "warm start (source, estimate, clamped)",
+            expected: source.len(),
+            got: estimate.len().min(clamped.len()),
+        });
+    }
+    let kappa = scheduler.kappa(t0);
+    Ok(source
+        .iter()
+        .zip(estimate)
+        .zip(clamped)
+        .map(|((&src, est), fixed)| match (fixed, est) {
+            (Some(c), _) => *c,
+            (None, Some(e)) => {
+                if rng.f32() < kappa {
+                    *e
+                } else {
+                    src
+                }
+            }
+            (None, None) => src,
+        })
+        .collect())
 }
 
 #[cfg(test)]
@@ -488,5 +540,75 @@ mod tests {
             ),
             Err(ModelError::MissingUnconditionalLogits)
         ));
+    }
+
+    #[test]
+    fn warm_start_mixes_estimate_and_source_at_kappa() {
+        let n = 20_000;
+        let source: Vec<u32> = vec![1; n];
+        let estimate: Vec<Option<u32>> = (0..n).map(|i| (i % 4 != 0).then_some(2)).collect();
+        let clamped: Vec<Option<u32>> = (0..n).map(|i| (i % 10 == 0).then_some(3)).collect();
+        let sched = PolynomialScheduler::LINEAR;
+        let mut rng = Rng::new(4);
+        // t0 = 0: the cold start, every free position at its source token.
+        let cold = warm_start(&source, &estimate, &clamped, 0.0, &sched, &mut rng).unwrap();
+        for i in 0..n {
+            assert_eq!(cold[i], if i % 10 == 0 { 3 } else { 1 });
+        }
+        let t0 = 0.7;
+        let warm = warm_start(&source, &estimate, &clamped, t0, &sched, &mut rng).unwrap();
+        let (mut hits, mut free) = (0usize, 0usize);
+        for i in 0..n {
+            match (clamped[i], estimate[i]) {
+                (Some(c), _) => assert_eq!(warm[i], c),
+                (None, None) => assert_eq!(warm[i], 1, "no estimate: the source token"),
+                (None, Some(_)) => {
+                    free += 1;
+                    hits += usize::from(warm[i] == 2);
+                }
+            }
+        }
+        let frac = hits as f32 / free as f32;
+        assert!((frac - sched.kappa(t0)).abs() < 0.02, "{frac}");
+        assert!(warm_start(&source, &estimate[1..], &clamped, t0, &sched, &mut rng).is_err());
+    }
+
+    #[test]
+    fn warm_started_sampler_covers_t_start_to_one() {
+        let vocab = 4;
+        let mut seen = Vec::new();
+        let mut model = |x: &[u32], t: f32, _w: bool| -> Result<StepLogits, ModelError> {
+            seen.push(t);
+            Ok(StepLogits {
+                cond: vec![0.0; x.len() * vocab],
+                uncond: None,
+            })
+        };
+        let opts = SamplerOptions {
+            nfe: 4,
+            cfg_scale: 1.0,
+            t_start: 0.6,
+            ..SamplerOptions::default()
+        };
+        let mut rng = Rng::new(1);
+        sample(&mut model, vec![0; 8], None, vocab, &opts, &mut rng).unwrap();
+        let want = [0.6, 0.7, 0.8, 0.9];
+        assert_eq!(seen.len(), 4);
+        for (t, w) in seen.iter().zip(want) {
+            assert!((t - w).abs() < 1e-6, "{seen:?}");
+        }
+        for bad in [1.0, -0.1, f32::NAN] {
+            let o = SamplerOptions {
+                t_start: bad,
+                ..SamplerOptions::default()
+            };
+            assert!(matches!(
+                o.validate(),
+                Err(ModelError::InvalidConfig {
+                    field: "sampler.t_start",
+                    ..
+                })
+            ));
+        }
     }
 }
