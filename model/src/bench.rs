@@ -12,7 +12,7 @@ use symoflow_motion::rng::Rng;
 use crate::backend::device_by_name;
 use crate::config::ModelConfig;
 use crate::error::ModelError;
-use crate::net::denoiser::{TokenGrid, generate_reaction};
+use crate::net::denoiser::{TokenGrid, generate_reaction, infill};
 
 /// What to measure.
 #[derive(Debug, Clone)]
@@ -25,6 +25,10 @@ pub struct ModelBenchOptions {
     pub reaction_repetitions: usize,
     /// Sampler steps of the reaction (the paper: 20).
     pub nfe: usize,
+    /// Sampler steps of one warm-started sliding-window hop (`SamplerOptions::t_start`).
+    pub hop_nfe: usize,
+    /// Where the hop's sampler starts.
+    pub hop_t_start: f32,
     /// Side of the square f32 matmul for the ceiling.
     pub matmul_size: usize,
     pub seed: u64,
@@ -37,6 +41,8 @@ impl Default for ModelBenchOptions {
             forward_repetitions: 10,
             reaction_repetitions: 3,
             nfe: 20,
+            hop_nfe: 4,
+            hop_t_start: 0.8,
             matmul_size: 1024,
             seed: 0,
         }
@@ -89,6 +95,12 @@ pub struct BackendBench {
     pub reaction_nfe: usize,
     /// A whole reaction (B given A) of one window: `nfe` guided forwards plus sampling.
     pub reaction: Timing,
+    /// One warm-started hop of the sliding window: the robot's executed tokens clamped, the
+    /// rest infilled over `[hop_t_start, 1)` in `hop_nfe` guided forwards. A hop of 8 frames
+    /// at 30 fps lasts 267 ms: faster than that keeps up with the partner.
+    pub hop_nfe: usize,
+    pub hop_t_start: f32,
+    pub hop: Timing,
     pub matmul_size: usize,
     pub matmul: Timing,
     pub matmul_gflop_per_s: f64,
@@ -183,6 +195,28 @@ pub fn bench_backend(
         generate_reaction(&net, grid, &partner, text(), &sampler, &mut r).map(|_| ())
     })?;
 
+    let mut hop_sampler = sampler;
+    hop_sampler.nfe = opts.hop_nfe.max(1);
+    hop_sampler.t_start = opts.hop_t_start;
+    hop_sampler.validate()?;
+    // The window's first steps are executed (all but the hop and the 2 future steps).
+    let executed = steps.saturating_sub(4) * joints;
+    let clamp: Vec<bool> = (0..grid.len()).map(|i| i < executed).collect();
+    let hop = repeat(1, opts.reaction_repetitions.max(1), &mut || {
+        let mut r = Rng::new(opts.seed);
+        infill(
+            &net,
+            grid,
+            partner.clone(),
+            Some(&clamp),
+            &partner,
+            text(),
+            &hop_sampler,
+            &mut r,
+        )
+        .map(|_| ())
+    })?;
+
     let n = opts.matmul_size.max(1);
     let a = Tensor::<2>::random([n, n], Distribution::Normal(0.0, 1.0), &device);
     let b = Tensor::<2>::random([n, n], Distribution::Normal(0.0, 1.0), &device);
@@ -203,6 +237,9 @@ pub fn bench_backend(
         forward,
         reaction_nfe: sampler.nfe,
         reaction,
+        hop_nfe: hop_sampler.nfe,
+        hop_t_start: hop_sampler.t_start,
+        hop,
         matmul_size: n,
         matmul_gflop_per_s: per_s(2.0 * (n as f64).powi(3), &matmul),
         matmul,
@@ -232,12 +269,16 @@ mod tests {
             forward_repetitions: 2,
             reaction_repetitions: 1,
             nfe: 2,
+            hop_nfe: 1,
+            hop_t_start: 0.5,
             matmul_size: 32,
             seed: 1,
         };
         let b = bench_backend(&ModelConfig::tiny(), "flex", &opts).unwrap();
         assert_eq!(b.tokens_per_person, [4, 5]);
         assert_eq!(b.reaction_nfe, 2);
+        assert_eq!((b.hop_nfe, b.hop_t_start), (1, 0.5));
+        assert!(b.hop.median_ms > 0.0);
         assert!(b.forward.median_ms > 0.0 && b.forward_gflop_per_s.is_finite());
         let expected = ModelConfig::tiny().transformer.forward_flops(64, 5, 4, 2) / 1e9;
         assert_eq!(b.forward_gflop, expected);

@@ -18,6 +18,19 @@ pub fn symoflow_bin() -> PathBuf {
     dir.join("symoflow")
 }
 
+/// Run the `symoflow` binary with `args`, without the environment variables in `unset` (so a
+/// developer's settings do not leak into a test).
+#[allow(clippy::expect_used)] // a test helper: failing loudly is its job
+pub fn run_symoflow(args: &[&str], unset: &[&str]) -> std::process::Output {
+    let mut cmd = std::process::Command::new(symoflow_bin());
+    cmd.args(args);
+    for var in unset {
+        cmd.env_remove(var);
+    }
+    cmd.output()
+        .expect("the symoflow binary runs (build it with cargo build --workspace --all-targets)")
+}
+
 /// The repository root (the parent of this crate).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -7,16 +7,10 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
-use std::process::{Command, Output};
-
-use symoflow_tests::symoflow_bin;
+use std::process::Output;
 
 fn symoflow(args: &[&str]) -> Output {
-    Command::new(symoflow_bin())
-        .args(args)
-        .env_remove("SYMOFLOW_EVALUATOR_DIR")
-        .output()
-        .expect("the symoflow binary runs (build it with cargo build -p symoflow-daemon)")
+    symoflow_tests::run_symoflow(args, &["SYMOFLOW_EVALUATOR_DIR"])
 }
 
 fn ok(out: &Output) -> String {

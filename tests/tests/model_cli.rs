@@ -11,10 +11,7 @@ use std::time::{Duration, Instant};
 use symoflow_tests::symoflow_bin;
 
 fn symoflow(args: &[&str]) -> Output {
-    Command::new(symoflow_bin())
-        .args(args)
-        .output()
-        .expect("the symoflow binary runs (build it with cargo build -p symoflow-daemon)")
+    symoflow_tests::run_symoflow(args, &[])
 }
 
 fn ok(out: &Output) -> String {
@@ -249,4 +246,61 @@ fn train_resume_and_generate_from_the_command_line() {
         s(&tmp.path().join("a.txt")),
     ]));
     assert!(bad_ext.contains("a.txt"), "{bad_ext}");
+}
+
+#[test]
+fn bench_model_writes_its_figures_as_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("bench.json");
+    let stdout = ok(&symoflow(&[
+        "bench",
+        "model",
+        "--config",
+        "tiny",
+        "--frames",
+        "16",
+        "--nfe",
+        "2",
+        "--hop-nfe",
+        "1",
+        "--hop-t-start",
+        "0.5",
+        "--repetitions",
+        "1",
+        "--reaction-repetitions",
+        "1",
+        "--backends",
+        "flex",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let printed: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(file, printed);
+    let r = &file["results"][0];
+    assert_eq!(r["backend"], "flex");
+    assert_eq!(r["config"], "tiny");
+    assert_eq!(r["tokens_per_person"], serde_json::json!([4, 5]));
+    assert_eq!(
+        (r["reaction_nfe"].as_u64(), r["hop_nfe"].as_u64()),
+        (Some(2), Some(1))
+    );
+    for k in ["forward", "reaction", "hop", "matmul"] {
+        let ms = r[k]["median_ms"].as_f64().unwrap();
+        assert!(ms.is_finite() && ms > 0.0, "{k}: {r}");
+    }
+    assert!((file["goal_hop_ms"].as_f64().unwrap() - 266.67).abs() < 0.01);
+    // A hop start outside [0, 1) is refused with the field's name.
+    let err = symoflow_tests::expect_failure(&symoflow(&[
+        "bench",
+        "model",
+        "--config",
+        "tiny",
+        "--hop-t-start",
+        "1.0",
+        "--backends",
+        "flex",
+    ]));
+    assert!(err.contains("t_start"), "{err}");
 }

@@ -39,7 +39,8 @@ pub enum BenchCommand {
         robots_dir: Option<PathBuf>,
     },
     /// The model's speed on this CPU: the Inter-M forward of one two-person window with the CFG
-    /// pair batched (ms, GFLOP/s), a whole reaction generation, and the backend's f32 matmul
+    /// pair batched (ms, GFLOP/s), a whole reaction generation, one warm-started sliding-window
+    /// hop, and the backend's f32 matmul
     /// ceiling, for every backend compiled in (build with `--features
     /// symoflow-model/ndarray` or `symoflow-model/openblas` to add those).
     Model {
@@ -55,6 +56,12 @@ pub enum BenchCommand {
         /// Sampler steps of the reaction generation.
         #[arg(long, default_value_t = 20)]
         nfe: usize,
+        /// Sampler steps of the warm-started sliding-window hop.
+        #[arg(long, default_value_t = 4)]
+        hop_nfe: usize,
+        /// Where the hop's sampler starts, in [0, 1).
+        #[arg(long, default_value_t = 0.8)]
+        hop_t_start: f32,
         /// Timed forwards (the median is reported).
         #[arg(long, default_value_t = 10)]
         repetitions: usize,
@@ -107,6 +114,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             config,
             frames,
             nfe,
+            hop_nfe,
+            hop_t_start,
             repetitions,
             reaction_repetitions,
             backends,
@@ -116,6 +125,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 forward_repetitions: repetitions,
                 reaction_repetitions,
                 nfe,
+                hop_nfe,
+                hop_t_start,
                 ..ModelBenchOptions::default()
             };
             bench_model(out.as_deref(), &config, backends, &opts)
