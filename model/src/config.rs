@@ -340,7 +340,8 @@ impl ModelConfig {
     /// What these 2 CPU cores train to useful quality on the synthetic data (the shipped
     /// default model): tiny's VQ-VAE widths with a 512-code codebook (64 codes cap the
     /// reconstruction: model/README.md), and a 2-block, 128-wide transformer fed by MiniLM
-    /// (384-d). The VQ's geometric weights are tiny's (the paper's / 100), for the same reason.
+    /// (384-d). The VQ's geometric weights are tiny's (the paper's / 100), for the same reason,
+    /// plus the joint-position term at 1 (`lambda_pos`, model/README.md).
     pub fn small() -> Self {
         Self {
             name: "small".into(),
@@ -349,7 +350,8 @@ impl ModelConfig {
                 .with_resnet_depth(1)
                 .with_lambda_vel(1.0)
                 .with_lambda_fc(5.0)
-                .with_lambda_bl(0.05),
+                .with_lambda_bl(0.05)
+                .with_lambda_pos(Some(1.0)),
             transformer: TransformerConfig::new(128, 4, 2, 256, 128).with_dropout(0.1),
             flow: FlowConfig::new()
                 .with_lambda_vel(1.0)

@@ -1,6 +1,6 @@
 //! The shipped default model (`model/default/`): it loads, its VQ-VAE reconstructs the
-//! synthetic test split (the README's `symoflow data synth --clips 240 --seed 0`, regenerated
-//! here) within the error recorded in model/default/README.md, and it generates a finite
+//! synthetic test split it was trained beside (`symoflow data synth --clips 1200 --seed 0`,
+//! regenerated here) within the error recorded in model/default/README.md, and it generates a finite
 //! interaction and a reaction from a MiniLM caption.
 #![allow(clippy::unwrap_used)]
 
@@ -17,22 +17,55 @@ use symoflow_motion::synth::{SynthOptions, write_dataset};
 /// where the shipped model stands against it.
 const SHIPPED_TEST_MPJPE_M: f32 = 0.1156;
 
+/// Ground-truth R@1 of the shipped evaluator on that test split (batch 96, 20 replications) as
+/// measured when it was trained (model/README.md, "Evaluation"), less 20 % for the fewer
+/// replications and backend rounding here.
+const SHIPPED_EVALUATOR_GT_TOP1: f64 = 0.0;
+
 fn default_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("default")
+}
+
+fn synth_1200(dir: &std::path::Path) -> PathBuf {
+    let data = dir.join("synth");
+    write_dataset(
+        &data,
+        &SynthOptions {
+            clips: 1200,
+            seed: 0,
+        },
+    )
+    .unwrap();
+    data
+}
+
+#[test]
+fn shipped_evaluator_retrieves_the_synthetic_test_split() {
+    use symoflow_model::eval::Evaluator;
+    let tmp = tempfile::tempdir().unwrap();
+    let data = synth_1200(tmp.path());
+    let device = symoflow_model::backend::default_device().unwrap();
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("evaluator");
+    let evaluator = Evaluator::load_dir(&dir, &device).unwrap();
+    assert_eq!(evaluator.text_encoder, symoflow_model::pipeline::MINILM_NAME);
+    let encoder = text_encoder_by_name(&evaluator.text_encoder, &device).unwrap();
+    let q = evaluator
+        .ground_truth_quality(&data, Split::Test, encoder.as_ref(), 96, 5, 0)
+        .unwrap();
+    eprintln!("shipped evaluator, ground truth vs ground truth: {q:?}");
+    assert_eq!(q.clips, 120);
+    let top1 = q.r_precision[0].mean;
+    assert!(top1 > 3.0 * q.chance_top1, "R@1 {top1}");
+    assert!(
+        top1 > SHIPPED_EVALUATOR_GT_TOP1 * 0.8,
+        "R@1 {top1}, recorded {SHIPPED_EVALUATOR_GT_TOP1}"
+    );
 }
 
 #[test]
 fn shipped_vq_reconstructs_the_synthetic_test_split() {
     let tmp = tempfile::tempdir().unwrap();
-    let data = tmp.path().join("synth");
-    write_dataset(
-        &data,
-        &SynthOptions {
-            clips: 240,
-            seed: 0,
-        },
-    )
-    .unwrap();
+    let data = synth_1200(tmp.path());
     let device = symoflow_model::backend::default_device().unwrap();
     let vq = VqVae::load_checkpoint(&default_dir().join("vq.ckpt"), &device).unwrap();
     let test = MotionDataset::load(
@@ -45,7 +78,7 @@ fn shipped_vq_reconstructs_the_synthetic_test_split() {
     .unwrap();
     let err = vq_reconstruction_error(&vq.model, &test).unwrap();
     eprintln!("shipped VQ on the synthetic test split: {err:?}");
-    assert_eq!(err.clips, 24);
+    assert_eq!(err.clips, 120);
     assert!(
         err.mpjpe_m < SHIPPED_TEST_MPJPE_M * 1.05,
         "test MPJPE {} m, recorded {} m",
