@@ -15,12 +15,12 @@ use symoflow_motion::synth::{SynthOptions, write_dataset};
 /// Test-split MPJPE of the shipped VQ-VAE as measured when it was trained, plus 5 % for
 /// backend rounding (model/default/README.md). The goal is 0.04 m; see the README for
 /// where the shipped model stands against it.
-const SHIPPED_TEST_MPJPE_M: f32 = 0.1156;
+const SHIPPED_TEST_MPJPE_M: f32 = 0.0724;
 
 /// Ground-truth R@1 of the shipped evaluator on that test split (batch 96, 20 replications) as
 /// measured when it was trained (model/README.md, "Evaluation"), less 20 % for the fewer
 /// replications and backend rounding here.
-const SHIPPED_EVALUATOR_GT_TOP1: f64 = 0.0;
+const SHIPPED_EVALUATOR_GT_TOP1: f64 = 0.203;
 
 fn default_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("default")
@@ -47,7 +47,10 @@ fn shipped_evaluator_retrieves_the_synthetic_test_split() {
     let device = symoflow_model::backend::default_device().unwrap();
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("evaluator");
     let evaluator = Evaluator::load_dir(&dir, &device).unwrap();
-    assert_eq!(evaluator.text_encoder, symoflow_model::pipeline::MINILM_NAME);
+    assert_eq!(
+        evaluator.text_encoder,
+        symoflow_model::pipeline::MINILM_NAME
+    );
     let encoder = text_encoder_by_name(&evaluator.text_encoder, &device).unwrap();
     let q = evaluator
         .ground_truth_quality(&data, Split::Test, encoder.as_ref(), 96, 5, 0)
