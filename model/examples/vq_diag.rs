@@ -1,4 +1,4 @@
-//! Where a VQ-VAE's reconstruction error sits: root (pelvis) position error, root-relative
+//! A VQ-VAE's reconstruction error and where it sits: MPJPE, root (pelvis) position error, root-relative
 //! MPJPE, and MPJPE per clip, on a dataset split:
 //! `cargo run -p symoflow-model --example vq_diag -- VQ.ckpt DATA_DIR [train|val|test]`.
 #![allow(clippy::print_stdout)]
