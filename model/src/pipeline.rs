@@ -330,20 +330,14 @@ impl SymoflowModel {
             steps: own.len() / j,
             latent_joints: j,
         };
-        let clamped: Vec<Option<u32>> = own
+        let (clamped, estimate): (Vec<Option<u32>>, Vec<Option<u32>>) = own
             .iter()
-            .map(|o| match o {
-                OwnToken::Executed(t) => Some(*t),
-                _ => None,
+            .map(|o| match *o {
+                OwnToken::Executed(t) => (Some(t), None),
+                OwnToken::Estimated(t) => (None, Some(t)),
+                OwnToken::Unknown => (None, None),
             })
-            .collect();
-        let estimate: Vec<Option<u32>> = own
-            .iter()
-            .map(|o| match o {
-                OwnToken::Estimated(t) => Some(*t),
-                _ => None,
-            })
-            .collect();
+            .unzip();
         let z0 = warm_start(
             partner,
             &estimate,

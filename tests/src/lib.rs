@@ -31,6 +31,12 @@ pub fn run_symoflow(args: &[&str], unset: &[&str]) -> std::process::Output {
         .expect("the symoflow binary runs (build it with cargo build --workspace --all-targets)")
 }
 
+/// A path as the `&str` a command line takes (test paths are UTF-8).
+#[allow(clippy::expect_used)] // a test helper: failing loudly is its job
+pub fn path_str(p: &Path) -> &str {
+    p.to_str().expect("test paths are UTF-8")
+}
+
 /// The repository root (the parent of this crate).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -13,17 +13,7 @@ fn symoflow(args: &[&str]) -> Output {
     symoflow_tests::run_symoflow(args, &["SYMOFLOW_EVALUATOR_DIR"])
 }
 
-fn ok(out: &Output) -> String {
-    symoflow_tests::expect_success(out)
-}
-
-fn failed(out: &Output) -> String {
-    symoflow_tests::expect_failure(out)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use symoflow_tests::{expect_failure as failed, expect_success as ok, path_str as s};
 
 fn train(stage: &str, data: &Path, out: &Path, extra: &[&str]) {
     let mut args = vec![

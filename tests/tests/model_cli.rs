@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output};
 use std::time::{Duration, Instant};
 
 use symoflow_tests::symoflow_bin;
@@ -14,16 +14,28 @@ fn symoflow(args: &[&str]) -> Output {
     symoflow_tests::run_symoflow(args, &[])
 }
 
-fn ok(out: &Output) -> String {
-    symoflow_tests::expect_success(out)
+use symoflow_tests::{expect_failure as failed, expect_success as ok, path_str as s};
+
+/// A `symoflow` run in the background with its output captured.
+fn spawn<'a>(args: impl IntoIterator<Item = &'a str>) -> Child {
+    Command::new(symoflow_bin())
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
-fn failed(out: &Output) -> String {
-    symoflow_tests::expect_failure(out)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
+/// Ctrl-C, as a terminal sends it.
+fn interrupt(child: &Child) {
+    let pid = child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
 }
 
 #[test]
@@ -75,26 +87,14 @@ fn train_resume_and_generate_from_the_command_line() {
     // Ctrl-C: the run checkpoints at the end of its step, exits 130, and --resume finishes it.
     let mut args: Vec<String> = vec!["train".into(), "vq".into()];
     args.extend(common(&vq, "4000"));
-    let child = Command::new(symoflow_bin())
-        .args(&args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn(args.iter().map(String::as_str));
     let state_file = vq.join("train_state.json");
     let deadline = Instant::now() + Duration::from_secs(120);
     while !state_file.is_file() {
         assert!(Instant::now() < deadline, "no checkpoint within 120 s");
         std::thread::sleep(Duration::from_millis(50));
     }
-    let pid = child.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-INT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    interrupt(&child);
     let interrupted = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&interrupted.stderr);
     assert_eq!(interrupted.status.code(), Some(130), "{err}");
@@ -118,29 +118,18 @@ fn train_resume_and_generate_from_the_command_line() {
     // Resume, to a stop soon after: the interrupt again, once more steps are logged.
     let mut resume = common(&vq, "4000");
     resume.push("--resume".into());
-    let child = Command::new(symoflow_bin())
-        .args(
-            std::iter::once("train")
-                .chain(["vq"])
-                .chain(resume.iter().map(String::as_str)),
-        )
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn(
+        ["train", "vq"]
+            .into_iter()
+            .chain(resume.iter().map(String::as_str)),
+    );
     let csv = vq.join("loss.csv");
     let deadline = Instant::now() + Duration::from_secs(120);
     while std::fs::read_to_string(&csv).unwrap().lines().count() < rows_before + 3 {
         assert!(Instant::now() < deadline, "the resumed run logs nothing");
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert!(
-        Command::new("kill")
-            .args(["-INT", &child.id().to_string()])
-            .status()
-            .unwrap()
-            .success()
-    );
+    interrupt(&child);
     let resumed = child.wait_with_output().unwrap();
     assert_eq!(resumed.status.code(), Some(130));
     let summary: serde_json::Value = serde_json::from_slice(&resumed.stdout).unwrap();
@@ -292,7 +281,7 @@ fn bench_model_writes_its_figures_as_json() {
     }
     assert!((file["goal_hop_ms"].as_f64().unwrap() - 266.67).abs() < 0.01);
     // A hop start outside [0, 1) is refused with the field's name.
-    let err = symoflow_tests::expect_failure(&symoflow(&[
+    let err = failed(&symoflow(&[
         "bench",
         "model",
         "--config",
