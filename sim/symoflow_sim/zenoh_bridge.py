@@ -10,6 +10,7 @@ velocities -> damp; names only -> torque off. Joints a command does not name kee
 Lock-step: each command advances physics `--steps-per-sync` steps, then one feedback message
 goes out; with no command for IDLE_FEEDBACK_S the last state is republished (so a controller
 can connect). Real time: physics follows the wall clock; feedback at `--zenoh-rate-hz`.
+On SIGTERM the commands still arriving are applied before the report (quiet STOP_QUIET_S).
 Scouting is always off: only the listen / connect endpoints given are used.
 """
 
@@ -28,6 +29,9 @@ from . import jointstate as js
 from .robot import LIMIT_TOLERANCE_RAD, RunStats, scene_path
 
 IDLE_FEEDBACK_S = 0.05
+# On stop, commands still arriving are applied until none came for STOP_QUIET_S (bounded).
+STOP_QUIET_S = 0.25
+STOP_DRAIN_MAX_S = 2.0
 QUEUE_DEPTH = 1024
 # Damping gain of a damped joint, as a fraction of its position gain (N m s/rad per N m/rad).
 DAMP_KV_PER_KP = 0.1
@@ -190,7 +194,9 @@ class ZenohBridge:
         self.session = zenoh.open(zenoh_config(args.zenoh_listen, args.zenoh_connect))
         self.subscribers = [self.session.declare_subscriber(k, self._on_sample)
                             for k in self.command_keys]
-        self.publishers = [(enc, self.session.declare_publisher(k))
+        # Every feedback message delivered, in order (the compact stream needs each one).
+        self.publishers = [(enc, self.session.declare_publisher(
+                                k, congestion_control=zenoh.CongestionControl.BLOCK, express=True))
                            for enc, k in self.feedback_keys]
         self.latencies_s: list[float] = []
 
@@ -261,14 +267,8 @@ class ZenohBridge:
                 key, payload = self.queue.get(timeout=timeout)
             except queue.Empty:
                 key = None
-            if key is not None:
-                t_rx = time.monotonic()
-                ok = self.apply(payload)
-                if a.lock_step and ok:
-                    r.step(a.steps_per_sync)
-                    self.publish_feedback()
-                    last_feedback = time.monotonic()
-                    self.latencies_s.append(last_feedback - t_rx)
+            if key is not None and self.handle(payload):
+                last_feedback = time.monotonic()
             now = time.monotonic()
             if a.lock_step:
                 if now - last_feedback >= IDLE_FEEDBACK_S and self.queue.empty():
@@ -282,6 +282,29 @@ class ZenohBridge:
             if now - last_feedback >= period:
                 self.publish_feedback()
                 last_feedback = now
+        self.drain_on_stop()
+
+    def handle(self, payload: bytes) -> bool:
+        """Applies one command; in lock-step also steps and answers. True if it answered."""
+        a = self.args
+        t_rx = time.monotonic()
+        if not self.apply(payload) or not a.lock_step:
+            return False
+        self.robot.step(a.steps_per_sync)
+        self.publish_feedback()
+        self.latencies_s.append(time.monotonic() - t_rx)
+        return True
+
+    def drain_on_stop(self) -> None:
+        """Applies the commands still arriving when asked to stop (a controller's last
+        release must not be lost): until none came for STOP_QUIET_S, at most STOP_DRAIN_MAX_S."""
+        deadline = time.monotonic() + STOP_DRAIN_MAX_S
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                _, payload = self.queue.get(timeout=min(STOP_QUIET_S, left))
+            except queue.Empty:
+                return
+            self.handle(payload)
 
     def report(self) -> dict:
         r = self.robot

@@ -14,6 +14,9 @@ import zenoh
 from symoflow_sim import jointstate as js
 from symoflow_sim.zenoh_bridge import compact_key, ros_key, zenoh_config
 
+# Every command delivered, so the counts below are exact.
+BLOCK = zenoh.CongestionControl.BLOCK
+
 # stamp {1, 2}; frame_id ""; name ["a"]; position [1.0]; velocity []; effort [].
 SMALL = bytes.fromhex(
     "00010000" "01000000" "02000000" "01000000" "00000000" "01000000"
@@ -80,8 +83,9 @@ def test_plain_zenoh_peer_drives_op3_through_the_bridge(sidecar_factory):
     session = zenoh.open(zenoh_config([], [f"tcp/127.0.0.1:{port}"]))
     inbox: queue.Queue[bytes] = queue.Queue()
     sub = session.declare_subscriber("joint_states", lambda s: inbox.put(s.payload.to_bytes()))
-    pub_cdr = session.declare_publisher("joint_command")
-    pub_compact = session.declare_publisher("symoflow/joint_command")
+    pub_cdr = session.declare_publisher("joint_command", congestion_control=BLOCK)
+    pub_compact = session.declare_publisher("symoflow/joint_command",
+                                            congestion_control=BLOCK)
     try:
         first = js.decode_cdr(inbox.get(timeout=RECV_TIMEOUT_S))
         assert len(first.name) == OP3_JOINTS and "l_el" in first.name
@@ -123,7 +127,7 @@ def test_real_time_bridge_publishes_at_its_rate_and_reaches_a_goal(sidecar_facto
     inbox: queue.Queue[bytes] = queue.Queue()
     sub = session.declare_subscriber("symoflow/joint_states",
                                      lambda s: inbox.put(s.payload.to_bytes()))
-    pub = session.declare_publisher("joint_command")
+    pub = session.declare_publisher("joint_command", congestion_control=BLOCK)
     dec = js.CompactDecoder()
     try:
         cmd = js.JointState(name=["l_el"], position=[0.4])

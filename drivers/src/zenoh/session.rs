@@ -6,6 +6,7 @@ use std::time::Duration;
 use ::zenoh::Wait as _;
 use ::zenoh::handlers::{RingChannel, RingChannelHandler};
 use ::zenoh::pubsub::{Publisher, Subscriber};
+use ::zenoh::qos::CongestionControl;
 use ::zenoh::sample::Sample;
 use ::zenoh::{Config, Session};
 use serde::{Deserialize, Serialize};
@@ -167,7 +168,12 @@ pub fn free_loopback_port() -> Result<u16, ZenohError> {
     Ok(l.local_addr().map_err(ZenohError::Port)?.port())
 }
 
-/// Publishes raw payloads on one key.
+/// Publishes raw payloads on one key, every one delivered in order: a put waits while the
+/// link's queue is full (zenoh's `Block`) instead of dropping the new sample (zenoh's default
+/// `Drop`, which under load loses the newest command and keeps the stale ones queued), and
+/// is sent at once rather than batched (`express`). A compact JointState stream also needs
+/// every message (names come every 50). A dead link is still caught: zenoh closes it after
+/// its `wait_before_close` (5 s by default) and the feedback timeouts fault well before.
 #[derive(Debug)]
 pub struct ZenohPublisher {
     key: String,
@@ -178,6 +184,8 @@ impl ZenohPublisher {
     pub fn declare(session: &Session, key: &str) -> Result<Self, ZenohError> {
         let publisher = session
             .declare_publisher(key.to_owned())
+            .congestion_control(CongestionControl::Block)
+            .express(true)
             .wait()
             .map_err(session_err("declare publisher"))?;
         Ok(Self {
