@@ -32,7 +32,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for clip in &set.clips {
         let t = clip.frames() / 4 * 4;
         let (mut c_all, mut c_root, mut c_n) = (0.0f64, 0.0f64, 0usize);
-        for person in &clip.persons {
+        for (pi, person) in clip.persons.iter().enumerate() {
             let x = layouts_to_tensor(&[&person[..t]], &device)?;
             let recon = tensor_to_layouts(vq.model.decode_tokens(vq.model.encode(x)?)?)?;
             for (truth, pred) in person[..t].iter().zip(&recon[0]) {
@@ -44,6 +44,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
                 };
                 let root_e = d(tr, pr) as f64;
+                if std::env::var("VQ_DIAG_CLIP").ok().as_deref() == Some(clip.id.as_str())
+                    || (std::env::var("VQ_DIAG_P2").is_ok() && pi == 1 && c_n % 16 == 0)
+                {
+                    println!("  root truth {tr:?} pred {pr:?} err {root_e:.3}");
+                }
                 root_sum += root_e;
                 c_root += root_e;
                 for j in 0..truth.len() {

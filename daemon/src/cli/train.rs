@@ -80,6 +80,10 @@ pub struct Common {
 pub struct VqArgs {
     #[command(flatten)]
     pub common: Common,
+    /// Draw training windows so rare root placements (a partner standing off to the side) come
+    /// as often as common ones (at most 10x a motion's uniform share).
+    #[arg(long)]
+    pub balance_positions: bool,
 }
 
 #[derive(Debug, Args)]
@@ -207,6 +211,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             let mut opts = VqTrainOptions::defaults(&config, c.steps);
             apply_common(c, &mut opts.run, LrSchedule::vq_paper());
             opts.augment = !c.no_augment;
+            opts.balance_positions = a.balance_positions;
             let run = RunDir::new(&c.out);
             let mut progress = progress_bar(c, "vq")?;
             let summary = train_vq(&c.data, &config, &opts, &run, c.resume, &mut progress)

@@ -174,6 +174,128 @@ impl MotionDataset {
         }
         Ok(out)
     }
+
+    /// As [`Self::vq_windows`], but the (clip, person) of each window drawn by `balance`.
+    pub fn vq_windows_balanced(
+        &self,
+        batch: usize,
+        window: usize,
+        balance: &PositionBalance,
+        rng: &mut Rng,
+    ) -> Result<Vec<Vec<JointFeatures>>, ModelError> {
+        check_window(window)?;
+        let mut out = Vec::with_capacity(batch);
+        for _ in 0..batch {
+            let (c, p) = balance.draw(rng);
+            let person = &self.clips[c].persons[p];
+            if person.len() < window {
+                return Err(ModelError::InvalidConfig {
+                    field: "window",
+                    reason: format!("clip '{}' has fewer than {window} frames", self.clips[c].id),
+                });
+            }
+            let start = rng.below(person.len() - window + 1);
+            out.push(person[start..start + window].to_vec());
+        }
+        Ok(out)
+    }
+}
+
+/// Sampling weights of a dataset's (clip, person) motions that even out where the root stands:
+/// each motion weighs the mean over its frames of 1 / (share of all the set's frames whose root
+/// falls in the same `cell_m` square of the floor), capped at `max_ratio` times the mean weight.
+/// In the canonical frame most partners stand straight ahead; the rare sideways placements
+/// (approach clips) are what a VQ-VAE fed uniformly learns last.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PositionBalance {
+    /// (clip, person) and the cumulative weight up to and including it.
+    cumulative: Vec<(usize, usize, f64)>,
+}
+
+impl PositionBalance {
+    pub const CELL_M: f32 = 0.25;
+    pub const MAX_RATIO: f64 = 10.0;
+
+    /// Weights over the clips of `set` with at least `window` frames.
+    pub fn new(
+        set: &MotionDataset,
+        norm: &crate::vqvae::JointNorm,
+        window: usize,
+    ) -> Result<Self, ModelError> {
+        let cell = |f: &JointFeatures| -> (i64, i64) {
+            let m = |k: usize| f[0][k] * norm.std[0][k] + norm.mean[0][k];
+            let q = |v: f32| (v / Self::CELL_M).floor() as i64;
+            (q(m(0)), q(m(2)))
+        };
+        let motions: Vec<(usize, usize)> = set
+            .clips
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.frames() >= window)
+            .flat_map(|(i, _)| [(i, 0), (i, 1)])
+            .collect();
+        if motions.is_empty() {
+            return Err(ModelError::InvalidConfig {
+                field: "window",
+                reason: format!("no clip has {window} frames"),
+            });
+        }
+        let mut counts = std::collections::HashMap::<(i64, i64), usize>::new();
+        let mut total = 0usize;
+        for &(c, p) in &motions {
+            for f in &set.clips[c].persons[p] {
+                *counts.entry(cell(f)).or_default() += 1;
+                total += 1;
+            }
+        }
+        let raw: Vec<f64> = motions
+            .iter()
+            .map(|&(c, p)| {
+                let frames = &set.clips[c].persons[p];
+                let inv: f64 = frames
+                    .iter()
+                    .map(|f| total as f64 / counts[&cell(f)] as f64)
+                    .sum();
+                inv / frames.len() as f64
+            })
+            .collect();
+        let mean = raw.iter().sum::<f64>() / raw.len() as f64;
+        let mut acc = 0.0;
+        let cumulative = motions
+            .iter()
+            .zip(&raw)
+            .map(|(&(c, p), w)| {
+                acc += w.min(Self::MAX_RATIO * mean);
+                (c, p, acc)
+            })
+            .collect();
+        Ok(Self { cumulative })
+    }
+
+    /// The weight of each (clip, person), as a share of the whole (sums to 1).
+    pub fn shares(&self) -> Vec<(usize, usize, f64)> {
+        let total = self.total();
+        let mut prev = 0.0;
+        self.cumulative
+            .iter()
+            .map(|&(c, p, acc)| {
+                let w = (acc - prev) / total;
+                prev = acc;
+                (c, p, w)
+            })
+            .collect()
+    }
+
+    fn total(&self) -> f64 {
+        self.cumulative.last().map_or(0.0, |l| l.2)
+    }
+
+    fn draw(&self, rng: &mut Rng) -> (usize, usize) {
+        let u = f64::from(rng.f32()) * self.total();
+        let i = self.cumulative.partition_point(|l| l.2 <= u);
+        let (c, p, _) = self.cumulative[i.min(self.cumulative.len() - 1)];
+        (c, p)
+    }
 }
 
 /// Windows are whole latent steps.
@@ -233,5 +355,41 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("frames"), "{err}");
+    }
+
+    #[test]
+    fn position_balance_favours_rare_root_placements() {
+        let tmp = tempfile::tempdir().unwrap();
+        write_dataset(tmp.path(), &SynthOptions { clips: 40, seed: 5 }).unwrap();
+        let set = MotionDataset::load(tmp.path(), Split::Train, None, Augment::NONE, 32).unwrap();
+        let norm = crate::vqvae::JointNorm::from_stats(&set.stats).unwrap();
+        let balance = PositionBalance::new(&set, &norm, 32).unwrap();
+        let shares = balance.shares();
+        assert_eq!(shares.len(), 2 * set.clips.len());
+        let total: f64 = shares.iter().map(|s| s.2).sum();
+        assert!((total - 1.0).abs() < 1e-9, "{total}");
+        // Person 1 stands at the canonical origin; the partner stands anywhere else, so a
+        // partner's cells are rarer and weigh more on average.
+        let mean = |p: usize| {
+            let w: Vec<f64> = shares.iter().filter(|s| s.1 == p).map(|s| s.2).collect();
+            w.iter().sum::<f64>() / w.len() as f64
+        };
+        assert!(mean(1) > mean(0), "{} vs {}", mean(1), mean(0));
+        // The cap: no motion above MAX_RATIO x the uniform share (a little slack for the
+        // renormalisation after capping).
+        let uniform = 1.0 / shares.len() as f64;
+        let max = shares.iter().map(|s| s.2).fold(0.0, f64::max);
+        assert!(
+            max <= PositionBalance::MAX_RATIO * uniform * 1.5,
+            "{max} vs {uniform}"
+        );
+        // Draws follow the shares and are deterministic per seed.
+        let mut a = Rng::new(7);
+        let mut b = Rng::new(7);
+        let wa = set.vq_windows_balanced(64, 32, &balance, &mut a).unwrap();
+        let wb = set.vq_windows_balanced(64, 32, &balance, &mut b).unwrap();
+        assert_eq!(wa, wb);
+        assert!(wa.iter().all(|w| w.len() == 32));
+        assert!(set.vq_windows_balanced(1, 30, &balance, &mut a).is_err());
     }
 }

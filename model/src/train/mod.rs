@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::ModelConfig;
 use crate::error::ModelError;
 
-pub use data::{Augment, MotionDataset, PairClip};
+pub use data::{Augment, MotionDataset, PairClip, PositionBalance};
 pub use flow::{FlowTrainOptions, train_flow};
 pub use schedule::LrSchedule;
 pub use vq::{VqTrainOptions, train_vq, vq_reconstruction_error};

@@ -15,7 +15,7 @@ use symoflow_motion::rng::Rng;
 use crate::backend::{device_by_name, training_device};
 use crate::config::ModelConfig;
 use crate::error::ModelError;
-use crate::train::data::{Augment, MotionDataset};
+use crate::train::data::{Augment, MotionDataset, PositionBalance};
 use crate::train::{
     LoopOptions, LossMeter, RunDir, StepReport, TrainState, VQ_CKPT, VQ_OPTIM, finish_step,
     step_seed,
@@ -30,6 +30,10 @@ pub struct VqTrainOptions {
     pub run: LoopOptions,
     /// Swap and mirror augmentation of the training clips.
     pub augment: bool,
+    /// Draw the windows' motions by [`PositionBalance`] (rare root placements more often)
+    /// instead of uniformly.
+    #[serde(default)]
+    pub balance_positions: bool,
 }
 
 impl VqTrainOptions {
@@ -48,6 +52,7 @@ impl VqTrainOptions {
                 backend: crate::backend::DEFAULT_BACKEND.into(),
             },
             augment: true,
+            balance_positions: false,
         }
     }
 }
@@ -139,6 +144,11 @@ pub fn train_vq(
     };
     let dataset = MotionDataset::load(data, Split::Train, stats.as_ref(), augment, o.window)?;
     let norm = JointNorm::from_stats(&dataset.stats)?;
+    let balance = if opts.balance_positions {
+        Some(PositionBalance::new(&dataset, &norm, o.window)?)
+    } else {
+        None
+    };
     let header = "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position";
     run.prepare_csv(header, start)?;
     let mut state = TrainState {
@@ -159,7 +169,10 @@ pub fn train_vq(
     for step in start..o.steps {
         let mut rng = Rng::derive(o.seed, step as u64);
         ad.seed(step_seed(o.seed, step));
-        let windows = dataset.vq_windows(o.batch, o.window, &mut rng)?;
+        let windows = match &balance {
+            Some(b) => dataset.vq_windows_balanced(o.batch, o.window, b, &mut rng)?,
+            None => dataset.vq_windows(o.batch, o.window, &mut rng)?,
+        };
         let refs: Vec<&[JointFeatures]> = windows.iter().map(|w| w.as_slice()).collect();
         let batch = layouts_to_tensor(&refs, &ad)?;
         let lr = o.schedule.lr_at(step, o.steps);
