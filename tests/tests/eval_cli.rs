@@ -149,16 +149,19 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
     let npz = reports.join("gen/interaction.npz");
     for task in ["interaction", "reaction", "online-reaction"] {
         let base = reports.join(task);
-        // The online reaction runs warm-started hops (the sliding window's fast path).
+        // The online reaction runs warm-started hops (the sliding window's fast path) in a
+        // shorter window than the default.
         let extra: Vec<&str> = match task {
             "interaction" => vec!["--export", s(&npz)],
-            "online-reaction" => vec!["--warm-start", "0.5"],
+            "online-reaction" => vec!["--warm-start", "0.5", "--window-frames", "32"],
             _ => vec![],
         };
         let v = score(task, &base, &extra);
         assert_eq!(v["task"], task);
         let warm = if task == "online-reaction" { 0.5 } else { 0.0 };
         assert_eq!(v["warm_start"].as_f64(), Some(warm), "{v}");
+        let window = if task == "online-reaction" { 32 } else { 64 };
+        assert_eq!(v["window_frames"].as_u64(), Some(window), "{v}");
         assert_eq!(v["clips"].as_u64(), Some(test_clips as u64));
         assert_eq!(v["protocol"]["replications"], 3);
         assert_eq!(v["evaluator_text_encoder"], "hash-32");
@@ -215,6 +218,11 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
     warm_args.extend(["--out", s(&bad), "--warm-start", "1.5", "--quiet"]);
     let err = failed(&symoflow(&warm_args));
     assert!(err.contains("t_start"), "{err}");
+    // A window that is not whole latent steps names the flag.
+    let n = warm_args.len();
+    warm_args[n - 3..].copy_from_slice(&["--window-frames", "30", "--quiet"]);
+    let err = failed(&symoflow(&warm_args));
+    assert!(err.contains("--window-frames 30"), "{err}");
     args.extend(["--out", s(&bad), "--batch", "96", "--quiet"]);
     let err = failed(&symoflow(&args));
     assert!(

@@ -141,6 +141,10 @@ pub struct ScoreArgs {
     /// The hop then costs --nfe forwards over [T, 1).
     #[arg(long, default_value_t = 0.0)]
     pub warm_start: f32,
+    /// online-reaction: frames of the sliding window (a multiple of 4, at least the 8-frame
+    /// hop, at most the model's limit). A shorter window is a cheaper forward with less context.
+    #[arg(long, default_value_t = ONLINE_WINDOW_FRAMES)]
+    pub window_frames: usize,
     /// Replications (each regenerates the set unless --generate-once).
     #[arg(long, default_value_t = 20)]
     pub replications: usize,
@@ -369,6 +373,8 @@ struct Generator<'a> {
     model: &'a SymoflowModel,
     task: Task,
     options: SamplerOptions,
+    /// The online reaction's window, in frames.
+    window_frames: usize,
     /// Per item, the model's text embedding of its caption.
     texts: Vec<Vec<f32>>,
 }
@@ -427,7 +433,7 @@ impl Generator<'_> {
         let j = m.latent_joints();
         let d = 4;
         let steps = item.frames / d;
-        let window = (ONLINE_WINDOW_FRAMES / d).min(m.max_frames() / d).max(1);
+        let window = (self.window_frames / d).min(m.max_frames() / d).max(1);
         let hop = (ONLINE_HOP_FRAMES / d).clamp(1, window);
         let partner = &item.clip.persons[0];
         let mut own = vec![0u32; steps * j];
@@ -518,6 +524,8 @@ struct EvalReport {
     cfg_scale: f32,
     /// The online reaction's warm start (`SamplerOptions::t_start`; 0 = off).
     warm_start: f32,
+    /// The online reaction's sliding window, in frames.
+    window_frames: usize,
     protocol: Protocol,
     mm_texts: usize,
     mm_generations: usize,
@@ -645,10 +653,24 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     }
     options.t_start = a.warm_start;
     options.validate()?;
+    if a.window_frames != ONLINE_WINDOW_FRAMES && task != Task::OnlineReaction {
+        bail!("--window-frames applies to --task online-reaction only");
+    }
+    if !a.window_frames.is_multiple_of(4)
+        || a.window_frames < ONLINE_HOP_FRAMES
+        || a.window_frames > model.max_frames()
+    {
+        bail!(
+            "--window-frames {}: must be a multiple of 4 between the {ONLINE_HOP_FRAMES}-frame hop              and the model's limit of {} frames",
+            a.window_frames,
+            model.max_frames()
+        );
+    }
     let generator = Generator {
         model: &model,
         task,
         options,
+        window_frames: a.window_frames,
         texts: model_encoder
             .embed(&captions)
             .context("embedding the captions with the model's text encoder")?,
@@ -800,12 +822,13 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     if task == Task::OnlineReaction {
         notes.push(format!(
             "Online reaction: person 2 generated causally in a sliding window of \
-             {ONLINE_WINDOW_FRAMES} frames with a hop of {ONLINE_HOP_FRAMES} frames; at each \
+             {} frames with a hop of {ONLINE_HOP_FRAMES} frames; at each \
              hop the partner is known only up to now (its tokens encoded from those frames \
              alone) and person 2's already committed tokens are clamped (infill). \
              Simplifications: the partner's unknown future inside the window is filled by \
              repeating its last known token step; the first decision also commits the first \
              hop; clips are capped at the model's limit like the offline tasks.{}",
+            a.window_frames,
             if options.t_start > 0.0 {
                 format!(
                     " Warm start: each hop's sampler starts at t = {} from the mixture path \
@@ -852,6 +875,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         nfe: options.nfe,
         cfg_scale: options.cfg_scale,
         warm_start: options.t_start,
+        window_frames: a.window_frames,
         protocol,
         mm_texts,
         mm_generations: a.mm_generations,
