@@ -80,10 +80,11 @@ pub struct Common {
 pub struct VqArgs {
     #[command(flatten)]
     pub common: Common,
-    /// Draw training windows so rare root placements (a partner standing off to the side) come
-    /// as often as common ones (at most 10x a motion's uniform share).
+    /// Draw this share (0 to 1] of each batch's windows so rare root placements (a partner
+    /// standing off to the side) come as often as common ones (at most 10x a motion's uniform
+    /// share); the rest uniformly.
     #[arg(long)]
-    pub balance_positions: bool,
+    pub balance_positions: Option<f32>,
 }
 
 #[derive(Debug, Args)]

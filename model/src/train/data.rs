@@ -175,18 +175,24 @@ impl MotionDataset {
         Ok(out)
     }
 
-    /// As [`Self::vq_windows`], but the (clip, person) of each window drawn by `balance`.
+    /// As [`Self::vq_windows`], but the (clip, person) of each window drawn by `balance`
+    /// with probability `share`, else uniformly.
     pub fn vq_windows_balanced(
         &self,
         batch: usize,
         window: usize,
         balance: &PositionBalance,
+        share: f32,
         rng: &mut Rng,
     ) -> Result<Vec<Vec<JointFeatures>>, ModelError> {
         check_window(window)?;
         let mut out = Vec::with_capacity(batch);
         for _ in 0..batch {
-            let (c, p) = balance.draw(rng);
+            let (c, p) = if rng.bool(share) {
+                balance.draw(rng)
+            } else {
+                balance.draw_uniform(rng)
+            };
             let person = &self.clips[c].persons[p];
             if person.len() < window {
                 return Err(ModelError::InvalidConfig {
@@ -290,6 +296,11 @@ impl PositionBalance {
         self.cumulative.last().map_or(0.0, |l| l.2)
     }
 
+    fn draw_uniform(&self, rng: &mut Rng) -> (usize, usize) {
+        let (c, p, _) = self.cumulative[rng.below(self.cumulative.len())];
+        (c, p)
+    }
+
     fn draw(&self, rng: &mut Rng) -> (usize, usize) {
         let u = f64::from(rng.f32()) * self.total();
         let i = self.cumulative.partition_point(|l| l.2 <= u);
@@ -386,10 +397,17 @@ mod tests {
         // Draws follow the shares and are deterministic per seed.
         let mut a = Rng::new(7);
         let mut b = Rng::new(7);
-        let wa = set.vq_windows_balanced(64, 32, &balance, &mut a).unwrap();
-        let wb = set.vq_windows_balanced(64, 32, &balance, &mut b).unwrap();
+        let wa = set
+            .vq_windows_balanced(64, 32, &balance, 0.5, &mut a)
+            .unwrap();
+        let wb = set
+            .vq_windows_balanced(64, 32, &balance, 0.5, &mut b)
+            .unwrap();
         assert_eq!(wa, wb);
         assert!(wa.iter().all(|w| w.len() == 32));
-        assert!(set.vq_windows_balanced(1, 30, &balance, &mut a).is_err());
+        assert!(
+            set.vq_windows_balanced(1, 30, &balance, 1.0, &mut a)
+                .is_err()
+        );
     }
 }

@@ -30,10 +30,10 @@ pub struct VqTrainOptions {
     pub run: LoopOptions,
     /// Swap and mirror augmentation of the training clips.
     pub augment: bool,
-    /// Draw the windows' motions by [`PositionBalance`] (rare root placements more often)
-    /// instead of uniformly.
+    /// The share of each batch's windows whose motions are drawn by [`PositionBalance`] (rare
+    /// root placements more often), the rest uniformly; `None`: all uniform.
     #[serde(default)]
-    pub balance_positions: bool,
+    pub balance_positions: Option<f32>,
 }
 
 impl VqTrainOptions {
@@ -52,7 +52,7 @@ impl VqTrainOptions {
                 backend: crate::backend::DEFAULT_BACKEND.into(),
             },
             augment: true,
-            balance_positions: false,
+            balance_positions: None,
         }
     }
 }
@@ -144,10 +144,17 @@ pub fn train_vq(
     };
     let dataset = MotionDataset::load(data, Split::Train, stats.as_ref(), augment, o.window)?;
     let norm = JointNorm::from_stats(&dataset.stats)?;
-    let balance = if opts.balance_positions {
-        Some(PositionBalance::new(&dataset, &norm, o.window)?)
-    } else {
-        None
+    let balance = match opts.balance_positions {
+        Some(share) if share > 0.0 && share <= 1.0 => {
+            Some((PositionBalance::new(&dataset, &norm, o.window)?, share))
+        }
+        None => None,
+        Some(share) => {
+            return Err(ModelError::InvalidConfig {
+                field: "balance_positions",
+                reason: format!("the balanced share must be in (0, 1], got {share}"),
+            });
+        }
     };
     let header = "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position";
     run.prepare_csv(header, start)?;
@@ -170,7 +177,9 @@ pub fn train_vq(
         let mut rng = Rng::derive(o.seed, step as u64);
         ad.seed(step_seed(o.seed, step));
         let windows = match &balance {
-            Some(b) => dataset.vq_windows_balanced(o.batch, o.window, b, &mut rng)?,
+            Some((b, share)) => {
+                dataset.vq_windows_balanced(o.batch, o.window, b, *share, &mut rng)?
+            }
             None => dataset.vq_windows(o.batch, o.window, &mut rng)?,
         };
         let refs: Vec<&[JointFeatures]> = windows.iter().map(|w| w.as_slice()).collect();
