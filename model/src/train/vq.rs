@@ -37,6 +37,17 @@ pub struct VqTrainOptions {
 }
 
 impl VqTrainOptions {
+    pub fn validate(&self) -> Result<(), ModelError> {
+        self.run.validate()?;
+        match self.balance_positions {
+            Some(share) if !(share > 0.0 && share <= 1.0) => Err(ModelError::InvalidConfig {
+                field: "balance_positions",
+                reason: format!("the balanced share must be in (0, 1], got {share}"),
+            }),
+            _ => Ok(()),
+        }
+    }
+
     /// Defaults for `config`: the paper's schedule, 64-frame windows.
     pub fn defaults(config: &ModelConfig, steps: usize) -> Self {
         let batch = if config.name == "paper" { 512 } else { 32 };
@@ -106,7 +117,7 @@ pub fn train_vq(
     progress: &mut dyn FnMut(&StepReport) -> bool,
 ) -> Result<VqRunSummary, ModelError> {
     config.validate()?;
-    opts.run.validate()?;
+    opts.validate()?;
     let o = &opts.run;
     let options_json = serde_json::to_value(opts).map_err(|e| ModelError::RunState {
         path: run.root.clone(),
@@ -145,16 +156,8 @@ pub fn train_vq(
     let dataset = MotionDataset::load(data, Split::Train, stats.as_ref(), augment, o.window)?;
     let norm = JointNorm::from_stats(&dataset.stats)?;
     let balance = match opts.balance_positions {
-        Some(share) if share > 0.0 && share <= 1.0 => {
-            Some((PositionBalance::new(&dataset, &norm, o.window)?, share))
-        }
+        Some(share) => Some((PositionBalance::new(&dataset, &norm, o.window)?, share)),
         None => None,
-        Some(share) => {
-            return Err(ModelError::InvalidConfig {
-                field: "balance_positions",
-                reason: format!("the balanced share must be in (0, 1], got {share}"),
-            });
-        }
     };
     let header = "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position";
     run.prepare_csv(header, start)?;
@@ -298,4 +301,23 @@ pub fn vq_reconstruction_error(
         worst_clip_m: worst,
         clips,
     })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_balanced_share_is_validated() {
+        let mut o = VqTrainOptions::defaults(&ModelConfig::tiny(), 10);
+        assert!(o.validate().is_ok());
+        for share in [0.0, -0.5, 1.5, f32::NAN] {
+            o.balance_positions = Some(share);
+            let err = o.validate().unwrap_err().to_string();
+            assert!(err.contains("balance_positions"), "{share}: {err}");
+        }
+        o.balance_positions = Some(1.0);
+        assert!(o.validate().is_ok());
+    }
 }
