@@ -14,6 +14,9 @@ use crate::config::ModelConfig;
 use crate::error::ModelError;
 use crate::net::denoiser::{TokenGrid, generate_reaction, infill};
 
+/// New frames a sliding-window hop generates (8 frames at 30 fps = 267 ms).
+pub const HOP_FRAMES: usize = 8;
+
 /// What to measure.
 #[derive(Debug, Clone)]
 pub struct ModelBenchOptions {
@@ -25,9 +28,13 @@ pub struct ModelBenchOptions {
     pub reaction_repetitions: usize,
     /// Sampler steps of the reaction (the paper: 20).
     pub nfe: usize,
-    /// Sampler steps of one warm-started sliding-window hop (`SamplerOptions::t_start`).
+    /// Frames of the sliding window a hop is generated in (a multiple of 4, at least 12): the
+    /// hop's 8 new frames are unknown, the rest executed. 32 by default: at 2 steps a hop the
+    /// shorter window scores like the 64-frame one at half the forward (model/README.md).
+    pub hop_frames: usize,
+    /// Sampler steps of one sliding-window hop.
     pub hop_nfe: usize,
-    /// Where the hop's sampler starts.
+    /// Where the hop's sampler starts (`SamplerOptions::t_start`; 0 = from scratch).
     pub hop_t_start: f32,
     /// Side of the square f32 matmul for the ceiling.
     pub matmul_size: usize,
@@ -41,8 +48,9 @@ impl Default for ModelBenchOptions {
             forward_repetitions: 10,
             reaction_repetitions: 3,
             nfe: 20,
-            hop_nfe: 4,
-            hop_t_start: 0.8,
+            hop_frames: 32,
+            hop_nfe: 2,
+            hop_t_start: 0.0,
             matmul_size: 1024,
             seed: 0,
         }
@@ -95,9 +103,10 @@ pub struct BackendBench {
     pub reaction_nfe: usize,
     /// A whole reaction (B given A) of one window: `nfe` guided forwards plus sampling.
     pub reaction: Timing,
-    /// One warm-started hop of the sliding window: the robot's executed tokens clamped, the
-    /// rest infilled over `[hop_t_start, 1)` in `hop_nfe` guided forwards. A hop of 8 frames
-    /// at 30 fps lasts 267 ms: faster than that keeps up with the partner.
+    /// One hop of the sliding window (`hop_frames` long): the robot's executed tokens clamped,
+    /// the hop's 8 new frames infilled over `[hop_t_start, 1)` in `hop_nfe` guided forwards.
+    /// A hop of 8 frames at 30 fps lasts 267 ms: faster than that keeps up with the partner.
+    pub hop_frames: usize,
     pub hop_nfe: usize,
     pub hop_t_start: f32,
     pub hop: Timing,
@@ -158,6 +167,16 @@ pub fn bench_backend(
             reason: format!("must be a positive multiple of {d}, got {}", opts.frames),
         });
     }
+    if opts.hop_frames < HOP_FRAMES + d || !opts.hop_frames.is_multiple_of(d) {
+        return Err(ModelError::InvalidConfig {
+            field: "hop_frames",
+            reason: format!(
+                "must be a multiple of {d} of at least {}, got {}",
+                HOP_FRAMES + d,
+                opts.hop_frames
+            ),
+        });
+    }
     let device: Device = device_by_name(backend)?;
     device.seed(opts.seed);
     let codebook = config.vq.codebook_size;
@@ -199,17 +218,22 @@ pub fn bench_backend(
     hop_sampler.nfe = opts.hop_nfe.max(1);
     hop_sampler.t_start = opts.hop_t_start;
     hop_sampler.validate()?;
-    // The window's first steps are executed (all but the hop and the 2 future steps).
-    let executed = steps.saturating_sub(4) * joints;
-    let clamp: Vec<bool> = (0..grid.len()).map(|i| i < executed).collect();
+    // The hop's window: everything before its 8 new frames is executed.
+    let hop_grid = TokenGrid {
+        steps: opts.hop_frames / d,
+        ..grid
+    };
+    let executed = (opts.hop_frames - HOP_FRAMES) / d * joints;
+    let clamp: Vec<bool> = (0..hop_grid.len()).map(|i| i < executed).collect();
+    let hop_partner = random_tokens(&mut rng, hop_grid.len(), codebook);
     let hop = repeat(1, opts.reaction_repetitions.max(1), &mut || {
         let mut r = Rng::new(opts.seed);
         infill(
             &net,
-            grid,
-            partner.clone(),
+            hop_grid,
+            hop_partner.clone(),
             Some(&clamp),
-            &partner,
+            &hop_partner,
             text(),
             &hop_sampler,
             &mut r,
@@ -237,6 +261,7 @@ pub fn bench_backend(
         forward,
         reaction_nfe: sampler.nfe,
         reaction,
+        hop_frames: opts.hop_frames,
         hop_nfe: hop_sampler.nfe,
         hop_t_start: hop_sampler.t_start,
         hop,
@@ -269,6 +294,7 @@ mod tests {
             forward_repetitions: 2,
             reaction_repetitions: 1,
             nfe: 2,
+            hop_frames: 12,
             hop_nfe: 1,
             hop_t_start: 0.5,
             matmul_size: 32,
@@ -282,8 +308,17 @@ mod tests {
         assert!(b.forward.median_ms > 0.0 && b.forward_gflop_per_s.is_finite());
         let expected = ModelConfig::tiny().transformer.forward_flops(64, 5, 4, 2) / 1e9;
         assert_eq!(b.forward_gflop, expected);
+        assert_eq!(b.hop_frames, 12);
         let bad = ModelBenchOptions { frames: 10, ..opts };
         assert!(bench_backend(&ModelConfig::tiny(), "flex", &bad).is_err());
+        for hop_frames in [8, 14] {
+            let bad = ModelBenchOptions {
+                hop_frames,
+                ..opts.clone()
+            };
+            let err = bench_backend(&ModelConfig::tiny(), "flex", &bad).unwrap_err();
+            assert!(err.to_string().contains("hop_frames"), "{err}");
+        }
         assert!(bench_backend(&ModelConfig::tiny(), "tpu", &ModelBenchOptions::default()).is_err());
     }
 }

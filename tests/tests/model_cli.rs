@@ -250,6 +250,8 @@ fn bench_model_writes_its_figures_as_json() {
         "16",
         "--nfe",
         "2",
+        "--hop-frames",
+        "12",
         "--hop-nfe",
         "1",
         "--hop-t-start",
@@ -275,6 +277,7 @@ fn bench_model_writes_its_figures_as_json() {
         (r["reaction_nfe"].as_u64(), r["hop_nfe"].as_u64()),
         (Some(2), Some(1))
     );
+    assert_eq!(r["hop_frames"], 12);
     for k in ["forward", "reaction", "hop", "matmul"] {
         let ms = r[k]["median_ms"].as_f64().unwrap();
         assert!(ms.is_finite() && ms > 0.0, "{k}: {r}");

@@ -39,8 +39,7 @@ pub enum BenchCommand {
         robots_dir: Option<PathBuf>,
     },
     /// The model's speed on this CPU: the Inter-M forward of one two-person window with the CFG
-    /// pair batched (ms, GFLOP/s), a whole reaction generation, one warm-started sliding-window
-    /// hop, and the backend's f32 matmul
+    /// pair batched (ms, GFLOP/s), a whole reaction generation, one sliding-window hop, and the backend's f32 matmul
     /// ceiling, for every backend compiled in (build with `--features
     /// symoflow-model/ndarray` or `symoflow-model/openblas` to add those).
     Model {
@@ -56,11 +55,15 @@ pub enum BenchCommand {
         /// Sampler steps of the reaction generation.
         #[arg(long, default_value_t = 20)]
         nfe: usize,
-        /// Sampler steps of the warm-started sliding-window hop.
-        #[arg(long, default_value_t = 4)]
+        /// Frames of the sliding window a hop is generated in (its last 8 are the new ones).
+        #[arg(long, default_value_t = 32)]
+        hop_frames: usize,
+        /// Sampler steps of a sliding-window hop.
+        #[arg(long, default_value_t = 2)]
         hop_nfe: usize,
-        /// Where the hop's sampler starts, in [0, 1).
-        #[arg(long, default_value_t = 0.8)]
+        /// Where the hop's sampler starts, in [0, 1) (above 0: warm-started from the previous
+        /// window's estimate).
+        #[arg(long, default_value_t = 0.0)]
         hop_t_start: f32,
         /// Timed forwards (the median is reported).
         #[arg(long, default_value_t = 10)]
@@ -114,6 +117,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             config,
             frames,
             nfe,
+            hop_frames,
             hop_nfe,
             hop_t_start,
             repetitions,
@@ -125,6 +129,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 forward_repetitions: repetitions,
                 reaction_repetitions,
                 nfe,
+                hop_frames,
                 hop_nfe,
                 hop_t_start,
                 ..ModelBenchOptions::default()
