@@ -13,9 +13,7 @@ use crate::backend::device_by_name;
 use crate::config::ModelConfig;
 use crate::error::ModelError;
 use crate::net::denoiser::{TokenGrid, generate_reaction, infill};
-
-/// New frames a sliding-window hop generates (8 frames at 30 fps = 267 ms).
-pub const HOP_FRAMES: usize = 8;
+use crate::online::HOP_FRAMES;
 
 /// What to measure.
 #[derive(Debug, Clone)]

@@ -39,6 +39,7 @@ pub mod error;
 pub mod eval;
 pub mod flow;
 pub mod net;
+pub mod online;
 pub mod pipeline;
 pub mod text;
 pub mod train;

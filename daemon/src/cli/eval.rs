@@ -18,9 +18,8 @@ use symoflow_model::eval::{
 };
 use symoflow_model::eval::{Evaluator, evaluator::SHIPPED_STEPS};
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::pipeline::{
-    GeneratedPair, MINILM_NAME, OwnToken, SymoflowModel, text_encoder_by_name,
-};
+use symoflow_model::online::{OnlineReaction, OnlineReactionConfig};
+use symoflow_model::pipeline::{GeneratedPair, MINILM_NAME, SymoflowModel, text_encoder_by_name};
 use symoflow_model::text::TextEncoder;
 use symoflow_motion::InteractionClip;
 use symoflow_motion::features::{Feature262, encode_pair};
@@ -109,8 +108,8 @@ impl Task {
 }
 
 /// The online reaction's sliding window and hop, in frames.
-pub const ONLINE_WINDOW_FRAMES: usize = 64;
-pub const ONLINE_HOP_FRAMES: usize = 8;
+pub const ONLINE_WINDOW_FRAMES: usize = symoflow_model::online::WINDOW_FRAMES;
+pub const ONLINE_HOP_FRAMES: usize = symoflow_model::online::HOP_FRAMES;
 
 #[derive(Debug, Args)]
 pub struct ScoreArgs {
@@ -416,13 +415,8 @@ impl Generator<'_> {
         Ok(pairs.into_iter().map(|p| p.features).collect())
     }
 
-    /// Person 2 generated hop by hop. At decision time `now` (in token steps) the partner is
-    /// known for `[0, now)` only (its tokens encoded from those frames alone); the window is
-    /// the last `W` steps ending at `now + hop` (or the first `W`); person 2's tokens already
-    /// committed are clamped, the rest of the window is infilled, and the steps
-    /// `[committed, now + hop)` are committed. The partner's unknown future inside the window
-    /// is the last known partner token step repeated. The first decision (after one hop)
-    /// also commits the first hop, which a robot would have spent standing still.
+    /// Person 2 generated hop by hop as the daemon does ([`OnlineReaction`]): at each hop the
+    /// partner is known only up to now.
     fn online_reaction(
         &self,
         item: &Item,
@@ -430,57 +424,20 @@ impl Generator<'_> {
         rng: &mut Rng,
     ) -> Result<[Vec<Feature262>; 2]> {
         let m = self.model;
-        let j = m.latent_joints();
-        let d = 4;
-        let steps = item.frames / d;
-        let window = (self.window_frames / d).min(m.max_frames() / d).max(1);
-        let hop = (ONLINE_HOP_FRAMES / d).clamp(1, window);
         let partner = &item.clip.persons[0];
-        let mut own = vec![0u32; steps * j];
-        // The last window's guess of person 2's tokens not yet committed (warm starts).
-        let mut estimate: Vec<Option<u32>> = vec![None; steps * j];
-        let mut committed = 0usize;
-        let mut now = hop.min(steps);
-        while committed < steps {
-            // The partner's frames up to now (+1 for the velocities), nothing later.
-            let prefix = symoflow_motion::Motion::new(
-                partner.fps(),
-                partner.frames()[..now * d + 1].to_vec(),
-            )?;
-            let (known_partner, _) = m.partner_tokens(&prefix, now * d)?;
-            let target = (now + hop).min(steps);
-            let end = target.max(window).min(steps);
-            let start = end.saturating_sub(window);
-            let mut partner_win = Vec::with_capacity((end - start) * j);
-            let mut own_win = Vec::with_capacity((end - start) * j);
-            for t in start..end {
-                let src = t.min(now - 1);
-                partner_win.extend_from_slice(&known_partner[src * j..(src + 1) * j]);
-                for k in t * j..(t + 1) * j {
-                    own_win.push(if t < committed {
-                        OwnToken::Executed(own[k])
-                    } else if let Some(e) = estimate[k] {
-                        OwnToken::Estimated(e)
-                    } else {
-                        OwnToken::Unknown
-                    });
-                }
-            }
-            let filled = m.infill_reaction(&partner_win, &own_win, text, &self.options, rng)?;
-            for t in start..end {
-                let w = t - start;
-                let (row, out) = (t * j..(t + 1) * j, w * j..(w + 1) * j);
-                if t >= committed && t < target {
-                    own[row].copy_from_slice(&filled[out]);
-                } else if t >= target {
-                    for (e, &f) in estimate[row].iter_mut().zip(&filled[out]) {
-                        *e = Some(f);
-                    }
-                }
-            }
-            committed = target;
-            now = (now + hop).min(steps);
+        let config = OnlineReactionConfig {
+            window_frames: self.window_frames,
+            hop_frames: ONLINE_HOP_FRAMES,
+        };
+        let mut reaction = OnlineReaction::new(m, config, Some(item.frames))?;
+        while !reaction.finished() {
+            // The partner's frames up to now, nothing later.
+            let now = reaction.next_partner_frames();
+            let prefix =
+                symoflow_motion::Motion::new(partner.fps(), partner.frames()[..now].to_vec())?;
+            reaction.hop(&prefix, text, &self.options, rng)?;
         }
+        let own = reaction.committed_tokens().to_vec();
         // Person 1 as the VQ-VAE reconstructs the whole partner, as in the offline reaction.
         let (partner_all, _) = m.partner_tokens(partner, item.frames)?;
         let f1 = m.denormalise(&m.decode_tokens(&partner_all)?);
@@ -656,16 +613,12 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     if a.window_frames != ONLINE_WINDOW_FRAMES && task != Task::OnlineReaction {
         bail!("--window-frames applies to --task online-reaction only");
     }
-    if !a.window_frames.is_multiple_of(4)
-        || a.window_frames < ONLINE_HOP_FRAMES
-        || a.window_frames > model.max_frames()
-    {
-        bail!(
-            "--window-frames {}: must be a multiple of 4 between the {ONLINE_HOP_FRAMES}-frame hop              and the model's limit of {} frames",
-            a.window_frames,
-            model.max_frames()
-        );
+    OnlineReactionConfig {
+        window_frames: a.window_frames,
+        hop_frames: ONLINE_HOP_FRAMES,
     }
+    .validate(model.max_frames())
+    .with_context(|| format!("--window-frames {}", a.window_frames))?;
     let generator = Generator {
         model: &model,
         task,

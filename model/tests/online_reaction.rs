@@ -1,0 +1,102 @@
+//! The online reaction (`symoflow_model::online`) with the shipped default model on a
+//! synthetic partner: hop by hop it commits contiguous steps, never revises what it committed,
+//! needs exactly the partner frames it asks for, and stops at the clip's end.
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+
+use symoflow_model::online::{OnlineReaction, OnlineReactionConfig};
+use symoflow_model::pipeline::SymoflowModel;
+use symoflow_motion::Motion;
+use symoflow_motion::rng::Rng;
+use symoflow_motion::synth::generate_clip;
+
+fn model() -> SymoflowModel {
+    let device = symoflow_model::backend::default_device().unwrap();
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("default");
+    SymoflowModel::load(&dir, &device).unwrap()
+}
+
+fn prefix(m: &Motion, frames: usize) -> Motion {
+    Motion::new(m.fps(), m.frames()[..frames].to_vec()).unwrap()
+}
+
+#[test]
+fn hops_commit_contiguous_steps_and_never_revise_them() {
+    let model = model();
+    let partner = generate_clip(3, 0).clip.persons[0].clone();
+    assert!(partner.frames().len() > 60);
+    let frames = 60;
+    let j = model.latent_joints();
+    let text = vec![0.05f32; model.config.transformer.text_dim];
+    let mut opts = model.config.flow.sampler_options().unwrap();
+    opts.nfe = 2;
+    let config = OnlineReactionConfig {
+        window_frames: 32,
+        hop_frames: 8,
+    };
+    let mut reaction = OnlineReaction::new(&model, config, Some(frames)).unwrap();
+    let mut rng = Rng::new(4);
+    // The first decision waits for one hop of partner motion (+1 frame for the velocities).
+    assert_eq!(reaction.next_partner_frames(), 9);
+    // Too many or too few partner frames: an error naming the frames the hop needs.
+    let err = reaction
+        .hop(&prefix(&partner, 12), &text, &opts, &mut rng)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("first 9 frames") && err.contains("got 12"),
+        "{err}"
+    );
+    let mut committed: Vec<u32> = Vec::new();
+    let mut hops = 0;
+    while !reaction.finished() {
+        let need = reaction.next_partner_frames();
+        let before = reaction.committed_steps();
+        let range = reaction
+            .hop(&prefix(&partner, need), &text, &opts, &mut rng)
+            .unwrap();
+        assert_eq!(range.start, before);
+        assert!(range.end > range.start, "a hop commits something");
+        let now = reaction.committed_tokens();
+        assert_eq!(now.len(), range.end * j);
+        // What earlier hops committed is clamped: unchanged.
+        assert_eq!(&now[..committed.len()], committed.as_slice());
+        committed = now.to_vec();
+        hops += 1;
+    }
+    // 15 latent steps: the first decision commits 2 hops (4 steps), then 2 a hop, the last 1.
+    assert_eq!(reaction.committed_steps(), frames / 4);
+    assert_eq!(hops, 7);
+    let vocab = model.config.vq.codebook_size as u32;
+    assert!(committed.iter().all(|&t| t < vocab));
+    let err = reaction
+        .hop(&prefix(&partner, 9), &text, &opts, &mut rng)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("committed all"), "{err}");
+}
+
+#[test]
+fn window_and_hop_are_validated() {
+    let model = model();
+    for (window_frames, hop_frames, field) in [
+        (30, 8, "window_frames"),
+        (4, 8, "window_frames"),
+        (1 << 20, 8, "window_frames"),
+        (32, 0, "hop_frames"),
+        (32, 6, "hop_frames"),
+    ] {
+        let config = OnlineReactionConfig {
+            window_frames,
+            hop_frames,
+        };
+        let err = OnlineReaction::new(&model, config, None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(field), "{window_frames}/{hop_frames}: {err}");
+    }
+    let open = OnlineReaction::new(&model, OnlineReactionConfig::default(), None).unwrap();
+    assert!(!open.finished());
+    assert_eq!(open.committed_steps(), 0);
+}
