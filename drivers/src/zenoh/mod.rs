@@ -32,7 +32,9 @@
 //!   `feedback_timeout_ms` is [`crate::DriverError::FeedbackTimeout`] and the stop action.
 //! - Plain pub/sub for telemetry: [`ZenohPublisher`] / [`ZenohSubscriber`] (bytes),
 //!   [`JointStatePublisher`] / [`JointStateSubscriber`] (either encoding), bounded queues
-//!   that drop the oldest sample.
+//!   that drop the oldest sample. Publishers send every sample in order (zenoh's `Block`
+//!   congestion control, `express`): zenoh's default `Drop` would lose the newest command
+//!   under load.
 //!
 //! The codecs and keys are always built; sessions and the group need the `zenoh` feature
 //! (on by default).
