@@ -39,8 +39,8 @@ pub enum BenchCommand {
         robots_dir: Option<PathBuf>,
     },
     /// The model's speed on this CPU: the Inter-M forward of one two-person window with the CFG
-    /// pair batched (ms, GFLOP/s), a whole reaction generation, one sliding-window hop, and the backend's f32 matmul
-    /// ceiling, for every backend compiled in (build with `--features
+    /// pair batched (ms, GFLOP/s), a whole reaction generation, one sliding-window hop, and the
+    /// backend's f32 matmul ceiling, for every backend compiled in (build with `--features
     /// symoflow-model/ndarray` or `symoflow-model/openblas` to add those).
     Model {
         /// Also write the JSON report here.

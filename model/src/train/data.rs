@@ -168,9 +168,7 @@ impl MotionDataset {
         let mut out = Vec::with_capacity(batch);
         for _ in 0..batch {
             let clip = usable[rng.below(usable.len())];
-            let person = &clip.persons[rng.below(2)];
-            let start = rng.below(person.len() - window + 1);
-            out.push(person[start..start + window].to_vec());
+            out.push(random_window(&clip.persons[rng.below(2)], window, rng));
         }
         Ok(out)
     }
@@ -200,16 +198,22 @@ impl MotionDataset {
                     reason: format!("clip '{}' has fewer than {window} frames", self.clips[c].id),
                 });
             }
-            let start = rng.below(person.len() - window + 1);
-            out.push(person[start..start + window].to_vec());
+            out.push(random_window(person, window, rng));
         }
         Ok(out)
     }
 }
 
+/// A `window`-frame slice of `person` at a random start (`person` has at least `window`).
+fn random_window(person: &[JointFeatures], window: usize, rng: &mut Rng) -> Vec<JointFeatures> {
+    let start = rng.below(person.len() - window + 1);
+    person[start..start + window].to_vec()
+}
+
 /// Sampling weights of a dataset's (clip, person) motions that even out where the root stands:
 /// each motion weighs the mean over its frames of 1 / (share of all the set's frames whose root
-/// falls in the same `cell_m` square of the floor), capped at `max_ratio` times the mean weight.
+/// falls in the same [`Self::CELL_M`] square of the floor), capped at [`Self::MAX_RATIO`] times
+/// the mean weight.
 /// In the canonical frame most partners stand straight ahead; the rare sideways placements
 /// (approach clips) are what a VQ-VAE fed uniformly learns last.
 #[derive(Debug, Clone, PartialEq)]
@@ -246,24 +250,18 @@ impl PositionBalance {
                 reason: format!("no clip has {window} frames"),
             });
         }
-        let mut counts = std::collections::HashMap::<(i64, i64), usize>::new();
-        let mut total = 0usize;
-        for &(c, p) in &motions {
-            for f in &set.clips[c].persons[p] {
-                *counts.entry(cell(f)).or_default() += 1;
-                total += 1;
-            }
-        }
-        let raw: Vec<f64> = motions
+        let cells: Vec<Vec<(i64, i64)>> = motions
             .iter()
-            .map(|&(c, p)| {
-                let frames = &set.clips[c].persons[p];
-                let inv: f64 = frames
-                    .iter()
-                    .map(|f| total as f64 / counts[&cell(f)] as f64)
-                    .sum();
-                inv / frames.len() as f64
-            })
+            .map(|&(c, p)| set.clips[c].persons[p].iter().map(cell).collect())
+            .collect();
+        let mut counts = std::collections::HashMap::<(i64, i64), usize>::new();
+        for &k in cells.iter().flatten() {
+            *counts.entry(k).or_default() += 1;
+        }
+        let total = cells.iter().map(Vec::len).sum::<usize>() as f64;
+        let raw: Vec<f64> = cells
+            .iter()
+            .map(|m| m.iter().map(|k| total / counts[k] as f64).sum::<f64>() / m.len() as f64)
             .collect();
         let mean = raw.iter().sum::<f64>() / raw.len() as f64;
         let mut acc = 0.0;
