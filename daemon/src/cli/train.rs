@@ -85,6 +85,11 @@ pub struct VqArgs {
     /// share); the rest uniformly.
     #[arg(long)]
     pub balance_positions: Option<f32>,
+    /// Fine-tune only the decoder of this trained VQ-VAE (RUN/vq.ckpt, the same --config): the
+    /// encoder and codebook stay fixed, so motions keep their tokens and a flow trained over that
+    /// checkpoint still fits the fine-tuned one.
+    #[arg(long, value_name = "VQ_CKPT")]
+    pub finetune_decoder: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -213,6 +218,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             apply_common(c, &mut opts.run, LrSchedule::vq_paper());
             opts.augment = !c.no_augment;
             opts.balance_positions = a.balance_positions;
+            opts.finetune_decoder = a.finetune_decoder;
             let run = RunDir::new(&c.out);
             let mut progress = progress_bar(c, "vq")?;
             let summary = train_vq(&c.data, &config, &opts, &run, c.resume, &mut progress)

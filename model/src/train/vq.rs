@@ -20,7 +20,9 @@ use crate::train::{
     LoopOptions, LossMeter, RunDir, StepReport, TrainState, VQ_CKPT, VQ_OPTIM, finish_step,
     step_seed,
 };
-use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts, vq_train_step};
+use crate::vqvae::{
+    JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts, vq_decoder_step, vq_train_step,
+};
 
 /// Options of a VQ-VAE run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,6 +36,11 @@ pub struct VqTrainOptions {
     /// root placements more often), the rest uniformly; `None`: all uniform.
     #[serde(default)]
     pub balance_positions: Option<f32>,
+    /// Fine-tune only the decoder of this trained VQ-VAE checkpoint (same config): its encoder,
+    /// codebook and normalisation statistics stay fixed, so every motion keeps its tokens and a
+    /// flow model trained over the checkpoint stays valid. `None`: train a VQ-VAE from scratch.
+    #[serde(default)]
+    pub finetune_decoder: Option<std::path::PathBuf>,
 }
 
 impl VqTrainOptions {
@@ -64,6 +71,7 @@ impl VqTrainOptions {
             },
             augment: true,
             balance_positions: None,
+            finetune_decoder: None,
         }
     }
 }
@@ -148,6 +156,15 @@ pub fn train_vq(
             .from_bytes(Bytes::from_bytes_vec(bytes))
             .map_err(|e| optim_err(&optim_path, e))?;
         (loaded.model, optim, Some(stats), state.next_step)
+    } else if let Some(from) = &opts.finetune_decoder {
+        let loaded = VqVae::load_checkpoint_expecting(from, &config.vq, &ad)?;
+        let stats = loaded.stats.ok_or_else(|| ModelError::RunState {
+            path: from.clone(),
+            reason: "holds no normalisation statistics, so it cannot be fine-tuned".into(),
+        })?;
+        run.create_fresh()?;
+        ad.seed(o.seed);
+        (loaded.model, vq_optimizer(), Some(stats), 0)
     } else {
         run.create_fresh()?;
         ad.seed(o.seed);
@@ -188,7 +205,11 @@ pub fn train_vq(
         let refs: Vec<&[JointFeatures]> = windows.iter().map(|w| w.as_slice()).collect();
         let batch = layouts_to_tensor(&refs, &ad)?;
         let lr = o.schedule.lr_at(step, o.steps);
-        let out = vq_train_step(model, &mut optim, &config.vq, batch, &norm, lr, &mut rng)?;
+        let out = if opts.finetune_decoder.is_some() {
+            vq_decoder_step(model, &mut optim, &config.vq, batch, &norm, lr)?
+        } else {
+            vq_train_step(model, &mut optim, &config.vq, batch, &norm, lr, &mut rng)?
+        };
         model = out.model;
         let l = out.loss;
         last_loss = l.total;

@@ -49,3 +49,40 @@ pub fn vq_train_step(
         loss: values,
     })
 }
+
+/// One decoder-only step on a batch `(B, 12, 22, T)`: the encoder and codebook stay as they are
+/// (no gradient reaches them, no codebook EMA), so every motion keeps its tokens and a flow model
+/// trained on those tokens stays valid; only the decoder learns to reconstruct them better.
+pub fn vq_decoder_step(
+    model: VqVae,
+    optim: &mut ModuleOptimizer,
+    config: &VqVaeConfig,
+    batch: Tensor<4>,
+    norm: &JointNorm,
+    lr: f64,
+) -> Result<VqTrainStep, ModelError> {
+    let tokens = model.encode(batch.clone().detach())?;
+    let codes = model.quantizer.embed(tokens).detach();
+    let reconstruction = model.decoder.forward(codes);
+    let device = batch.device();
+    let loss = vq_loss(
+        config,
+        batch,
+        reconstruction,
+        Tensor::zeros([1], &device),
+        norm,
+    );
+    let values = loss.values();
+    if !values.total.is_finite() {
+        return Err(ModelError::NonFiniteInput {
+            what: "VQ-VAE decoder fine-tuning loss",
+        });
+    }
+    let grads = GradientsParams::from_grads(loss.total.backward(), &model.decoder);
+    let mut model = model;
+    model.decoder = optim.step(lr, model.decoder, grads);
+    Ok(VqTrainStep {
+        model,
+        loss: values,
+    })
+}
