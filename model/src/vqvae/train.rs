@@ -1,5 +1,6 @@
 //! One VQ-VAE training step: forward, loss, backward, optimiser step, codebook EMA.
 
+use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
 use symoflow_motion::rng::Rng;
@@ -61,10 +62,14 @@ pub fn vq_decoder_step(
     norm: &JointNorm,
     lr: f64,
 ) -> Result<VqTrainStep, ModelError> {
-    let tokens = model.encode(batch.clone().detach())?;
-    let codes = model.quantizer.embed(tokens).detach();
-    let reconstruction = model.decoder.forward(codes);
+    // Encode off the autodiff graph: a graph that never reaches the loss is never freed by the
+    // backward pass (detaching alone leaked the encoder's graph, ~10 MB a step).
     let device = batch.device();
+    let frozen = model.valid();
+    let tokens = frozen.encode(batch.clone().without_autodiff())?;
+    let codes = frozen.quantizer.embed(tokens);
+    let codes = Tensor::from_data(codes.into_data(), &device);
+    let reconstruction = model.decoder.forward(codes);
     let loss = vq_loss(
         config,
         batch,
