@@ -7,7 +7,7 @@ use symoflow_motion::rng::Rng;
 
 use crate::config::VqVaeConfig;
 use crate::error::ModelError;
-use crate::vqvae::loss::{JointNorm, VqLossValues, vq_loss};
+use crate::vqvae::loss::{JointNorm, VqLoss, VqLossValues, vq_loss};
 use crate::vqvae::model::VqVae;
 
 /// The module after the step and the losses of the batch before it.
@@ -15,6 +15,16 @@ use crate::vqvae::model::VqVae;
 pub struct VqTrainStep {
     pub model: VqVae,
     pub loss: VqLossValues,
+}
+
+/// The batch's loss values, or an error naming `what` when the total is not finite.
+fn finite_values(loss: &VqLoss, what: &'static str) -> Result<VqLossValues, ModelError> {
+    let values = loss.values();
+    if values.total.is_finite() {
+        Ok(values)
+    } else {
+        Err(ModelError::NonFiniteInput { what })
+    }
 }
 
 /// One step on a batch `(B, 12, 22, T)`; `model` and `batch` live on an autodiff device.
@@ -36,12 +46,7 @@ pub fn vq_train_step(
         out.commitment_loss.clone(),
         norm,
     );
-    let values = loss.values();
-    if !values.total.is_finite() {
-        return Err(ModelError::NonFiniteInput {
-            what: "VQ-VAE training loss",
-        });
-    }
+    let values = finite_values(&loss, "VQ-VAE training loss")?;
     let grads = GradientsParams::from_grads(loss.total.backward(), &model);
     let model = optim.step(lr, model, grads);
     let model = model.ema_update(&out, rng);
@@ -77,12 +82,7 @@ pub fn vq_decoder_step(
         Tensor::zeros([1], &device),
         norm,
     );
-    let values = loss.values();
-    if !values.total.is_finite() {
-        return Err(ModelError::NonFiniteInput {
-            what: "VQ-VAE decoder fine-tuning loss",
-        });
-    }
+    let values = finite_values(&loss, "VQ-VAE decoder fine-tuning loss")?;
     let grads = GradientsParams::from_grads(loss.total.backward(), &model.decoder);
     let mut model = model;
     model.decoder = optim.step(lr, model.decoder, grads);
