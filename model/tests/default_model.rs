@@ -1,7 +1,8 @@
 //! The shipped default model (`model/default/`): it loads, its VQ-VAE reconstructs the
 //! synthetic test split it was trained beside (`symoflow data synth --clips 1200 --seed 0`,
-//! regenerated here) within the error recorded in model/default/README.md, and it generates a finite
-//! interaction and a reaction from a MiniLM caption.
+//! regenerated here) below the 4 cm and within the error recorded in
+//! model/default/README.md, and it generates a finite interaction and a reaction from a
+//! MiniLM caption.
 #![allow(clippy::unwrap_used)]
 
 use std::path::PathBuf;
@@ -12,10 +13,12 @@ use symoflow_model::vqvae::VqVae;
 use symoflow_motion::interhuman::Split;
 use symoflow_motion::synth::{SynthOptions, write_dataset};
 
-/// Test-split MPJPE of the shipped VQ-VAE as measured when it was trained, plus 5 % for
-/// backend rounding (model/default/README.md). The goal is 0.04 m; see the README for
-/// where the shipped model stands against it.
-const SHIPPED_TEST_MPJPE_M: f32 = 0.0724;
+/// Test-split MPJPE of the shipped VQ-VAE as measured when it was trained
+/// (model/default/README.md); the check allows 1 % for backend rounding.
+const SHIPPED_TEST_MPJPE_M: f32 = 0.0397;
+
+/// The goal for the shipped VQ-VAE's test-split MPJPE.
+const GOAL_TEST_MPJPE_M: f32 = 0.04;
 
 /// Ground-truth R@1 of the shipped evaluator on that test split (batch 96, 20 replications) as
 /// measured when it was trained (model/README.md, "Evaluation"), less 20 % for the fewer
@@ -83,10 +86,14 @@ fn shipped_vq_reconstructs_the_synthetic_test_split() {
     eprintln!("shipped VQ on the synthetic test split: {err:?}");
     assert_eq!(err.clips, 120);
     assert!(
-        err.mpjpe_m < SHIPPED_TEST_MPJPE_M * 1.05,
-        "test MPJPE {} m, recorded {} m",
-        err.mpjpe_m,
-        SHIPPED_TEST_MPJPE_M
+        err.mpjpe_m < GOAL_TEST_MPJPE_M,
+        "test MPJPE {} m, the goal is below {GOAL_TEST_MPJPE_M} m",
+        err.mpjpe_m
+    );
+    assert!(
+        err.mpjpe_m < SHIPPED_TEST_MPJPE_M * 1.01,
+        "test MPJPE {} m, recorded {SHIPPED_TEST_MPJPE_M} m",
+        err.mpjpe_m
     );
 }
 
