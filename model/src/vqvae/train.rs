@@ -1,4 +1,5 @@
-//! One VQ-VAE training step: forward, loss, backward, optimiser step, codebook EMA.
+//! One VQ-VAE training step: forward, loss, backward, optimiser step, codebook EMA; and the
+//! decoder-only step of a fine-tuning (encoder and codebook frozen).
 
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
