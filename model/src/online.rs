@@ -88,7 +88,9 @@ pub struct OnlineReaction<'m> {
 
 impl<'m> OnlineReaction<'m> {
     /// A reaction that starts now; `limit_frames`: stop at this many frames (a clip of known
-    /// length), `None` for an open-ended run.
+    /// length), `None` for an open-ended run — which can last at most the model's
+    /// [`SymoflowModel::max_frames`] (each hop encodes the partner's whole history; a hop
+    /// beyond that is an error saying so).
     pub fn new(
         model: &'m SymoflowModel,
         config: OnlineReactionConfig,
@@ -167,6 +169,20 @@ impl<'m> OnlineReaction<'m> {
         }
         let now = (want - 1) / d;
         let m = self.model;
+        if now * d > m.max_frames() {
+            // Each hop encodes the partner's whole prefix in its first frames' canonical frame,
+            // and the VQ-VAE path takes at most the model's window limit.
+            return Err(ModelError::InvalidConfig {
+                field: "hop",
+                reason: format!(
+                    "the partner's history of {} frames exceeds the model's limit of {} frames: \
+                     an open-ended reaction runs at most that long (bounded re-encoding of the \
+                     partner is not implemented)",
+                    now * d,
+                    m.max_frames()
+                ),
+            });
+        }
         let j = m.latent_joints();
         let (known_partner, _) = m.partner_tokens(partner, now * d)?;
         let target = self.capped(now + self.hop);

@@ -100,3 +100,36 @@ fn window_and_hop_are_validated() {
     assert!(!open.finished());
     assert_eq!(open.committed_steps(), 0);
 }
+
+#[test]
+fn an_open_ended_reaction_stops_at_the_models_limit_with_a_clear_error() {
+    let model = model();
+    let limit = model.max_frames();
+    let partner = symoflow_motion::testing::random_motion(11, limit + 40);
+    let text = vec![0.05f32; model.config.transformer.text_dim];
+    let mut opts = model.config.flow.sampler_options().unwrap();
+    opts.nfe = 1;
+    let config = OnlineReactionConfig {
+        window_frames: 32,
+        hop_frames: 8,
+    };
+    let mut reaction = OnlineReaction::new(&model, config, None).unwrap();
+    let mut rng = Rng::new(2);
+    let err = loop {
+        let need = reaction.next_partner_frames();
+        assert!(need <= partner.frames().len(), "no error by {need} frames");
+        match reaction.hop(&prefix(&partner, need), &text, &opts, &mut rng) {
+            Ok(_) => assert!(!reaction.finished(), "an open-ended run never finishes"),
+            Err(e) => break e.to_string(),
+        }
+    };
+    assert!(err.contains(&format!("limit of {limit} frames")), "{err}");
+    // It ran up to the limit (the robot commits one hop ahead of the partner's history), and
+    // what was committed stays committed.
+    let steps = reaction.committed_steps();
+    assert!(steps * 4 > limit && steps * 4 <= limit + 8, "{steps} steps");
+    assert_eq!(
+        reaction.committed_tokens().len(),
+        steps * model.latent_joints()
+    );
+}
