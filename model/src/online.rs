@@ -11,6 +11,7 @@
 //! ones are kept as estimates, where a warm start (`SamplerOptions::t_start > 0`) begins.
 
 use symoflow_motion::Motion;
+use symoflow_motion::features::Canonicalisation;
 use symoflow_motion::rng::Rng;
 
 use crate::config::VqVaeConfig;
@@ -84,13 +85,13 @@ pub struct OnlineReaction<'m> {
     committed: usize,
     /// The last step a bounded run (a clip of known length) may reach.
     limit: Option<usize>,
+    /// The partner's canonical frame, fixed at the first hop.
+    frame: Option<Canonicalisation>,
 }
 
 impl<'m> OnlineReaction<'m> {
     /// A reaction that starts now; `limit_frames`: stop at this many frames (a clip of known
-    /// length), `None` for an open-ended run — which can last at most the model's
-    /// [`SymoflowModel::max_frames`] (each hop encodes the partner's whole history; a hop
-    /// beyond that is an error saying so).
+    /// length), `None` for an open-ended run.
     pub fn new(
         model: &'m SymoflowModel,
         config: OnlineReactionConfig,
@@ -106,6 +107,7 @@ impl<'m> OnlineReaction<'m> {
             estimate: Vec::new(),
             committed: 0,
             limit: limit_frames.map(|f| f / d),
+            frame: None,
         })
     }
 
@@ -140,8 +142,8 @@ impl<'m> OnlineReaction<'m> {
     }
 
     /// One hop. `partner` holds the partner's motion up to now: exactly
-    /// [`Self::next_partner_frames`] frames (its first frame fixes the canonical frame, so
-    /// every hop passes the same beginning). Returns the latent steps committed by this hop.
+    /// [`Self::next_partner_frames`] frames, from the same beginning every hop (the frames of
+    /// the first hop fix the canonical frame). Returns the latent steps committed by this hop.
     pub fn hop(
         &mut self,
         partner: &Motion,
@@ -169,22 +171,25 @@ impl<'m> OnlineReaction<'m> {
         }
         let now = (want - 1) / d;
         let m = self.model;
-        if now * d > m.max_frames() {
-            // Each hop encodes the partner's whole prefix in its first frames' canonical frame,
-            // and the VQ-VAE path takes at most the model's window limit.
-            return Err(ModelError::InvalidConfig {
-                field: "hop",
-                reason: format!(
-                    "the partner's history of {} frames exceeds the model's limit of {} frames: \
-                     an open-ended reaction runs at most that long (bounded re-encoding of the \
-                     partner is not implemented)",
-                    now * d,
-                    m.max_frames()
-                ),
-            });
-        }
         let j = m.latent_joints();
-        let (known_partner, _) = m.partner_tokens(partner, now * d)?;
+        // The partner's canonical frame is fixed by its frames at the first hop; each hop
+        // re-encodes at most the model's window limit of its history (all of it up to then),
+        // so a hop costs the same after an hour as after ten seconds. A window well below that
+        // limit (the default 64 of 300 frames) lies beyond the encoder's receptive field from
+        // the stretch's start, so its tokens equal a longer encoding's
+        // (`tests/online_reaction.rs`); a window near the limit sees edge effects at its start.
+        let frame = *self
+            .frame
+            .get_or_insert_with(|| Canonicalisation::of_person(partner));
+        let lo = now.saturating_sub(m.max_frames() / d);
+        let stretch =
+            partner
+                .slice(lo * d, now * d + 1)
+                .map_err(|e| ModelError::InvalidConfig {
+                    field: "partner",
+                    reason: e.to_string(),
+                })?;
+        let known_partner = m.tokens_in_frame(&stretch, &frame)?;
         let target = self.capped(now + self.hop);
         let end = self.capped(target.max(self.window));
         let start = end.saturating_sub(self.window);
@@ -195,7 +200,7 @@ impl<'m> OnlineReaction<'m> {
         let mut partner_win = Vec::with_capacity((end - start) * j);
         let mut own_win = Vec::with_capacity((end - start) * j);
         for t in start..end {
-            let src = t.min(now - 1);
+            let src = t.min(now - 1) - lo;
             partner_win.extend_from_slice(&known_partner[src * j..(src + 1) * j]);
             for k in t * j..(t + 1) * j {
                 own_win.push(if t < self.committed {

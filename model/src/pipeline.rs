@@ -255,6 +255,17 @@ impl SymoflowModel {
         Ok((self.encode_tokens(&layout)?, frame1))
     }
 
+    /// The tokens of all of `motion` (`4 k + 1` frames: +1 for the velocities) in a given
+    /// canonical `frame` — a stretch of a longer motion keeps the frame of its beginning.
+    pub fn tokens_in_frame(
+        &self,
+        motion: &Motion,
+        frame: &Canonicalisation,
+    ) -> Result<Vec<u32>, ModelError> {
+        let feats = encode_in_frame(motion, frame)?;
+        self.encode_tokens(&self.normalise(&feats))
+    }
+
     /// `samples` reactions to `partner` (its first `frames` frames), in the partner's world
     /// frame. Person 1 of each result is the partner as the VQ-VAE reconstructs it.
     pub fn generate_reaction(

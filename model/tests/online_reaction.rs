@@ -102,10 +102,12 @@ fn window_and_hop_are_validated() {
 }
 
 #[test]
-fn an_open_ended_reaction_stops_at_the_models_limit_with_a_clear_error() {
+fn an_open_ended_reaction_runs_past_the_models_window_limit() {
+    // Each hop re-encodes at most `max_frames` of the partner's history, so a run goes on
+    // past it (at bounded cost) and keeps committing contiguous steps.
     let model = model();
     let limit = model.max_frames();
-    let partner = symoflow_motion::testing::random_motion(11, limit + 40);
+    let partner = symoflow_motion::testing::random_motion(11, limit + 41);
     let text = vec![0.05f32; model.config.transformer.text_dim];
     let mut opts = model.config.flow.sampler_options().unwrap();
     opts.nfe = 1;
@@ -115,21 +117,45 @@ fn an_open_ended_reaction_stops_at_the_models_limit_with_a_clear_error() {
     };
     let mut reaction = OnlineReaction::new(&model, config, None).unwrap();
     let mut rng = Rng::new(2);
-    let err = loop {
+    let mut committed: Vec<u32> = Vec::new();
+    while reaction.next_partner_frames() <= partner.frames().len() {
         let need = reaction.next_partner_frames();
-        assert!(need <= partner.frames().len(), "no error by {need} frames");
-        match reaction.hop(&prefix(&partner, need), &text, &opts, &mut rng) {
-            Ok(_) => assert!(!reaction.finished(), "an open-ended run never finishes"),
-            Err(e) => break e.to_string(),
-        }
-    };
-    assert!(err.contains(&format!("limit of {limit} frames")), "{err}");
-    // It ran up to the limit (the robot commits one hop ahead of the partner's history), and
-    // what was committed stays committed.
-    let steps = reaction.committed_steps();
-    assert!(steps * 4 > limit && steps * 4 <= limit + 8, "{steps} steps");
+        let range = reaction
+            .hop(&prefix(&partner, need), &text, &opts, &mut rng)
+            .unwrap();
+        assert_eq!(range.start * model.latent_joints(), committed.len());
+        assert!(
+            reaction.committed_tokens().starts_with(&committed),
+            "committed tokens never change"
+        );
+        committed = reaction.committed_tokens().to_vec();
+        assert!(!reaction.finished(), "an open-ended run never finishes");
+    }
+    assert!(reaction.committed_steps() * 4 > limit + 32);
+}
+
+#[test]
+fn a_window_encoded_from_a_shorter_history_has_the_same_tokens() {
+    // What the bounded re-encoding relies on: the encoder's receptive field is far shorter
+    // than the history kept before the window, so the window's tokens do not depend on where
+    // the encoded stretch begins.
+    use symoflow_motion::features::Canonicalisation;
+    let model = model();
+    let frames = model.max_frames();
+    let partner = symoflow_motion::testing::random_motion(5, frames + 1);
+    let frame = Canonicalisation::of_person(&partner);
+    let j = model.latent_joints();
+    let full = model.tokens_in_frame(&partner, &frame).unwrap();
+    let window = 16; // the default 64-frame window, in latent steps
+    let steps = frames / 4;
+    let context = 16;
+    let from = steps - window - context;
+    let part = model
+        .tokens_in_frame(&partner.slice(from * 4, frames + 1).unwrap(), &frame)
+        .unwrap();
     assert_eq!(
-        reaction.committed_tokens().len(),
-        steps * model.latent_joints()
+        &part[context * j..],
+        &full[(steps - window) * j..],
+        "the window's tokens with {context} steps of history before it"
     );
 }
