@@ -182,13 +182,7 @@ impl<'m> OnlineReaction<'m> {
             .frame
             .get_or_insert_with(|| Canonicalisation::of_person(partner));
         let lo = now.saturating_sub(m.max_frames() / d);
-        let stretch =
-            partner
-                .slice(lo * d, now * d + 1)
-                .map_err(|e| ModelError::InvalidConfig {
-                    field: "partner",
-                    reason: e.to_string(),
-                })?;
+        let stretch = partner.slice(lo * d, now * d + 1)?;
         let known_partner = m.tokens_in_frame(&stretch, &frame)?;
         let target = self.capped(now + self.hop);
         let end = self.capped(target.max(self.window));

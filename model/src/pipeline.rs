@@ -250,9 +250,8 @@ impl SymoflowModel {
             });
         }
         let frame1 = Canonicalisation::of_person(partner);
-        let feats = encode_in_frame(partner, &frame1)?;
-        let layout = self.normalise(&feats[..frames]);
-        Ok((self.encode_tokens(&layout)?, frame1))
+        let head = partner.slice(0, frames + 1)?;
+        Ok((self.tokens_in_frame(&head, &frame1)?, frame1))
     }
 
     /// The tokens of all of `motion` (`4 k + 1` frames: +1 for the velocities) in a given
