@@ -5,6 +5,7 @@
 
 use std::path::PathBuf;
 
+use symoflow_model::flow::SamplerOptions;
 use symoflow_model::online::{OnlineReaction, OnlineReactionConfig};
 use symoflow_model::pipeline::SymoflowModel;
 use symoflow_motion::Motion;
@@ -21,6 +22,19 @@ fn prefix(m: &Motion, frames: usize) -> Motion {
     Motion::new(m.fps(), m.frames()[..frames].to_vec()).unwrap()
 }
 
+/// A neutral text, the model's sampler options at `nfe` steps, and a 32-frame window with
+/// 8-frame hops.
+fn setup(model: &SymoflowModel, nfe: usize) -> (Vec<f32>, SamplerOptions, OnlineReactionConfig) {
+    let text = vec![0.05f32; model.config.transformer.text_dim];
+    let mut opts = model.config.flow.sampler_options().unwrap();
+    opts.nfe = nfe;
+    let config = OnlineReactionConfig {
+        window_frames: 32,
+        hop_frames: 8,
+    };
+    (text, opts, config)
+}
+
 #[test]
 fn hops_commit_contiguous_steps_and_never_revise_them() {
     let model = model();
@@ -28,13 +42,7 @@ fn hops_commit_contiguous_steps_and_never_revise_them() {
     assert!(partner.frames().len() > 60);
     let frames = 60;
     let j = model.latent_joints();
-    let text = vec![0.05f32; model.config.transformer.text_dim];
-    let mut opts = model.config.flow.sampler_options().unwrap();
-    opts.nfe = 2;
-    let config = OnlineReactionConfig {
-        window_frames: 32,
-        hop_frames: 8,
-    };
+    let (text, opts, config) = setup(&model, 2);
     let mut reaction = OnlineReaction::new(&model, config, Some(frames)).unwrap();
     let mut rng = Rng::new(4);
     // The first decision waits for one hop of partner motion (+1 frame for the velocities).
@@ -108,13 +116,7 @@ fn an_open_ended_reaction_runs_past_the_models_window_limit() {
     let model = model();
     let limit = model.max_frames();
     let partner = symoflow_motion::testing::random_motion(11, limit + 41);
-    let text = vec![0.05f32; model.config.transformer.text_dim];
-    let mut opts = model.config.flow.sampler_options().unwrap();
-    opts.nfe = 1;
-    let config = OnlineReactionConfig {
-        window_frames: 32,
-        hop_frames: 8,
-    };
+    let (text, opts, config) = setup(&model, 1);
     let mut reaction = OnlineReaction::new(&model, config, None).unwrap();
     let mut rng = Rng::new(2);
     let mut committed: Vec<u32> = Vec::new();
