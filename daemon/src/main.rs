@@ -3,7 +3,9 @@
 //! Subcommands so far: `symoflow data synth` (the synthetic interaction dataset),
 //! `symoflow data inspect` (a summary of any motion file or dataset folder), `symoflow retarget`
 //! (a human motion onto a robot's joint trajectory), `symoflow train vq|flow`, `symoflow generate`
-//! and `symoflow bench retarget`. Later issues add `eval` and `run` (the daemon itself).
+//! `symoflow bench retarget|model`, `symoflow eval`, and the daemon itself: `symoflow run`
+//! (with `check-config`, `config schema` and `status`). The daemon is the library
+//! `symoflow_daemon`; this binary only parses arguments.
 
 use clap::{Parser, Subcommand};
 
@@ -35,6 +37,15 @@ enum Command {
     Generate(cli::generate::GenerateArgs),
     /// Evaluate a model with the InterGen protocol; `eval train-evaluator` trains the evaluator.
     Eval(cli::eval::EvalArgs),
+    /// The daemon: the partner in, the reaction, the control loop, the robot out.
+    Run(cli::run::RunArgs),
+    /// Check a daemon config file (and the robot files it names).
+    CheckConfig(cli::run::CheckConfigArgs),
+    /// The daemon config's JSON Schema.
+    #[command(subcommand)]
+    Config(cli::run::ConfigCommand),
+    /// Read a running daemon's status from its zenoh status topic.
+    Status(cli::run::StatusArgs),
     /// Speed measurements, written as JSON.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
@@ -43,6 +54,18 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Run(args) => {
+            return match cli::run::run(args) {
+                Ok(code) => std::process::ExitCode::from(code),
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    std::process::ExitCode::FAILURE
+                }
+            };
+        }
+        Command::CheckConfig(args) => cli::run::check_config(args),
+        Command::Config(cmd) => cli::run::config(cmd),
+        Command::Status(args) => cli::run::status(args),
         Command::Data(cmd) => cli::data::run(cmd),
         Command::Retarget(args) => cli::retarget::run(args),
         Command::Train(cmd) => cli::train::run(cmd),

@@ -10,7 +10,9 @@
 //! also commits the first hop, which a robot spends standing still. Steps past the committed
 //! ones are kept as estimates, where a warm start (`SamplerOptions::t_start > 0`) begins.
 
-use symoflow_motion::Motion;
+use std::collections::VecDeque;
+
+use symoflow_motion::{Frame, Motion};
 use symoflow_motion::features::Canonicalisation;
 use symoflow_motion::rng::Rng;
 
@@ -71,22 +73,345 @@ impl OnlineReactionConfig {
     }
 }
 
-/// The state of one online reaction: the robot's committed tokens and the last window's
-/// estimates of the ones after them.
+/// The streaming online reaction the daemon's engine runs: partner frames are pushed as they
+/// arrive into a bounded history (the model's window limit + 1 frames), the robot's tokens are
+/// kept only as far back as the window reaches, so a hop costs the same after an hour as after
+/// ten seconds and memory stays bounded.
+///
+/// `horizon` latent steps past the committed ones are generated as estimates each hop (the
+/// partner's unknown future inside the window is its last known token step repeated): the plan
+/// then reaches that far ahead of `now + hop`, so the robot has motion to play while the next
+/// hop is computed.
 #[derive(Debug)]
-pub struct OnlineReaction<'m> {
+pub struct StreamingReaction<'m> {
     model: &'m SymoflowModel,
-    /// Window and hop in latent steps.
+    /// Window, hop and horizon in latent steps.
     window: usize,
     hop: usize,
-    /// The robot's tokens, `steps x j`: committed up to `committed`, estimates after.
-    own: Vec<u32>,
-    estimate: Vec<Option<u32>>,
+    horizon: usize,
+    /// The partner's most recent frames; `partner_base` is the absolute index of the first.
+    partner: VecDeque<Frame>,
+    partner_base: usize,
+    fps: f32,
+    /// The robot's tokens from absolute step `own_base` on: committed up to `committed`,
+    /// estimates after.
+    own: VecDeque<u32>,
+    estimate: VecDeque<Option<u32>>,
+    own_base: usize,
     committed: usize,
     /// The last step a bounded run (a clip of known length) may reach.
     limit: Option<usize>,
     /// The partner's canonical frame, fixed at the first hop.
     frame: Option<Canonicalisation>,
+    /// Decide from the newest partner frames when behind (the daemon); off: exactly one hop
+    /// per call (the evaluation protocol).
+    catch_up: bool,
+}
+
+/// What one hop of a [`StreamingReaction`] produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HopResult {
+    /// Latent steps committed by this hop (absolute).
+    pub committed: std::ops::Range<usize>,
+    /// The steps whose robot tokens `tokens` holds: the whole window (absolute).
+    pub window: std::ops::Range<usize>,
+    /// The robot's tokens over `window` (`window.len() x latent_joints`): committed ones and
+    /// the estimates after them.
+    pub tokens: Vec<u32>,
+    /// The partner's newest step known to this hop (exclusive): `now`.
+    pub now: usize,
+}
+
+impl<'m> StreamingReaction<'m> {
+    /// A reaction that starts now; `horizon_frames` (a multiple of 4) of estimates past each
+    /// hop; `limit_frames`: stop at this many frames (a clip of known length), `None` for an
+    /// open-ended run.
+    pub fn new(
+        model: &'m SymoflowModel,
+        config: OnlineReactionConfig,
+        horizon_frames: usize,
+        limit_frames: Option<usize>,
+    ) -> Result<Self, ModelError> {
+        config.validate(model.max_frames())?;
+        let d = VqVaeConfig::TIME_DOWNSAMPLE;
+        if !horizon_frames.is_multiple_of(d) || horizon_frames + config.hop_frames > config.window_frames {
+            return Err(ModelError::InvalidConfig {
+                field: "horizon_frames",
+                reason: format!(
+                    "must be a multiple of {d} with hop + horizon within the {}-frame window, got {horizon_frames}",
+                    config.window_frames
+                ),
+            });
+        }
+        Ok(Self {
+            model,
+            window: config.window_frames / d,
+            hop: config.hop_frames / d,
+            horizon: horizon_frames / d,
+            partner: VecDeque::new(),
+            partner_base: 0,
+            fps: crate::pipeline::MODEL_FPS,
+            own: VecDeque::new(),
+            estimate: VecDeque::new(),
+            own_base: 0,
+            committed: 0,
+            limit: limit_frames.map(|f| f / d),
+            frame: None,
+            catch_up: false,
+        })
+    }
+
+    /// When a hop runs late and more partner frames than it needs have arrived, decide from
+    /// the newest of them (committing the missed steps at once) instead of one hop per call.
+    pub fn with_catch_up(mut self, on: bool) -> Self {
+        self.catch_up = on;
+        self
+    }
+
+    /// The model this reaction runs.
+    pub fn model(&self) -> &'m SymoflowModel {
+        self.model
+    }
+
+    /// Latent steps of the robot committed so far.
+    pub fn committed_steps(&self) -> usize {
+        self.committed
+    }
+
+    /// Partner frames pushed so far (absolute count).
+    pub fn partner_frames(&self) -> usize {
+        self.partner_base + self.partner.len()
+    }
+
+    /// Partner frames held (at most the model's window limit + 1).
+    pub fn partner_history_len(&self) -> usize {
+        self.partner.len()
+    }
+
+    /// The partner's canonical frame, once the first hop fixed it.
+    pub fn canonical_frame(&self) -> Option<Canonicalisation> {
+        self.frame
+    }
+
+    /// Whether a bounded run has committed all its steps.
+    pub fn finished(&self) -> bool {
+        self.limit.is_some_and(|l| self.committed >= l)
+    }
+
+    /// The partner frames (absolute count) the next hop needs: its first decision waits for
+    /// one hop of partner motion, each later one for one hop more (+1 frame for the
+    /// velocities).
+    pub fn next_partner_frames(&self) -> usize {
+        let now = if self.committed == 0 {
+            self.hop
+        } else {
+            self.committed
+        };
+        self.capped(now) * VqVaeConfig::TIME_DOWNSAMPLE + 1
+    }
+
+    /// Whether enough partner frames arrived for the next hop.
+    pub fn ready(&self) -> bool {
+        !self.finished() && self.partner_frames() >= self.next_partner_frames()
+    }
+
+    fn capped(&self, steps: usize) -> usize {
+        self.limit.map_or(steps, |l| steps.min(l))
+    }
+
+    /// Appends the partner's next frame (model frame, 30 fps). Only the last
+    /// `max_frames + 1` frames are kept.
+    pub fn push_partner(&mut self, frame: Frame) {
+        self.partner.push_back(frame);
+        let keep = self.model.max_frames() + 1;
+        while self.partner.len() > keep {
+            self.partner.pop_front();
+            self.partner_base += 1;
+        }
+    }
+
+    /// The robot's token at absolute step `t`, spatial `k`, as the window knows it.
+    fn own_token(&self, t: usize, k: usize) -> OwnToken {
+        let j = self.model.latent_joints();
+        let i = (t - self.own_base) * j + k;
+        if t < self.committed {
+            OwnToken::Executed(self.own[i])
+        } else if let Some(e) = self.estimate[i] {
+            OwnToken::Estimated(e)
+        } else {
+            OwnToken::Unknown
+        }
+    }
+
+    /// Replaces committed tokens from absolute step `from` on (`tokens.len()` a multiple of
+    /// the latent joints, ending at or before the committed steps) — the executed past as the
+    /// robot really performed it, re-encoded by the caller.
+    pub fn replace_committed(&mut self, from: usize, tokens: &[u32]) -> Result<(), ModelError> {
+        let j = self.model.latent_joints();
+        let steps = tokens.len() / j;
+        if !tokens.len().is_multiple_of(j) || from < self.own_base || from + steps > self.committed {
+            return Err(ModelError::InvalidConfig {
+                field: "replace_committed",
+                reason: format!(
+                    "steps {from}..{} are not within the held committed steps {}..{}",
+                    from + steps,
+                    self.own_base,
+                    self.committed
+                ),
+            });
+        }
+        let vocab = self.model.vq.codebook_size();
+        if let Some((index, &token)) = tokens.iter().enumerate().find(|(_, t)| **t as usize >= vocab) {
+            return Err(ModelError::TokenOutOfRange {
+                what: "replaced robot token",
+                index,
+                token,
+                vocab,
+            });
+        }
+        let at = (from - self.own_base) * j;
+        for (i, &t) in tokens.iter().enumerate() {
+            self.own[at + i] = t;
+        }
+        Ok(())
+    }
+
+    /// The held partner frames from absolute index `start` to `end` as a motion.
+    fn partner_motion(&self, start: usize, end: usize) -> Result<Motion, ModelError> {
+        let frames: Vec<Frame> = self
+            .partner
+            .range(start - self.partner_base..end - self.partner_base)
+            .copied()
+            .collect();
+        Ok(Motion::new(self.fps, frames)?)
+    }
+
+    /// One hop over the partner frames pushed so far (at least
+    /// [`Self::next_partner_frames`]; later ones are not looked at: the hop is causal).
+    pub fn hop(
+        &mut self,
+        text: &[f32],
+        options: &SamplerOptions,
+        rng: &mut Rng,
+    ) -> Result<HopResult, ModelError> {
+        if self.finished() {
+            return Err(ModelError::InvalidConfig {
+                field: "hop",
+                reason: "the reaction has committed all its steps".into(),
+            });
+        }
+        let d = VqVaeConfig::TIME_DOWNSAMPLE;
+        let want = self.next_partner_frames();
+        if self.partner_frames() < want {
+            return Err(ModelError::InvalidConfig {
+                field: "partner",
+                reason: format!(
+                    "the hop after step {} needs the partner's first {want} frames, got {}",
+                    self.committed,
+                    self.partner_frames()
+                ),
+            });
+        }
+        let mut now = (want - 1) / d;
+        if self.catch_up && self.committed > 0 {
+            // Behind the partner (a slow hop): decide from the newest frames, committing the
+            // missed steps in this hop, as far as the window still reaches back to them.
+            let newest = self.capped((self.partner_frames() - 1) / d);
+            let reach = self.committed + self.window - self.hop - self.horizon;
+            now = now.max(newest.min(reach));
+        }
+        let m = self.model;
+        let j = m.latent_joints();
+        let frame = match self.frame {
+            Some(f) => f,
+            None => {
+                let f = Canonicalisation::of_person(&self.partner_motion(self.partner_base, want)?);
+                self.frame = Some(f);
+                f
+            }
+        };
+        // Each hop re-encodes at most the model's window limit of the partner's history, so
+        // a hop costs the same after an hour as after ten seconds. A window well below that
+        // limit (the default 64 of 300 frames) lies beyond the encoder's receptive field from
+        // the stretch's start, so its tokens equal a longer encoding's
+        // (`tests/online_reaction.rs`); a window near the limit sees edge effects at its start.
+        let lo = now.saturating_sub(m.max_frames() / d).max(self.partner_base.div_ceil(d));
+        let stretch = self.partner_motion(lo * d, now * d + 1)?;
+        let known_partner = m.tokens_in_frame(&stretch, &frame)?;
+        let target = self.capped(now + self.hop);
+        let end = self.capped((target + self.horizon).max(self.window));
+        let start = end.saturating_sub(self.window);
+        // Room for the window's steps, and nothing kept from before it.
+        let held_end = self.own_base + self.own.len() / j.max(1);
+        for _ in held_end..end {
+            for _ in 0..j {
+                self.own.push_back(0);
+                self.estimate.push_back(None);
+            }
+        }
+        let mut partner_win = Vec::with_capacity((end - start) * j);
+        let mut own_win = Vec::with_capacity((end - start) * j);
+        for t in start..end {
+            let src = t.min(now - 1) - lo;
+            partner_win.extend_from_slice(&known_partner[src * j..(src + 1) * j]);
+            for k in 0..j {
+                own_win.push(self.own_token(t, k));
+            }
+        }
+        let filled = m.infill_reaction(&partner_win, &own_win, text, options, rng)?;
+        for t in start..end {
+            let w = t - start;
+            let row = (t - self.own_base) * j;
+            for k in 0..j {
+                let f = filled[w * j + k];
+                if t >= self.committed && t < target {
+                    self.own[row + k] = f;
+                    self.estimate[row + k] = None;
+                } else if t >= target {
+                    self.estimate[row + k] = Some(f);
+                }
+            }
+        }
+        let mut tokens = Vec::with_capacity((end - start) * j);
+        for t in start..end {
+            let row = (t - self.own_base) * j;
+            for k in 0..j {
+                tokens.push(if t < target {
+                    self.own[row + k]
+                } else {
+                    self.estimate[row + k].unwrap_or(filled[(t - start) * j + k])
+                });
+            }
+        }
+        let done = self.committed..target;
+        self.committed = target;
+        // Forget the steps the next window cannot reach.
+        let next_start = (self.capped(self.committed + self.hop + self.horizon).max(self.window))
+            .saturating_sub(self.window);
+        while self.own_base < next_start.min(self.committed) {
+            for _ in 0..j {
+                self.own.pop_front();
+                self.estimate.pop_front();
+            }
+            self.own_base += 1;
+        }
+        Ok(HopResult {
+            committed: done,
+            window: start..end,
+            tokens,
+            now,
+        })
+    }
+}
+
+/// The online reaction to a partner whose motion is given as a growing prefix (the evaluation
+/// protocol's view): a [`StreamingReaction`] without horizon that is fed the prefix's new
+/// frames each hop, so the evaluation runs the daemon's streaming code.
+#[derive(Debug)]
+pub struct OnlineReaction<'m> {
+    inner: StreamingReaction<'m>,
+    /// Every committed token (the evaluation decodes the whole reaction at the end).
+    all: Vec<u32>,
 }
 
 impl<'m> OnlineReaction<'m> {
@@ -97,48 +422,35 @@ impl<'m> OnlineReaction<'m> {
         config: OnlineReactionConfig,
         limit_frames: Option<usize>,
     ) -> Result<Self, ModelError> {
-        config.validate(model.max_frames())?;
-        let d = VqVaeConfig::TIME_DOWNSAMPLE;
         Ok(Self {
-            model,
-            window: config.window_frames / d,
-            hop: config.hop_frames / d,
-            own: Vec::new(),
-            estimate: Vec::new(),
-            committed: 0,
-            limit: limit_frames.map(|f| f / d),
-            frame: None,
+            inner: StreamingReaction::new(model, config, 0, limit_frames)?,
+            all: Vec::new(),
         })
     }
 
     /// Latent steps of the robot committed so far.
     pub fn committed_steps(&self) -> usize {
-        self.committed
+        self.inner.committed_steps()
     }
 
     /// The robot's committed tokens (`committed_steps() x j`).
     pub fn committed_tokens(&self) -> &[u32] {
-        &self.own[..self.committed * self.model.latent_joints()]
+        &self.all
     }
 
     /// Whether a bounded run has committed all its steps.
     pub fn finished(&self) -> bool {
-        self.limit.is_some_and(|l| self.committed >= l)
+        self.inner.finished()
     }
 
-    /// The partner frames the next hop needs: its first decision waits for one hop of
-    /// partner motion, each later one for one hop more (+1 frame for the velocities).
+    /// The partner frames the next hop needs (see [`StreamingReaction::next_partner_frames`]).
     pub fn next_partner_frames(&self) -> usize {
-        let now = if self.committed == 0 {
-            self.hop
-        } else {
-            self.committed
-        };
-        self.capped(now) * VqVaeConfig::TIME_DOWNSAMPLE + 1
+        self.inner.next_partner_frames()
     }
 
-    fn capped(&self, steps: usize) -> usize {
-        self.limit.map_or(steps, |l| steps.min(l))
+    /// The streaming reaction underneath.
+    pub fn streaming(&self) -> &StreamingReaction<'m> {
+        &self.inner
     }
 
     /// One hop. `partner` holds the partner's motion up to now: exactly
@@ -157,69 +469,27 @@ impl<'m> OnlineReaction<'m> {
                 reason: "the reaction has committed all its steps".into(),
             });
         }
-        let d = VqVaeConfig::TIME_DOWNSAMPLE;
         let want = self.next_partner_frames();
         if partner.frames().len() != want {
             return Err(ModelError::InvalidConfig {
                 field: "partner",
                 reason: format!(
                     "the hop after step {} needs the partner's first {want} frames, got {}",
-                    self.committed,
+                    self.committed_steps(),
                     partner.frames().len()
                 ),
             });
         }
-        let now = (want - 1) / d;
-        let m = self.model;
-        let j = m.latent_joints();
-        // The partner's canonical frame is fixed by its frames at the first hop; each hop
-        // re-encodes at most the model's window limit of its history (all of it up to then),
-        // so a hop costs the same after an hour as after ten seconds. A window well below that
-        // limit (the default 64 of 300 frames) lies beyond the encoder's receptive field from
-        // the stretch's start, so its tokens equal a longer encoding's
-        // (`tests/online_reaction.rs`); a window near the limit sees edge effects at its start.
-        let frame = *self
-            .frame
-            .get_or_insert_with(|| Canonicalisation::of_person(partner));
-        let lo = now.saturating_sub(m.max_frames() / d);
-        let stretch = partner.slice(lo * d, now * d + 1)?;
-        let known_partner = m.tokens_in_frame(&stretch, &frame)?;
-        let target = self.capped(now + self.hop);
-        let end = self.capped(target.max(self.window));
-        let start = end.saturating_sub(self.window);
-        if self.own.len() < end * j {
-            self.own.resize(end * j, 0);
-            self.estimate.resize(end * j, None);
+        for f in &partner.frames()[self.inner.partner_frames()..] {
+            self.inner.push_partner(*f);
         }
-        let mut partner_win = Vec::with_capacity((end - start) * j);
-        let mut own_win = Vec::with_capacity((end - start) * j);
-        for t in start..end {
-            let src = t.min(now - 1) - lo;
-            partner_win.extend_from_slice(&known_partner[src * j..(src + 1) * j]);
-            for k in t * j..(t + 1) * j {
-                own_win.push(if t < self.committed {
-                    OwnToken::Executed(self.own[k])
-                } else if let Some(e) = self.estimate[k] {
-                    OwnToken::Estimated(e)
-                } else {
-                    OwnToken::Unknown
-                });
-            }
+        let r = self.inner.hop(text, options, rng)?;
+        let j = self.inner.model().latent_joints();
+        let w0 = r.window.start;
+        for t in r.committed.clone() {
+            let w = t - w0;
+            self.all.extend_from_slice(&r.tokens[w * j..(w + 1) * j]);
         }
-        let filled = m.infill_reaction(&partner_win, &own_win, text, options, rng)?;
-        for t in start..end {
-            let w = t - start;
-            let (row, out) = (t * j..(t + 1) * j, w * j..(w + 1) * j);
-            if t >= self.committed && t < target {
-                self.own[row].copy_from_slice(&filled[out]);
-            } else if t >= target {
-                for (e, &f) in self.estimate[row].iter_mut().zip(&filled[out]) {
-                    *e = Some(f);
-                }
-            }
-        }
-        let done = self.committed..target;
-        self.committed = target;
-        Ok(done)
+        Ok(r.committed)
     }
 }

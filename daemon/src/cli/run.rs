@@ -1,0 +1,346 @@
+//! `symoflow run`: the daemon itself. Also `symoflow check-config`, `symoflow config schema`
+//! and `symoflow status`.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use symoflow_daemon::config::{DaemonConfig, LogFormat};
+use symoflow_daemon::daemon::write_report;
+use symoflow_daemon::{Daemon, ExitReason, Status, paths};
+use symoflow_drivers::SystemClock;
+
+/// The config `symoflow run` uses without `--config`: the OP3 on mock hardware reacting to
+/// the bundled partner motion.
+pub const DEFAULT_CONFIG: &str = "op3-mock.toml";
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Daemon config (TOML) [default: the shipped daemon/configs/op3-mock.toml: mock
+    /// hardware, a bundled partner motion].
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Stop by itself after this many seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Write the run's counters and figures as JSON here when it ends.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Override the config's prompt.
+    #[arg(long)]
+    pub prompt: Option<String>,
+    /// Log format (overrides telemetry.log_format).
+    #[arg(long, value_parser = ["text", "json"])]
+    pub log_format: Option<String>,
+    /// No live status line on the terminal.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct CheckConfigArgs {
+    /// The config file to check.
+    pub file: PathBuf,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ConfigCommand {
+    /// Print the JSON Schema of the daemon config.
+    Schema,
+}
+
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    /// zenoh endpoint of the daemon's telemetry session, e.g. tcp/127.0.0.1:7447.
+    #[arg(long)]
+    pub connect: String,
+    /// Status key [default: symoflow/<robot>/status].
+    #[arg(long)]
+    pub key: Option<String>,
+    /// Robot name in the default key.
+    #[arg(long, default_value = "op3")]
+    pub robot: String,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub timeout: f64,
+    /// Print the whole status as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn default_config() -> PathBuf {
+    paths::configs_dir().join(DEFAULT_CONFIG)
+}
+
+fn load(path: &Path) -> Result<DaemonConfig> {
+    Ok(DaemonConfig::from_file(path)?)
+}
+
+#[allow(clippy::print_stdout)]
+pub fn check_config(args: CheckConfigArgs) -> Result<()> {
+    let c = load(&args.file)?;
+    let robots = c
+        .robot
+        .robots_dir
+        .as_ref()
+        .map_or_else(paths::robots_dir, |d| c.resolve(d));
+    let files = symoflow_daemon::robot::RobotFiles::load(&robots, &c.robot.name)
+        .with_context(|| format!("{}: robot.name = {:?}", args.file.display(), c.robot.name))?;
+    println!(
+        "{}: ok (robot {} with {} joints, partner {:?}, driver {}, {} Hz)",
+        args.file.display(),
+        c.robot.name,
+        files.joint_names().len(),
+        c.partner.source,
+        c.driver.kind(),
+        c.control.rate_hz
+    );
+    Ok(())
+}
+
+#[allow(clippy::print_stdout)]
+pub fn config(cmd: ConfigCommand) -> Result<()> {
+    match cmd {
+        ConfigCommand::Schema => {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&DaemonConfig::json_schema())?
+            );
+        }
+    }
+    Ok(())
+}
+
+fn init_logs(format: LogFormat, level: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let b = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Text => b.try_init(),
+        LogFormat::Json => b.json().try_init(),
+    };
+}
+
+fn mtime(p: &Path) -> Option<SystemTime> {
+    std::fs::metadata(p).and_then(|m| m.modified()).ok()
+}
+
+fn status_line(s: &Status) -> String {
+    let hop = s.engine.hop_ms.summary();
+    format!(
+        "{:?} | t {:.1}s | partner {:.0} Hz, {} in, {} dropped | hops {} (p50 {:.0} ms), overruns {} | ticks {}, missed {} | plans {}",
+        s.state,
+        s.uptime_s,
+        s.input.rate_hz,
+        s.input.ingested,
+        s.input.drops.values().sum::<u64>(),
+        s.engine.hops,
+        hop.p50.unwrap_or(0.0),
+        s.engine.overruns,
+        s.control.ticks,
+        s.control.missed_ticks,
+        s.control.plans_taken,
+    )
+}
+
+/// What the robot did, for a person.
+pub fn summary(s: &Status) -> String {
+    let mut out = String::new();
+    let c = &s.control;
+    let hop = s.engine.hop_ms.summary();
+    let lat = c.command_latency_ms.summary();
+    let jit = c.tick_jitter_ms.summary();
+    out.push_str(&format!(
+        "robot {} on {}: {:.1} s, {} control ticks at {} Hz ({} missed), final state {:?}\n",
+        s.robot, s.driver, s.uptime_s, c.ticks, c.rate_hz, c.missed_ticks, c.state
+    ));
+    out.push_str(&format!(
+        "partner: {} frames received, {} ingested at 30 fps, dropped {:?}\n",
+        s.input.received, s.input.ingested, s.input.drops
+    ));
+    out.push_str(&format!(
+        "engine: {} hops, {} plans, {} overruns, hop p50 {:.1} ms / p99 {:.1} ms; prompt {:?}\n",
+        s.engine.hops,
+        s.engine.plans_published,
+        s.engine.overruns,
+        hop.p50.unwrap_or(f64::NAN),
+        hop.p99.unwrap_or(f64::NAN),
+        s.engine.prompt
+    ));
+    out.push_str(&format!(
+        "control: command latency p50 {:.3} / p99 {:.3} ms, tick jitter p99 {:.3} ms, {} range clamps, {} step limits, {} ticks past a plan's end\n",
+        lat.p50.unwrap_or(f64::NAN),
+        lat.p99.unwrap_or(f64::NAN),
+        jit.p99.unwrap_or(f64::NAN),
+        c.range_clamps,
+        c.step_limits,
+        c.starved_ticks
+    ));
+    let mut moved: Vec<(f64, usize)> = c
+        .travel_rad
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (*t, i))
+        .collect();
+    moved.sort_by(|a, b| b.0.total_cmp(&a.0));
+    out.push_str("joints that moved most (travel, range of commands):\n");
+    for (t, i) in moved.iter().take(6) {
+        out.push_str(&format!(
+            "  {:<28} {:>6.2} rad  [{:+.2}, {:+.2}]\n",
+            c.joints.get(*i).map_or("?", String::as_str),
+            t,
+            c.min_rad.get(*i).copied().unwrap_or(f64::NAN),
+            c.max_rad.get(*i).copied().unwrap_or(f64::NAN)
+        ));
+    }
+    if let Some(e) = c.last_error.as_ref().or(s.engine.last_error.as_ref()) {
+        out.push_str(&format!("last error: {e}\n"));
+    }
+    out
+}
+
+#[allow(clippy::print_stdout, clippy::print_stderr)]
+pub fn run(args: RunArgs) -> Result<u8> {
+    let path = args.config.clone().unwrap_or_else(default_config);
+    let mut config = load(&path)?;
+    if let Some(p) = &args.prompt {
+        config.model.prompt = p.clone();
+    }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration {d}: must be a positive number of seconds");
+    }
+    let format = match args.log_format.as_deref() {
+        Some("json") => LogFormat::Json,
+        Some(_) => LogFormat::Text,
+        None => config.telemetry.log_format,
+    };
+    init_logs(format, &config.telemetry.log_level);
+    if args.config.is_none() {
+        tracing::info!(config = %path.display(), "no --config: the shipped mock-hardware demo");
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let hup = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).context("signal handler")?;
+    }
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&hup))
+        .context("signal handler")?;
+    let handle = Daemon::start(config, Arc::new(SystemClock))
+        .with_context(|| format!("starting the daemon from {}", path.display()))?;
+    let started = Instant::now();
+    let live = !args.quiet && std::io::stderr().is_terminal();
+    let mut seen = mtime(&path);
+    let mut last_line = Instant::now();
+    while !stop.load(Ordering::Relaxed) && !handle.stopping() {
+        std::thread::sleep(Duration::from_millis(50));
+        if args.duration.is_some_and(|d| started.elapsed().as_secs_f64() >= d) {
+            break;
+        }
+        let changed = mtime(&path);
+        if hup.swap(false, Ordering::Relaxed) || changed != seen {
+            seen = changed;
+            match DaemonConfig::from_file(&path) {
+                Ok(new) => match handle.reload(new) {
+                    Ok(o) => tracing::info!(applied = ?o.applied, need_restart = ?o.need_restart, "reload"),
+                    Err(e) => tracing::error!(error = %e, "reload refused"),
+                },
+                Err(e) => tracing::error!(error = %e, "reload refused: the running config stays"),
+            }
+        }
+        if live && last_line.elapsed() > Duration::from_millis(500) {
+            last_line = Instant::now();
+            eprint!("\r\x1b[2K{}", status_line(&handle.status()));
+        }
+    }
+    if live {
+        eprintln!();
+    }
+    let status = handle.shutdown();
+    print!("{}", summary(&status));
+    if let Some(r) = &args.report {
+        write_report(r, &status).with_context(|| format!("writing {}", r.display()))?;
+        println!("report: {}", r.display());
+    }
+    let exit = status.exit.unwrap_or(ExitReason::Stopped);
+    if exit != ExitReason::Stopped {
+        eprintln!("error: the daemon ended: {exit:?}");
+    }
+    Ok(exit.exit_code())
+}
+
+#[allow(clippy::print_stdout)]
+pub fn status(args: StatusArgs) -> Result<()> {
+    use symoflow_drivers::zenoh::{ZenohSessionConfig, ZenohSubscriber};
+    let session = ZenohSessionConfig {
+        connect: vec![args.connect.clone()],
+        ..Default::default()
+    }
+    .open()
+    .with_context(|| format!("opening a zenoh session to {}", args.connect))?;
+    let key = args
+        .key
+        .clone()
+        .unwrap_or_else(|| format!("symoflow/{}/status", args.robot));
+    let sub = ZenohSubscriber::declare(&session, &key, 4)?;
+    let Some(p) = sub.recv_timeout(Duration::from_secs_f64(args.timeout.max(0.1)))? else {
+        bail!(
+            "no status on `{key}` within {} s (is the daemon running with telemetry.zenoh set?)",
+            args.timeout
+        );
+    };
+    let v: serde_json::Value = serde_json::from_slice(&p.payload)
+        .with_context(|| format!("status on `{key}` is not JSON"))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let s: StatusView = serde_json::from_value(v)?;
+        println!(
+            "{} on {}: {} for {:.1} s; partner {:.0} Hz ({} dropped); {} hops, {} overruns; {} ticks, {} missed",
+            s.robot,
+            s.driver,
+            s.state,
+            s.uptime_s,
+            s.input.rate_hz,
+            s.input.drops.values().sum::<u64>(),
+            s.engine.hops,
+            s.engine.overruns,
+            s.control.ticks,
+            s.control.missed_ticks
+        );
+    }
+    Ok(())
+}
+
+#[derive(Debug, serde::Deserialize)]
+struct StatusView {
+    robot: String,
+    driver: String,
+    state: String,
+    uptime_s: f64,
+    input: InputView,
+    engine: EngineView,
+    control: ControlView,
+}
+#[derive(Debug, serde::Deserialize)]
+struct InputView {
+    rate_hz: f64,
+    drops: std::collections::BTreeMap<String, u64>,
+}
+#[derive(Debug, serde::Deserialize)]
+struct EngineView {
+    hops: u64,
+    overruns: u64,
+}
+#[derive(Debug, serde::Deserialize)]
+struct ControlView {
+    ticks: u64,
+    missed_ticks: u64,
+}

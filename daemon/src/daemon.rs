@@ -1,0 +1,593 @@
+//! The daemon's life cycle: [`Daemon::start`] from a config and an injected clock starts the
+//! partner input, the reaction engine (its own thread and thread pool), the control loop
+//! (its own thread) and the status publisher; [`DaemonHandle`] stops them, reloads the live
+//! keys and reads the status.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use serde::Serialize;
+use symoflow_drivers::Clock;
+use symoflow_model::flow::SamplerOptions;
+use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
+
+use crate::config::{DaemonConfig, RobotMode};
+use crate::control::{ControlCore, ControlState, ControlStats};
+use crate::engine::{
+    EngineCommand, EngineCore, EngineFrame, EngineStats, GeneratorSettings, ModelGenerator,
+    run_engine,
+};
+use crate::hardware;
+use crate::input::{self, PartnerSource};
+use crate::partner;
+use crate::paths;
+use crate::plan::PlanSlot;
+use crate::robot::RobotFiles;
+
+/// Frames queued between ingest and the engine before new ones are dropped.
+pub const ENGINE_QUEUE_FRAMES: usize = 1024;
+
+/// The daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error(transparent)]
+    Robot(#[from] crate::robot::RobotFilesError),
+    #[error("partner input: {0}")]
+    Input(#[from] input::InputError),
+    #[error("driver: {0}")]
+    Hardware(#[from] hardware::HardwareError),
+    #[error("control loop: {0}")]
+    Control(#[from] crate::control::ControlError),
+    #[error("thread: {0}")]
+    Thread(#[from] std::io::Error),
+    #[error("telemetry zenoh session: {0}")]
+    Telemetry(String),
+}
+
+/// Why the daemon ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExitReason {
+    /// Stopped on request (duration, signal, handle).
+    Stopped,
+    /// A driver fault put the robot in its safe state.
+    DriverFault,
+    /// The engine could not load or run the model.
+    EngineFailed,
+    /// The partner input failed.
+    InputFailed,
+}
+
+impl ExitReason {
+    /// The process exit code that says why.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Self::Stopped => 0,
+            Self::DriverFault => 3,
+            Self::EngineFailed => 4,
+            Self::InputFailed => 5,
+        }
+    }
+}
+
+/// The partner input's counters.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct InputStats {
+    pub source: String,
+    pub received: u64,
+    pub ingested: u64,
+    /// Frames dropped, by reason.
+    pub drops: std::collections::BTreeMap<String, u64>,
+    /// Frames the engine queue could not take.
+    pub engine_queue_full: u64,
+    /// Received frames per second over the last second.
+    pub rate_hz: f64,
+    pub finished: bool,
+    pub last_error: Option<String>,
+}
+
+/// Everything the status topic, `symoflow status` and the run report show.
+#[derive(Debug, Clone, Serialize)]
+pub struct Status {
+    pub robot: String,
+    pub driver: String,
+    pub state: ControlState,
+    pub uptime_s: f64,
+    pub input: InputStats,
+    pub engine: EngineStats,
+    pub control: ControlStats,
+    pub reloads: u64,
+    pub reload_errors: u64,
+    pub exit: Option<ExitReason>,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    input: Mutex<InputStats>,
+    engine: Arc<Mutex<EngineStats>>,
+    control: Arc<Mutex<ControlStats>>,
+    reloads: Mutex<(u64, u64)>,
+    exit: Mutex<Option<ExitReason>>,
+}
+
+impl Shared {
+    fn set_exit(&self, r: ExitReason) {
+        let mut e = self.exit.lock().unwrap_or_else(|p| p.into_inner());
+        if e.is_none() {
+            *e = Some(r);
+        }
+    }
+}
+
+/// The running daemon.
+#[derive(Debug)]
+pub struct DaemonHandle {
+    config: Mutex<DaemonConfig>,
+    clock: Arc<dyn Clock>,
+    started: Duration,
+    stop: Arc<AtomicBool>,
+    shared: Arc<Shared>,
+    safety: Arc<Mutex<crate::config::SafetySection>>,
+    commands: Mutex<mpsc::Sender<EngineCommand>>,
+    threads: Mutex<Vec<(String, JoinHandle<()>)>>,
+}
+
+/// Starts daemons.
+#[derive(Debug)]
+pub struct Daemon;
+
+impl Daemon {
+    /// Starts everything the config names. Returns once the threads run (the model loads on
+    /// its own thread; until its first plan the robot holds its measured pose).
+    pub fn start(config: DaemonConfig, clock: Arc<dyn Clock>) -> Result<DaemonHandle, StartError> {
+        config.validate()?;
+        let robots_dir = config
+            .robot
+            .robots_dir
+            .as_ref()
+            .map_or_else(paths::robots_dir, |d| config.resolve(d));
+        let files = RobotFiles::load(&robots_dir, &config.robot.name)?;
+        let retargeter = files.retargeter(config.robot.mode)?;
+        let group = hardware::open_group(&config, &files, clock.clone())?;
+        let source = partner::open_source(&config, clock.clone())?;
+        let ingest = partner::ingest_for(&config);
+
+        let stop = Arc::new(AtomicBool::new(false));
+        let shared = Arc::new(Shared::default());
+        let plans = PlanSlot::new();
+        let safety = Arc::new(Mutex::new(config.safety.clone()));
+        let (frame_tx, frame_rx) = mpsc::sync_channel::<EngineFrame>(ENGINE_QUEUE_FRAMES);
+        let (cmd_tx, cmd_rx) = mpsc::channel::<EngineCommand>();
+        let mut threads = Vec::new();
+
+        // Control loop.
+        let mut control = ControlCore::new(
+            group,
+            retargeter,
+            plans.clone(),
+            safety.clone(),
+            config.control.rate_hz,
+            Duration::from_secs_f64(config.control.crossfade_ms / 1e3),
+            Duration::from_secs_f64(config.control.soft_start_s),
+        )?;
+        control.start()?;
+        {
+            let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
+            threads.push((
+                "control".to_string(),
+                std::thread::Builder::new()
+                    .name("symoflow-control".into())
+                    .spawn(move || {
+                        let stats = shared.control.clone();
+                        if let Err(e) = control.run(clock.as_ref(), &stop, &stats) {
+                            tracing::error!(error = %e, "control loop ended on a driver fault");
+                            shared.set_exit(ExitReason::DriverFault);
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                    })?,
+            ));
+        }
+
+        // Engine.
+        {
+            let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
+            let cfg = config.clone();
+            threads.push((
+                "engine".to_string(),
+                std::thread::Builder::new()
+                    .name("symoflow-engine".into())
+                    .spawn(move || {
+                        if let Err(e) =
+                            engine_thread(&cfg, clock, &frame_rx, &cmd_rx, &plans, &shared, &stop)
+                        {
+                            tracing::error!(error = %e, "engine failed");
+                            if let Ok(mut s) = shared.engine.lock() {
+                                s.last_error = Some(e.clone());
+                            }
+                            shared.set_exit(ExitReason::EngineFailed);
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                    })?,
+            ));
+        }
+
+        // Partner input.
+        {
+            let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
+            threads.push((
+                "input".to_string(),
+                std::thread::Builder::new()
+                    .name("symoflow-input".into())
+                    .spawn(move || {
+                        input_thread(source, ingest, &frame_tx, clock, &shared, &stop);
+                    })?,
+            ));
+        }
+
+        // Status topic and prompt topic.
+        if config.telemetry.zenoh.is_set() {
+            let session = config
+                .telemetry
+                .zenoh
+                .session()
+                .open()
+                .map_err(|e| StartError::Telemetry(e.to_string()))?;
+            let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
+            let status_key = config.key_for(&config.telemetry.status_key);
+            let prompt_key = config.key_for(&config.model.prompt_key);
+            let period = Duration::from_secs_f64(1.0 / config.telemetry.status_rate_hz);
+            let (robot, driver) = (config.robot.name.clone(), config.driver.kind());
+            let prompts = cmd_tx.clone();
+            let t0 = clock.now();
+            threads.push((
+                "telemetry".to_string(),
+                std::thread::Builder::new()
+                    .name("symoflow-telemetry".into())
+                    .spawn(move || {
+                        let status = || {
+                            build_status(&shared, &robot, driver, clock.now().saturating_sub(t0))
+                        };
+                        if let Err(e) = telemetry_thread(
+                            session,
+                            &status_key,
+                            &prompt_key,
+                            period,
+                            status,
+                            &prompts,
+                            &stop,
+                        ) {
+                            tracing::error!(error = %e, "status topic failed");
+                        }
+                    })?,
+            ));
+        }
+
+        tracing::info!(
+            robot = %config.robot.name,
+            driver = config.driver.kind(),
+            rate_hz = config.control.rate_hz,
+            "daemon started"
+        );
+        Ok(DaemonHandle {
+            started: clock.now(),
+            clock,
+            config: Mutex::new(config),
+            stop,
+            shared,
+            safety,
+            commands: Mutex::new(cmd_tx),
+            threads: Mutex::new(threads),
+        })
+    }
+}
+
+fn engine_thread(
+    cfg: &DaemonConfig,
+    clock: Arc<dyn Clock>,
+    frames: &mpsc::Receiver<EngineFrame>,
+    commands: &mpsc::Receiver<EngineCommand>,
+    plans: &PlanSlot,
+    shared: &Shared,
+    stop: &AtomicBool,
+) -> Result<(), String> {
+    let threads = cfg.model.threads.unwrap_or_else(paths::default_model_threads);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("symoflow-model-{i}"))
+        .build()
+        .map_err(|e| format!("model thread pool: {e}"))?;
+    pool.install(|| {
+        let dir = cfg
+            .model
+            .dir
+            .as_ref()
+            .map_or_else(paths::model_dir, |d| cfg.resolve(d));
+        let device = symoflow_model::backend::device_by_name(&cfg.model.backend)
+            .map_err(|e| format!("model.backend: {e}"))?;
+        let t0 = std::time::Instant::now();
+        let model = SymoflowModel::load(&dir, &device)
+            .map_err(|e| format!("model {}: {e}", dir.display()))?;
+        let encoder = text_encoder_by_name(&model.text_encoder, &device)
+            .map_err(|e| format!("text encoder {}: {e}", model.text_encoder))?;
+        tracing::info!(
+            model = %dir.display(),
+            load_s = t0.elapsed().as_secs_f64(),
+            threads,
+            "model loaded"
+        );
+        let settings = GeneratorSettings {
+            window_frames: cfg.model.window_frames,
+            hop_frames: cfg.model.hop_frames,
+            horizon_frames: cfg.model.horizon_frames,
+            options: SamplerOptions {
+                nfe: cfg.model.steps_per_hop,
+                cfg_scale: cfg.model.guidance,
+                temperature: cfg.model.temperature,
+                ..SamplerOptions::default()
+            },
+            seed: cfg.model.seed,
+            pin_root: cfg.robot.mode == RobotMode::UpperBody,
+        };
+        let generator = ModelGenerator::new(&model, encoder, &cfg.model.prompt, &settings)
+            .map_err(|e| e.to_string())?;
+        let mut core = EngineCore::new(generator, clock, cfg.model.deadline_factor);
+        core.stats.prompt = cfg.model.prompt.clone();
+        core.stats.threads = threads;
+        run_engine(&mut core, frames, commands, plans, &shared.engine, stop);
+        Ok(())
+    })
+}
+
+fn input_thread(
+    mut source: Box<dyn PartnerSource>,
+    mut ingest: input::ingest::Ingest,
+    frames: &SyncSender<EngineFrame>,
+    clock: Arc<dyn Clock>,
+    shared: &Shared,
+    stop: &AtomicBool,
+) {
+    let mut arrivals: std::collections::VecDeque<Duration> = Default::default();
+    let name = source.name().to_string();
+    let mut stats = InputStats {
+        source: name,
+        ..Default::default()
+    };
+    while !stop.load(Ordering::Relaxed) {
+        match source.next_frame(Duration::from_millis(20)) {
+            Ok(Some(raw)) => {
+                stats.received += 1;
+                let now = clock.now();
+                arrivals.push_back(now);
+                while arrivals
+                    .front()
+                    .is_some_and(|t| now.saturating_sub(*t) > Duration::from_secs(1))
+                {
+                    arrivals.pop_front();
+                }
+                stats.rate_hz = arrivals.len() as f64;
+                if let Err(reason) = ingest.push(raw) {
+                    tracing::debug!(%reason, "partner frame dropped");
+                }
+                for f in ingest.drain() {
+                    stats.ingested += 1;
+                    let ef = EngineFrame {
+                        index: f.index,
+                        receive_time: f.receive_time,
+                        frame: f.frame,
+                    };
+                    if let Err(TrySendError::Full(_)) = frames.try_send(ef) {
+                        stats.engine_queue_full += 1;
+                    }
+                }
+            }
+            Ok(None) => {
+                if source.finished() && !stats.finished {
+                    stats.finished = true;
+                    tracing::info!("partner replay finished: the robot holds its last plan");
+                }
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "partner input failed");
+                stats.last_error = Some(e.to_string());
+                shared.set_exit(ExitReason::InputFailed);
+                stop.store(true, Ordering::Relaxed);
+            }
+        }
+        stats.drops = ingest.counters().by_reason();
+        if let Ok(mut s) = shared.input.try_lock() {
+            *s = stats.clone();
+        }
+    }
+    if let Ok(mut s) = shared.input.lock() {
+        *s = stats;
+    }
+}
+
+fn build_status(
+    shared: &Shared,
+    robot: &str,
+    driver: &str,
+    uptime: Duration,
+) -> Status {
+    let control = shared
+        .control
+        .lock()
+        .map(|c| c.clone())
+        .unwrap_or_default();
+    let (reloads, reload_errors) = *shared.reloads.lock().unwrap_or_else(|p| p.into_inner());
+    Status {
+        robot: robot.to_string(),
+        driver: driver.to_string(),
+        state: control.state,
+        uptime_s: uptime.as_secs_f64(),
+        input: shared.input.lock().map(|c| c.clone()).unwrap_or_default(),
+        engine: shared.engine.lock().map(|c| c.clone()).unwrap_or_default(),
+        control,
+        reloads,
+        reload_errors,
+        exit: *shared.exit.lock().unwrap_or_else(|p| p.into_inner()),
+    }
+}
+
+/// Publishes the status on zenoh and forwards prompts from the prompt topic.
+fn telemetry_thread(
+    session: symoflow_drivers::zenoh::Session,
+    status_key: &str,
+    prompt_key: &str,
+    period: Duration,
+    status: impl Fn() -> Status,
+    prompts: &mpsc::Sender<EngineCommand>,
+    stop: &AtomicBool,
+) -> Result<(), symoflow_drivers::zenoh::ZenohError> {
+    use symoflow_drivers::zenoh::{ZenohPublisher, ZenohSubscriber};
+    let publisher = ZenohPublisher::declare(&session, status_key)?;
+    let prompt_sub = ZenohSubscriber::declare(&session, prompt_key, 8)?;
+    let mut next = std::time::Instant::now();
+    loop {
+        let s = status();
+        if let Ok(text) = serde_json::to_vec(&s)
+            && let Err(e) = publisher.put(&text)
+        {
+            tracing::warn!(error = %e, "status publish failed");
+        }
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        next += period;
+        let wait = next.saturating_duration_since(std::time::Instant::now());
+        if let Some(p) = prompt_sub.recv_timeout(wait.max(Duration::from_millis(1)))? {
+            match String::from_utf8(p.payload) {
+                Ok(text) if !text.trim().is_empty() => {
+                    let _ = prompts.send(EngineCommand::Prompt(text.trim().to_string()));
+                }
+                _ => tracing::warn!(key = prompt_key, "prompt is not UTF-8 text: ignored"),
+            }
+            let now = std::time::Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What a reload did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReloadOutcome {
+    /// Live keys applied.
+    pub applied: Vec<&'static str>,
+    /// Keys that changed but need a restart (not applied).
+    pub need_restart: Vec<&'static str>,
+}
+
+impl DaemonHandle {
+    /// Asks every thread to stop (the control loop performs the driver's stop action).
+    pub fn request_stop(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether the daemon is stopping (on request or on a fault).
+    pub fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// The running config.
+    pub fn config(&self) -> DaemonConfig {
+        self.config
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// The status now.
+    pub fn status(&self) -> Status {
+        let cfg = self.config();
+        build_status(
+            &self.shared,
+            &cfg.robot.name,
+            cfg.driver.kind(),
+            self.clock.now().saturating_sub(self.started),
+        )
+    }
+
+    /// Applies a new config's live keys (prompt, safety limits); reports the keys that need a
+    /// restart. A config that fails validation changes nothing.
+    pub fn reload(&self, new: DaemonConfig) -> Result<ReloadOutcome, crate::config::ConfigError> {
+        let mut counts = self
+            .shared
+            .reloads
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        if let Err(e) = new.validate() {
+            counts.1 += 1;
+            tracing::error!(error = %e, "reload refused: the running config stays");
+            return Err(e);
+        }
+        counts.0 += 1;
+        let mut cfg = self.config.lock().unwrap_or_else(|p| p.into_inner());
+        let need_restart = cfg.restart_keys(&new);
+        let mut applied = Vec::new();
+        if new.model.prompt != cfg.model.prompt {
+            if let Ok(tx) = self.commands.lock() {
+                let _ = tx.send(EngineCommand::Prompt(new.model.prompt.clone()));
+            }
+            cfg.model.prompt = new.model.prompt.clone();
+            applied.push("model.prompt");
+        }
+        if new.safety != cfg.safety {
+            *self.safety.lock().unwrap_or_else(|p| p.into_inner()) = new.safety.clone();
+            cfg.safety = new.safety.clone();
+            applied.push("safety");
+        }
+        for k in &need_restart {
+            tracing::warn!(key = k, "changed in the file, needs a restart: not applied");
+        }
+        if !applied.is_empty() {
+            tracing::info!(?applied, "config reloaded");
+        }
+        Ok(ReloadOutcome {
+            applied,
+            need_restart,
+        })
+    }
+
+    /// Sends a new prompt to the engine (as the prompt topic does).
+    pub fn set_prompt(&self, prompt: &str) {
+        if let Ok(tx) = self.commands.lock() {
+            let _ = tx.send(EngineCommand::Prompt(prompt.to_string()));
+        }
+        self.config
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .model
+            .prompt = prompt.to_string();
+    }
+
+    /// Stops and joins every thread; the final status.
+    pub fn shutdown(self) -> Status {
+        self.request_stop();
+        let threads = std::mem::take(&mut *self.threads.lock().unwrap_or_else(|p| p.into_inner()));
+        for (name, t) in threads {
+            if t.join().is_err() {
+                tracing::error!(thread = name, "thread panicked");
+            }
+        }
+        self.shared.set_exit(ExitReason::Stopped);
+        self.status()
+    }
+}
+
+/// Where the report goes.
+pub fn write_report(path: &PathBuf, status: &Status) -> std::io::Result<()> {
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d)?;
+    }
+    let text = serde_json::to_string_pretty(status).map_err(std::io::Error::other)?;
+    std::fs::write(path, text)
+}

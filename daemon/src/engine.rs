@@ -1,0 +1,576 @@
+//! The reaction engine: the model on its own compute thread, turning the partner's ingested
+//! frames into time-stamped plans hop by hop (the streaming online reaction of
+//! `symoflow_model::online`), never blocking the control loop.
+//!
+//! # The plan follows the robot (the rule)
+//! A fixed-base robot (`robot.mode = "upper_body"`) cannot walk where a generated reaction
+//! walks. So in that mode every decoded frame is translated horizontally so that the
+//! reaction's pelvis stays on the robot's base (the model frame's origin, where the robot
+//! stands), and the steps each hop commits are **re-encoded from those pinned frames** and
+//! replace the generated tokens in the window's executed past: the next hop conditions on the
+//! reaction the robot really performs, standing where it stands, and the partner's placement
+//! relative to it is the measured one (ingest puts the partner in the robot's frame). In
+//! `full_body` mode the base follows the plan, and the plan is performed as generated.
+//!
+//! # Deadlines
+//! A hop whose compute time exceeds `deadline_factor x hop duration` is counted as an
+//! overrun; the control loop keeps playing the previous plan to its end and then holds its
+//! last frame. With catch-up on, the next hop decides from the newest partner frames.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use symoflow_drivers::Clock;
+use symoflow_model::VqVaeConfig;
+use symoflow_model::flow::SamplerOptions;
+use symoflow_model::online::{OnlineReactionConfig, StreamingReaction};
+use symoflow_model::pipeline::{MODEL_FPS, SymoflowModel};
+use symoflow_model::text::TextEncoder;
+use symoflow_motion::features::decode_motion;
+use symoflow_motion::rng::Rng;
+use symoflow_motion::{Frame, Motion, NUM_JOINTS};
+
+use crate::plan::{Plan, PlanSlot};
+use crate::stats::Samples;
+
+/// The engine failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error("model: {0}")]
+    Model(#[from] symoflow_model::ModelError),
+    #[error("motion: {0}")]
+    Motion(#[from] symoflow_motion::MotionError),
+    #[error("{0}")]
+    Other(String),
+}
+
+/// One frame of the partner as ingest hands it to the engine.
+#[derive(Debug, Clone, Copy)]
+pub struct EngineFrame {
+    /// 30 fps frame number since the stream began.
+    pub index: u64,
+    /// Daemon time the frame (or the source frame that completed it) arrived.
+    pub receive_time: Duration,
+    /// SMPL-22, model frame, robot-centred.
+    pub frame: Frame,
+}
+
+/// What one hop produced: frames from absolute frame `first_frame` on.
+#[derive(Debug, Clone)]
+pub struct GeneratedHop {
+    pub first_frame: usize,
+    pub frames: Vec<Frame>,
+    /// How many of `frames` are committed (the rest are estimates).
+    pub committed_frames: usize,
+    /// Time spent encoding, sampling and decoding (ms), measured on the wall clock.
+    pub encode_ms: f64,
+    pub sample_ms: f64,
+    pub decode_ms: f64,
+}
+
+/// What the engine needs from a reaction model: the model-backed one, or a scripted one in
+/// tests.
+pub trait ReactionGenerator {
+    /// Appends the partner's next frame (30 fps, no gaps).
+    fn push_partner(&mut self, frame: Frame);
+    /// Whether the next hop can run.
+    fn ready(&self) -> bool;
+    /// One hop.
+    fn hop(&mut self) -> Result<GeneratedHop, EngineError>;
+    /// A new prompt (re-embedded).
+    fn set_prompt(&mut self, prompt: &str) -> Result<(), EngineError>;
+    /// Frames a hop commits.
+    fn hop_frames(&self) -> usize;
+}
+
+/// Counters and figures of the engine (status and report).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EngineStats {
+    pub partner_frames: u64,
+    pub hops: u64,
+    pub overruns: u64,
+    pub plans_published: u64,
+    pub errors: u64,
+    pub last_error: Option<String>,
+    pub prompt: String,
+    /// Whole hop (encode + sample + decode) on the daemon's clock, ms.
+    pub hop_ms: Samples,
+    pub encode_ms: Samples,
+    pub sample_ms: Samples,
+    pub decode_ms: Samples,
+    /// Frames the model thread pool uses.
+    pub threads: usize,
+}
+
+/// The engine's logic without the thread: feed frames, run hops, get plans.
+#[derive(Debug)]
+pub struct EngineCore<G> {
+    generator: G,
+    clock: Arc<dyn Clock>,
+    period: Duration,
+    deadline: Duration,
+    /// Daemon time of partner frame 0.
+    epoch: Option<Duration>,
+    next_index: Option<u64>,
+    next_plan_id: u64,
+    pub stats: EngineStats,
+}
+
+impl<G: ReactionGenerator> EngineCore<G> {
+    pub fn new(generator: G, clock: Arc<dyn Clock>, deadline_factor: f64) -> Self {
+        let period = Duration::from_secs_f64(1.0 / f64::from(MODEL_FPS));
+        let deadline = period.mul_f64(generator.hop_frames() as f64 * deadline_factor);
+        Self {
+            generator,
+            clock,
+            period,
+            deadline,
+            epoch: None,
+            next_index: None,
+            next_plan_id: 1,
+            stats: EngineStats::default(),
+        }
+    }
+
+    pub fn generator_mut(&mut self) -> &mut G {
+        &mut self.generator
+    }
+
+    /// Takes one ingested frame. Frames must come in order; a gap (a dropped frame) is
+    /// filled by repeating the last frame so the model's 30 fps timeline stays whole.
+    pub fn push(&mut self, f: &EngineFrame) {
+        if self.epoch.is_none() {
+            self.epoch = Some(
+                f.receive_time
+                    .saturating_sub(self.period.mul_f64(f.index as f64)),
+            );
+        }
+        let expected = *self.next_index.get_or_insert(f.index);
+        if f.index < expected {
+            return;
+        }
+        for _ in expected..f.index {
+            self.generator.push_partner(f.frame);
+            self.stats.partner_frames += 1;
+        }
+        self.generator.push_partner(f.frame);
+        self.stats.partner_frames += 1;
+        self.next_index = Some(f.index + 1);
+    }
+
+    /// Runs a hop if one is due; returns its plan.
+    pub fn step(&mut self) -> Option<Plan> {
+        if !self.generator.ready() {
+            return None;
+        }
+        let t0 = self.clock.now();
+        let result = self.generator.hop();
+        let t1 = self.clock.now();
+        let took = t1.saturating_sub(t0);
+        self.stats.hops += 1;
+        self.stats.hop_ms.push(took.as_secs_f64() * 1e3);
+        if took > self.deadline {
+            self.stats.overruns += 1;
+            tracing::warn!(
+                hop_ms = took.as_secs_f64() * 1e3,
+                deadline_ms = self.deadline.as_secs_f64() * 1e3,
+                "hop overran its deadline: the previous plan continues"
+            );
+        }
+        match result {
+            Ok(h) => {
+                self.stats.encode_ms.push(h.encode_ms);
+                self.stats.sample_ms.push(h.sample_ms);
+                self.stats.decode_ms.push(h.decode_ms);
+                let epoch = self.epoch.unwrap_or(t0);
+                let plan = Plan {
+                    id: self.next_plan_id,
+                    start: epoch + self.period.mul_f64(h.first_frame as f64),
+                    period: self.period,
+                    frames: h.frames,
+                    published: t1,
+                    committed_frames: h.committed_frames,
+                };
+                self.next_plan_id += 1;
+                self.stats.plans_published += 1;
+                Some(plan)
+            }
+            Err(e) => {
+                self.stats.errors += 1;
+                tracing::error!(error = %e, "hop failed: the previous plan continues");
+                self.stats.last_error = Some(e.to_string());
+                None
+            }
+        }
+    }
+
+    /// A new prompt.
+    pub fn set_prompt(&mut self, prompt: &str) {
+        match self.generator.set_prompt(prompt) {
+            Ok(()) => {
+                tracing::info!(prompt, "prompt changed");
+                self.stats.prompt = prompt.to_string();
+            }
+            Err(e) => {
+                self.stats.errors += 1;
+                tracing::error!(error = %e, prompt, "prompt refused: the old one stays");
+                self.stats.last_error = Some(e.to_string());
+            }
+        }
+    }
+}
+
+/// Sampling settings of the model-backed generator.
+#[derive(Debug, Clone)]
+pub struct GeneratorSettings {
+    pub window_frames: usize,
+    pub hop_frames: usize,
+    pub horizon_frames: usize,
+    pub options: SamplerOptions,
+    pub seed: u64,
+    /// Pin the reaction's root to the robot and re-encode the executed past (fixed base).
+    pub pin_root: bool,
+}
+
+/// The generator that runs SyMoFlow.
+#[derive(Debug)]
+pub struct ModelGenerator<'m> {
+    stream: StreamingReaction<'m>,
+    encoder: Box<dyn TextEncoder>,
+    text: Vec<f32>,
+    options: SamplerOptions,
+    rng: Rng,
+    hop_frames: usize,
+    pin_root: bool,
+    /// Pinned frames of the committed steps, from absolute frame `executed_base` on.
+    executed: VecDeque<Frame>,
+    executed_base: usize,
+    window_frames: usize,
+}
+
+impl<'m> ModelGenerator<'m> {
+    pub fn new(
+        model: &'m SymoflowModel,
+        encoder: Box<dyn TextEncoder>,
+        prompt: &str,
+        s: &GeneratorSettings,
+    ) -> Result<Self, EngineError> {
+        let config = OnlineReactionConfig {
+            window_frames: s.window_frames,
+            hop_frames: s.hop_frames,
+        };
+        s.options.validate()?;
+        let stream =
+            StreamingReaction::new(model, config, s.horizon_frames, None)?.with_catch_up(true);
+        let mut g = Self {
+            stream,
+            encoder,
+            text: Vec::new(),
+            options: s.options.clone(),
+            rng: Rng::new(s.seed),
+            hop_frames: s.hop_frames,
+            pin_root: s.pin_root,
+            executed: VecDeque::new(),
+            executed_base: 0,
+            window_frames: s.window_frames,
+        };
+        g.set_prompt(prompt)?;
+        Ok(g)
+    }
+}
+
+/// Translates `f` horizontally so its pelvis is on the model frame's vertical axis (x = z = 0).
+pub fn pin_to_origin(f: &Frame) -> Frame {
+    let mut out = *f;
+    let (dx, dz) = (f.positions[0].x, f.positions[0].z);
+    for p in out.positions.iter_mut().take(NUM_JOINTS) {
+        p.x -= dx;
+        p.z -= dz;
+    }
+    out
+}
+
+impl ReactionGenerator for ModelGenerator<'_> {
+    fn push_partner(&mut self, frame: Frame) {
+        self.stream.push_partner(frame);
+    }
+
+    fn ready(&self) -> bool {
+        self.stream.ready()
+    }
+
+    fn hop_frames(&self) -> usize {
+        self.hop_frames
+    }
+
+    fn set_prompt(&mut self, prompt: &str) -> Result<(), EngineError> {
+        let mut e = self.encoder.embed(&[prompt])?;
+        let text = e
+            .pop()
+            .ok_or_else(|| EngineError::Other("the text encoder returned nothing".into()))?;
+        self.text = text;
+        Ok(())
+    }
+
+    fn hop(&mut self) -> Result<GeneratedHop, EngineError> {
+        let d = VqVaeConfig::TIME_DOWNSAMPLE;
+        let t0 = Instant::now();
+        let r = self.stream.hop(&self.text, &self.options, &mut self.rng)?;
+        let t1 = Instant::now();
+        let m = self.stream.model();
+        let frame = self
+            .stream
+            .canonical_frame()
+            .ok_or_else(|| EngineError::Other("no canonical frame after a hop".into()))?;
+        let feats = m.denormalise(&m.decode_tokens(&r.tokens)?);
+        let decoded = decode_motion(&feats, &frame, MODEL_FPS)?;
+        let mut frames: Vec<Frame> = decoded.frames().to_vec();
+        if self.pin_root {
+            for f in &mut frames {
+                *f = pin_to_origin(f);
+            }
+        }
+        let w0 = r.window.start * d;
+        // The committed steps as performed: appended to the executed past, re-encoded, and
+        // put back into the window in place of the generated tokens.
+        let (c0, c1) = (r.committed.start * d, r.committed.end * d);
+        let mut encode_s = 0.0;
+        if self.pin_root && c1 > c0 {
+            let te = Instant::now();
+            if self.executed.is_empty() {
+                self.executed_base = c0;
+            }
+            for k in c0.max(self.executed_base + self.executed.len())..c1 {
+                self.executed.push_back(frames[k - w0]);
+            }
+            let keep = self.window_frames + d;
+            while self.executed.len() > keep {
+                self.executed.pop_front();
+                self.executed_base += 1;
+            }
+            // Whole steps ending at c1, + 1 frame for the velocities.
+            let first = (c1 - self.executed.len().min(self.window_frames)).div_ceil(d) * d;
+            let first = first.max(self.executed_base.div_ceil(d) * d);
+            let mut stretch: Vec<Frame> = (first..c1)
+                .map(|k| self.executed[k - self.executed_base])
+                .collect();
+            let next = frames.get(c1 - w0).copied().or(stretch.last().copied());
+            if let Some(n) = next {
+                stretch.push(n);
+            }
+            if stretch.len() > d {
+                let tokens = m.tokens_in_frame(&Motion::new(MODEL_FPS, stretch)?, &frame)?;
+                let j = m.latent_joints();
+                let from = r.committed.start.max(first / d);
+                let skip = (from - first / d) * j;
+                let upto = (r.committed.end - first / d) * j;
+                if upto <= tokens.len() && skip < upto {
+                    self.stream.replace_committed(from, &tokens[skip..upto])?;
+                }
+            }
+            encode_s = te.elapsed().as_secs_f64();
+        }
+        let now_f = (r.now * d).max(w0);
+        let plan_frames = frames.split_off(now_f - w0);
+        let committed_frames = c1.saturating_sub(now_f);
+        let t2 = Instant::now();
+        Ok(GeneratedHop {
+            first_frame: now_f,
+            frames: plan_frames,
+            committed_frames,
+            encode_ms: encode_s * 1e3,
+            sample_ms: (t1 - t0).as_secs_f64() * 1e3,
+            decode_ms: ((t2 - t1).as_secs_f64() - encode_s) * 1e3,
+        })
+    }
+}
+
+/// Commands to the engine thread.
+#[derive(Debug, Clone)]
+pub enum EngineCommand {
+    Prompt(String),
+}
+
+/// The engine thread's loop: frames in, plans out, until `stop`.
+pub fn run_engine<G: ReactionGenerator>(
+    core: &mut EngineCore<G>,
+    frames: &Receiver<EngineFrame>,
+    commands: &Receiver<EngineCommand>,
+    plans: &PlanSlot,
+    stats: &Arc<Mutex<EngineStats>>,
+    stop: &AtomicBool,
+) {
+    while !stop.load(Ordering::Relaxed) {
+        match frames.recv_timeout(Duration::from_millis(5)) {
+            Ok(f) => {
+                core.push(&f);
+                while let Ok(f) = frames.try_recv() {
+                    core.push(&f);
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        while let Ok(c) = commands.try_recv() {
+            match c {
+                EngineCommand::Prompt(p) => core.set_prompt(&p),
+            }
+        }
+        if let Some(plan) = core.step() {
+            plans.publish(plan);
+        }
+        if let Ok(mut s) = stats.lock() {
+            *s = core.stats.clone();
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use glam::{Quat, Vec3};
+    use symoflow_drivers::ManualClock;
+
+    /// Commits `hop` frames per hop once `hop * (hops + 1) + 1` frames arrived, "taking"
+    /// `cost` on the manual clock; frames carry the partner's x so causality is checkable.
+    #[derive(Debug)]
+    struct Scripted {
+        clock: ManualClock,
+        cost: Duration,
+        hop: usize,
+        seen: Vec<f32>,
+        hops: usize,
+    }
+
+    impl ReactionGenerator for Scripted {
+        fn push_partner(&mut self, frame: Frame) {
+            self.seen.push(frame.positions[0].x);
+        }
+        fn ready(&self) -> bool {
+            self.seen.len() > self.hop * (self.hops + 1)
+        }
+        fn hop(&mut self) -> Result<GeneratedHop, EngineError> {
+            self.clock.advance(self.cost);
+            self.hops += 1;
+            let now = self.hop * self.hops;
+            // The reaction mirrors the newest partner frame the hop may see.
+            let x = self.seen[now];
+            let f = Frame {
+                positions: [Vec3::new(-x, 1.0, 0.0); NUM_JOINTS],
+                rotations: [Quat::IDENTITY; NUM_JOINTS],
+            };
+            Ok(GeneratedHop {
+                first_frame: now,
+                frames: vec![f; 2 * self.hop],
+                committed_frames: self.hop,
+                encode_ms: 0.0,
+                sample_ms: 0.0,
+                decode_ms: 0.0,
+            })
+        }
+        fn set_prompt(&mut self, _: &str) -> Result<(), EngineError> {
+            Ok(())
+        }
+        fn hop_frames(&self) -> usize {
+            self.hop
+        }
+    }
+
+    fn frame(i: u64, clock: &ManualClock) -> EngineFrame {
+        EngineFrame {
+            index: i,
+            receive_time: clock.now(),
+            frame: Frame {
+                positions: [Vec3::new(i as f32, 1.0, 0.0); NUM_JOINTS],
+                rotations: [Quat::IDENTITY; NUM_JOINTS],
+            },
+        }
+    }
+
+    fn core(cost_ms: u64) -> (EngineCore<Scripted>, ManualClock) {
+        let clock = ManualClock::new();
+        let g = Scripted {
+            clock: clock.clone(),
+            cost: Duration::from_millis(cost_ms),
+            hop: 8,
+            seen: Vec::new(),
+            hops: 0,
+        };
+        (EngineCore::new(g, Arc::new(clock.clone()), 1.0), clock)
+    }
+
+    #[test]
+    fn hops_come_every_hop_of_partner_frames_and_plans_are_time_stamped() {
+        let (mut core, clock) = core(20);
+        let mut plans = Vec::new();
+        for i in 0..60u64 {
+            core.push(&frame(i, &clock));
+            if let Some(p) = core.step() {
+                plans.push((i, p));
+            }
+            clock.advance(Duration::from_secs_f64(1.0 / 30.0));
+        }
+        let at: Vec<u64> = plans.iter().map(|(i, _)| *i).collect();
+        assert_eq!(at, vec![8, 16, 24, 32, 40, 48, 56]);
+        for (i, p) in &plans {
+            // Frame k of the plan is performed when partner frame k was due: the plan starts
+            // at the partner's newest frame.
+            let expect = Duration::from_secs_f64(*i as f64 / 30.0);
+            assert!(p.start.abs_diff(expect) < Duration::from_micros(50), "{p:?}");
+        }
+        assert_eq!(core.stats.overruns, 0);
+        assert_eq!(core.stats.hops, 7);
+    }
+
+    #[test]
+    fn the_causal_engine_never_sees_a_frame_from_the_future() {
+        let (mut core, clock) = core(5);
+        for i in 0..40u64 {
+            core.push(&frame(i, &clock));
+            let before = core.generator.seen.len();
+            if let Some(p) = core.step() {
+                // The reaction only depends on frames pushed before the hop ran.
+                let x = -p.frames[0].positions[0].x;
+                assert!((x as usize) < before, "hop used frame {x} with {before} known");
+            }
+        }
+    }
+
+    #[test]
+    fn a_slow_hop_is_an_overrun_and_publishes_late() {
+        let (mut core, clock) = core(400);
+        for i in 0..9u64 {
+            core.push(&frame(i, &clock));
+            core.step();
+        }
+        assert_eq!(core.stats.overruns, 1);
+        assert_eq!(core.stats.plans_published, 1);
+    }
+
+    #[test]
+    fn gaps_are_filled_so_the_timeline_stays_whole() {
+        let (mut core, clock) = core(5);
+        core.push(&frame(0, &clock));
+        core.push(&frame(3, &clock));
+        assert_eq!(core.generator.seen, vec![0.0, 3.0, 3.0, 3.0]);
+        core.push(&frame(2, &clock));
+        assert_eq!(core.stats.partner_frames, 4);
+    }
+
+    #[test]
+    fn pinning_keeps_the_pose_and_moves_the_pelvis_to_the_axis() {
+        let mut f = Frame {
+            positions: [Vec3::new(0.5, 1.0, -0.2); NUM_JOINTS],
+            rotations: [Quat::IDENTITY; NUM_JOINTS],
+        };
+        f.positions[20] = Vec3::new(0.8, 1.2, 0.1);
+        let p = pin_to_origin(&f);
+        assert_eq!(p.positions[0], Vec3::new(0.0, 1.0, 0.0));
+        assert!((p.positions[20] - Vec3::new(0.3, 1.2, 0.3)).length() < 1e-6);
+    }
+}

@@ -1,0 +1,209 @@
+//! The engine's output: a time-stamped, human-shaped reaction (SMPL-22 frames in the model
+//! frame at the model's 30 fps), sampled at any control tick, and the crossfade from one plan
+//! into the next.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use symoflow_motion::{Frame, NUM_JOINTS};
+
+/// One plan: frame `k` is to be performed at `start + k * period` on the daemon's clock.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Increasing number of the plan (1 = the first).
+    pub id: u64,
+    /// Daemon time of `frames[0]`.
+    pub start: Duration,
+    /// Time between frames (1/30 s).
+    pub period: Duration,
+    /// The reaction, model frame (Y up, robot-centred).
+    pub frames: Vec<Frame>,
+    /// Daemon time the plan was published.
+    pub published: Duration,
+    /// How many of the frames are committed (the rest are estimates past the hop).
+    pub committed_frames: usize,
+}
+
+impl Plan {
+    /// Daemon time just after the last frame.
+    pub fn end(&self) -> Duration {
+        self.start + self.period * (self.frames.len().saturating_sub(1) as u32)
+    }
+
+    /// The frame at daemon time `t`: interpolated between neighbours (positions linearly,
+    /// rotations by slerp), the first frame before the start, the last after the end.
+    /// `None` for an empty plan.
+    pub fn sample(&self, t: Duration) -> Option<Frame> {
+        let first = self.frames.first()?;
+        if t <= self.start {
+            return Some(*first);
+        }
+        let x = (t - self.start).as_secs_f64() / self.period.as_secs_f64();
+        let i = x.floor() as usize;
+        if i + 1 >= self.frames.len() {
+            return self.frames.last().copied();
+        }
+        Some(blend(&self.frames[i], &self.frames[i + 1], (x - i as f64) as f32))
+    }
+
+    /// Whether `t` is past the plan's last frame.
+    pub fn is_past(&self, t: Duration) -> bool {
+        t > self.end()
+    }
+}
+
+/// `a` blended towards `b` by `w` in [0, 1].
+pub fn blend(a: &Frame, b: &Frame, w: f32) -> Frame {
+    let w = w.clamp(0.0, 1.0);
+    let mut out = *a;
+    for j in 0..NUM_JOINTS {
+        out.positions[j] = a.positions[j].lerp(b.positions[j], w);
+        out.rotations[j] = a.rotations[j].slerp(b.rotations[j], w).normalize();
+    }
+    out
+}
+
+/// Where the engine publishes and the control loop picks up the newest plan: the control loop
+/// never waits for the engine (a `try_lock` that fails keeps the plan it has).
+#[derive(Debug, Clone, Default)]
+pub struct PlanSlot {
+    inner: Arc<Mutex<Option<Arc<Plan>>>>,
+}
+
+impl PlanSlot {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Publishes a plan (replaces the previous one).
+    pub fn publish(&self, plan: Plan) {
+        let mut g = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+        *g = Some(Arc::new(plan));
+    }
+
+    /// The newest plan, if any, without blocking (None also when the engine holds the lock).
+    pub fn try_latest(&self) -> Option<Arc<Plan>> {
+        self.inner.try_lock().ok().and_then(|g| g.clone())
+    }
+}
+
+/// Follows the newest plan with a crossfade: when a new plan arrives at `t0`, the output
+/// blends from the previous plan into the new one over `crossfade` (cosine in time), so
+/// targets never jump at a plan change.
+#[derive(Debug, Clone)]
+pub struct PlanFollower {
+    crossfade: Duration,
+    current: Option<Arc<Plan>>,
+    previous: Option<(Arc<Plan>, Duration)>,
+    /// Plans taken over so far.
+    pub plans_taken: u64,
+}
+
+impl PlanFollower {
+    pub fn new(crossfade: Duration) -> Self {
+        Self {
+            crossfade,
+            current: None,
+            previous: None,
+            plans_taken: 0,
+        }
+    }
+
+    /// Takes `plan` if it is newer than the current one; `now` starts its crossfade.
+    pub fn offer(&mut self, plan: &Arc<Plan>, now: Duration) {
+        if self.current.as_ref().is_some_and(|c| c.id >= plan.id) {
+            return;
+        }
+        if let Some(c) = self.current.take() {
+            self.previous = Some((c, now));
+        }
+        self.current = Some(plan.clone());
+        self.plans_taken += 1;
+    }
+
+    /// Whether any plan has arrived.
+    pub fn has_plan(&self) -> bool {
+        self.current.is_some()
+    }
+
+    /// Whether `t` is past the current plan's end (the robot holds its last frame).
+    pub fn starved(&self, t: Duration) -> bool {
+        self.current.as_ref().is_some_and(|c| c.is_past(t))
+    }
+
+    /// The frame to perform at `t`.
+    pub fn sample(&mut self, t: Duration) -> Option<Frame> {
+        let new = self.current.as_ref()?.sample(t)?;
+        let Some((old, since)) = &self.previous else {
+            return Some(new);
+        };
+        let elapsed = t.saturating_sub(*since);
+        if self.crossfade.is_zero() || elapsed >= self.crossfade {
+            self.previous = None;
+            return Some(new);
+        }
+        let s = elapsed.as_secs_f64() / self.crossfade.as_secs_f64();
+        let w = 0.5 - 0.5 * (std::f64::consts::PI * s).cos();
+        let old = old.sample(t)?;
+        Some(blend(&old, &new, w as f32))
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use glam::{Quat, Vec3};
+
+    fn frame(x: f32) -> Frame {
+        Frame {
+            positions: [Vec3::new(x, 1.0, 0.0); NUM_JOINTS],
+            rotations: [Quat::IDENTITY; NUM_JOINTS],
+        }
+    }
+
+    fn plan(id: u64, start_ms: u64, xs: &[f32]) -> Arc<Plan> {
+        Arc::new(Plan {
+            id,
+            start: Duration::from_millis(start_ms),
+            period: Duration::from_millis(100),
+            frames: xs.iter().map(|&x| frame(x)).collect(),
+            published: Duration::from_millis(start_ms),
+            committed_frames: xs.len(),
+        })
+    }
+
+    #[test]
+    fn sample_interpolates_and_holds_at_the_ends() {
+        let p = plan(1, 1000, &[0.0, 1.0, 3.0]);
+        assert_eq!(p.sample(Duration::from_millis(0)).unwrap().positions[0].x, 0.0);
+        let mid = p.sample(Duration::from_millis(1150)).unwrap().positions[0].x;
+        assert!((mid - 2.0).abs() < 1e-5, "{mid}");
+        assert_eq!(p.sample(Duration::from_secs(5)).unwrap().positions[0].x, 3.0);
+        assert!(p.is_past(Duration::from_millis(1201)));
+        assert!(!p.is_past(Duration::from_millis(1200)));
+    }
+
+    #[test]
+    fn crossfade_has_no_jump_at_a_plan_change() {
+        let mut f = PlanFollower::new(Duration::from_millis(200));
+        f.offer(&plan(1, 0, &[0.0; 30]), Duration::ZERO);
+        let t0 = Duration::from_millis(500);
+        let before = f.sample(t0).unwrap().positions[0].x;
+        // The new plan is 1 m away from the old one.
+        f.offer(&plan(2, 0, &[1.0; 30]), t0);
+        let mut last = before;
+        let mut max_step = 0.0f32;
+        for ms in (500..=800).step_by(10) {
+            let x = f.sample(Duration::from_millis(ms)).unwrap().positions[0].x;
+            max_step = max_step.max((x - last).abs());
+            last = x;
+        }
+        assert_eq!(last, 1.0);
+        // 1 m over 200 ms in 10 ms ticks, cosine: at most pi/2 * 1 m * 10/200 per tick.
+        assert!(max_step < 0.08, "{max_step}");
+        // An older plan is ignored.
+        f.offer(&plan(1, 0, &[5.0; 30]), Duration::from_millis(900));
+        assert_eq!(f.sample(Duration::from_millis(900)).unwrap().positions[0].x, 1.0);
+    }
+}
