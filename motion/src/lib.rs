@@ -22,6 +22,7 @@ pub mod error;
 pub mod features;
 pub mod frames;
 pub mod interhuman;
+pub mod io;
 pub mod motion;
 pub mod npy;
 pub mod rng;
