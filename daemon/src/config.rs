@@ -171,9 +171,6 @@ pub struct PartnerSection {
     /// SMPL-22 joint -> the source's joint name, for rigs no preset knows.
     #[serde(default)]
     pub joint_map: BTreeMap<String, String>,
-    /// Up axis of the source's coordinates: `y` (BVH, InterHuman) or `z`.
-    #[serde(default)]
-    pub up_axis: UpAxis,
     /// Where the partner's origin is in the robot frame (Z up, x forward), m.
     #[serde(default = "default_partner_position")]
     pub position_m: [f64; 3],
@@ -197,15 +194,6 @@ pub struct PartnerSection {
 pub enum PartnerSourceKind {
     Replay,
     Zenoh,
-}
-
-/// Up axis of a source.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum UpAxis {
-    #[default]
-    Y,
-    Z,
 }
 
 /// A zenoh session: endpoints only (no scouting: every link is named).

@@ -156,7 +156,7 @@ impl Daemon {
         let retargeter = files.retargeter(config.robot.mode)?;
         let group = hardware::open_group(&config, &files, clock.clone())?;
         let source = partner::open_source(&config, clock.clone())?;
-        let ingest = partner::ingest_for(&config);
+        let ingest = partner::ingest_for(&config)?;
 
         let stop = Arc::new(AtomicBool::new(false));
         let shared = Arc::new(Shared::default());
@@ -204,7 +204,7 @@ impl Daemon {
                     .name("symoflow-engine".into())
                     .spawn(move || {
                         if let Err(e) =
-                            engine_thread(&cfg, clock, &frame_rx, &cmd_rx, &plans, &shared, &stop)
+                            engine_thread(&cfg, clock, frame_rx, cmd_rx, &plans, &shared, &stop)
                         {
                             tracing::error!(error = %e, "engine failed");
                             if let Ok(mut s) = shared.engine.lock() {
@@ -290,8 +290,8 @@ impl Daemon {
 fn engine_thread(
     cfg: &DaemonConfig,
     clock: Arc<dyn Clock>,
-    frames: &mpsc::Receiver<EngineFrame>,
-    commands: &mpsc::Receiver<EngineCommand>,
+    frames: mpsc::Receiver<EngineFrame>,
+    commands: mpsc::Receiver<EngineCommand>,
     plans: &PlanSlot,
     shared: &Shared,
     stop: &AtomicBool,
@@ -302,7 +302,7 @@ fn engine_thread(
         .thread_name(|i| format!("symoflow-model-{i}"))
         .build()
         .map_err(|e| format!("model thread pool: {e}"))?;
-    pool.install(|| {
+    pool.install(move || {
         let dir = cfg
             .model
             .dir
@@ -339,7 +339,7 @@ fn engine_thread(
         let mut core = EngineCore::new(generator, clock, cfg.model.deadline_factor);
         core.stats.prompt = cfg.model.prompt.clone();
         core.stats.threads = threads;
-        run_engine(&mut core, frames, commands, plans, &shared.engine, stop);
+        run_engine(&mut core, &frames, &commands, plans, &shared.engine, stop);
         Ok(())
     })
 }
@@ -371,6 +371,7 @@ fn input_thread(
                     arrivals.pop_front();
                 }
                 stats.rate_hz = arrivals.len() as f64;
+                ingest.count_source_drops(source.take_drops());
                 if let Err(reason) = ingest.push(raw) {
                     tracing::debug!(%reason, "partner frame dropped");
                 }
@@ -387,6 +388,7 @@ fn input_thread(
                 }
             }
             Ok(None) => {
+                ingest.count_source_drops(source.take_drops());
                 if source.finished() && !stats.finished {
                     stats.finished = true;
                     tracing::info!("partner replay finished: the robot holds its last plan");

@@ -136,7 +136,7 @@ pub fn open_group(
                     )));
                 }
             }
-            let mut subs: Vec<Box<dyn JointGroup>> = Vec::new();
+            let mut subs: Vec<(String, Box<dyn JointGroup>)> = Vec::new();
             for (bus, mut g) in groups {
                 let device = buses.get(&bus).ok_or_else(|| {
                     HardwareError::Buses(format!("no device for bus `{bus}` of the robot's driver.toml"))
@@ -158,7 +158,10 @@ pub fn open_group(
                 match transport {
                     CanTransportKey::Socketcan => {
                         let t = SocketCanTransport::open(device).map_err(terr)?;
-                        subs.push(Box::new(MitMotorGroup::new(g, t)?.with_clock(clock.clone())));
+                        subs.push((
+                            bus.clone(),
+                            Box::new(MitMotorGroup::new(g, t)?.with_clock(clock.clone())),
+                        ));
                     }
                     CanTransportKey::Slcan => {
                         let mut t = SlcanTransport::open(device, *slcan_baud_rate).map_err(terr)?;
@@ -167,7 +170,10 @@ pub fn open_group(
                             _ => 1_000_000,
                         };
                         t.start(bitrate).map_err(terr)?;
-                        subs.push(Box::new(MitMotorGroup::new(g, t)?.with_clock(clock.clone())));
+                        subs.push((
+                            bus.clone(),
+                            Box::new(MitMotorGroup::new(g, t)?.with_clock(clock.clone())),
+                        ));
                     }
                 }
             }

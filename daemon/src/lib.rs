@@ -17,6 +17,7 @@ pub mod control;
 pub mod daemon;
 pub mod engine;
 pub mod hardware;
+pub mod input;
 pub mod partner;
 pub mod paths;
 pub mod plan;

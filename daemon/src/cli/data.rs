@@ -8,8 +8,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use serde::Serialize;
+use symoflow_motion::io::{
+    MOTION_FILE_EXTENSIONS, MotionFormat, MotionReadOptions, read_motion_file,
+};
 use symoflow_motion::skeleton::{JOINT_NAMES, NUM_JOINTS, PARENTS};
-use symoflow_motion::{InterHumanDir, Motion, Split, interhuman, synth};
+use symoflow_motion::{InterHumanDir, Motion, Split, synth};
 
 #[derive(Debug, Subcommand)]
 pub enum DataCommand {
@@ -46,6 +49,10 @@ pub enum DataCommand {
         /// For a dataset folder: how many clips to describe one by one.
         #[arg(long, default_value_t = 3)]
         show: usize,
+        /// For a BVH file: SMPL-22 joint = source joint, comma separated
+        /// (e.g. `pelvis=Hips,left_wrist=LeftHand`); wins over the preset.
+        #[arg(long, value_name = "SMPL=SOURCE,...", value_parser = super::retarget::parse_joint_map_arg)]
+        joint_map: Option<BTreeMap<symoflow_motion::skeleton::Joint, String>>,
     },
 }
 
@@ -58,7 +65,17 @@ pub fn run(cmd: DataCommand) -> Result<()> {
             check,
             json,
         } => synth(&out, clips, seed, check, json),
-        DataCommand::Inspect { path, json, show } => inspect(&path, json, show),
+        DataCommand::Inspect {
+            path,
+            json,
+            show,
+            joint_map,
+        } => {
+            let options = joint_map
+                .map(MotionReadOptions::with_joint_map)
+                .unwrap_or_default();
+            inspect(&path, json, show, &options)
+        }
     }
 }
 
@@ -232,7 +249,7 @@ fn synth_text(s: &SynthSummary) -> String {
     out
 }
 
-fn inspect(path: &Path, json: bool, show: usize) -> Result<()> {
+fn inspect(path: &Path, json: bool, show: usize, options: &MotionReadOptions) -> Result<()> {
     if path.is_dir() {
         let ds = InterHumanDir::new(path);
         if !ds.looks_valid() {
@@ -244,7 +261,7 @@ fn inspect(path: &Path, json: bool, show: usize) -> Result<()> {
         let s = inspect_dataset(&ds, show)?;
         print_out(json, &s, || dataset_text(&s))
     } else if path.is_file() {
-        let s = inspect_file(path)?;
+        let s = inspect_file(path, options)?;
         print_out(json, &s, || file_text(&s))
     } else {
         bail!("{}: no such file or folder", path.display())
@@ -261,80 +278,63 @@ fn print_out<T: Serialize>(json: bool, value: &T, text: impl FnOnce() -> String)
     Ok(())
 }
 
-fn inspect_file(path: &Path) -> Result<FileSummary> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    match ext.as_str() {
-        "npy" => {
-            let m = interhuman::read_person(path)?;
-            Ok(FileSummary {
-                path: path.into(),
-                format: "InterHuman processed person (T, 492)",
-                persons: vec![summarise(&m)],
-                captions: vec![],
-                source: vec![],
-            })
-        }
-        "bvh" => {
-            let raw = symoflow_motion::bvh::read_bvh_raw(path)?;
-            let opts = symoflow_motion::bvh::BvhReadOptions::default();
-            let (m, mapping) = raw
-                .to_motion(&opts)
-                .map_err(|k| symoflow_motion::ReadError::new(path, k))?;
-            let names: Vec<&str> = raw.joints().iter().map(|j| j.name.as_str()).collect();
-            let scores: Vec<String> = raw
-                .preset_scores()
-                .iter()
-                .map(|(p, n)| format!("{p} {n}"))
-                .collect();
-            let source = vec![
-                SourceFact {
-                    name: "source joints",
-                    value: format!("{} ({})", names.len(), names.join(", ")),
-                },
-                SourceFact {
-                    name: "source frames",
-                    value: format!("{} at {:.3} fps", raw.num_frames(), raw.fps()),
-                },
-                SourceFact {
-                    name: "unit",
-                    value: format!("{:?} (detected)", raw.detect_unit()),
-                },
-                SourceFact {
-                    name: "preset scores (joints mapped)",
-                    value: scores.join(", "),
-                },
-                SourceFact {
-                    name: "mapping onto SMPL-22",
-                    value: format!("\n{mapping}"),
-                },
-            ];
-            Ok(FileSummary {
-                path: path.into(),
-                format: "BVH (mapped onto SMPL-22)",
-                persons: vec![summarise(&m)],
-                captions: vec![],
-                source,
-            })
-        }
-        "txt" | "json" => {
-            let m = symoflow_motion::deepmimic::read_deepmimic_file(path)?;
-            Ok(FileSummary {
-                path: path.into(),
-                format: "DeepMimic clip (mapped onto SMPL-22)",
-                persons: vec![summarise(&m)],
-                captions: vec![],
-                source: vec![],
-            })
-        }
-        _ => bail!(
-            "{}: unknown motion file type {ext:?} (expected .npy, .bvh or a DeepMimic .txt)",
+fn inspect_file(path: &Path, options: &MotionReadOptions) -> Result<FileSummary> {
+    let Some(format) = MotionFormat::from_path(path) else {
+        bail!(
+            "{}: unknown motion format (expected {MOTION_FILE_EXTENSIONS})",
             path.display()
-        ),
-    }
+        );
+    };
+    // The motion comes from the one reader every command uses; a BVH file also shows how it
+    // was mapped.
+    let m = read_motion_file(path, options)?;
+    let source = if format == MotionFormat::Bvh {
+        let raw = symoflow_motion::bvh::read_bvh_raw(path)?;
+        let mapping = raw
+            .mapping(&options.bvh)
+            .map_err(|k| symoflow_motion::ReadError::new(path, k))?;
+        let names: Vec<&str> = raw.joints().iter().map(|j| j.name.as_str()).collect();
+        let scores: Vec<String> = raw
+            .preset_scores()
+            .iter()
+            .map(|(p, n)| format!("{p} {n}"))
+            .collect();
+        let unit = match options.bvh.unit {
+            Some(u) => format!("{u:?} (given)"),
+            None => format!("{:?} (detected)", raw.detect_unit()),
+        };
+        vec![
+            SourceFact {
+                name: "source joints",
+                value: format!("{} ({})", names.len(), names.join(", ")),
+            },
+            SourceFact {
+                name: "source frames",
+                value: format!("{} at {:.3} fps", raw.num_frames(), raw.fps()),
+            },
+            SourceFact {
+                name: "unit",
+                value: unit,
+            },
+            SourceFact {
+                name: "preset scores (joints mapped)",
+                value: scores.join(", "),
+            },
+            SourceFact {
+                name: "mapping onto SMPL-22",
+                value: format!("\n{mapping}"),
+            },
+        ]
+    } else {
+        vec![]
+    };
+    Ok(FileSummary {
+        path: path.into(),
+        format: format.description(),
+        persons: vec![summarise(&m)],
+        captions: vec![],
+        source,
+    })
 }
 
 fn inspect_dataset(ds: &InterHumanDir, show: usize) -> Result<DatasetSummary> {

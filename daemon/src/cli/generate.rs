@@ -31,6 +31,10 @@ pub struct GenerateArgs {
     /// reaction to it instead of a whole interaction.
     #[arg(long)]
     pub partner: Option<PathBuf>,
+    /// For a BVH partner: SMPL-22 joint = source joint, comma separated
+    /// (e.g. `pelvis=Hips,left_wrist=LeftHand`); wins over the preset.
+    #[arg(long, value_name = "SMPL=SOURCE,...", value_parser = super::retarget::parse_joint_map_arg)]
+    pub joint_map: Option<std::collections::BTreeMap<symoflow_motion::skeleton::Joint, String>>,
     /// Output: FILE.npy or FILE.bvh; writes FILE.p1.EXT and FILE.p2.EXT (with .sK before them
     /// for more than one sample).
     #[arg(long)]
@@ -134,7 +138,7 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             ("interaction", frames, pairs)
         }
         Some(path) => {
-            let partner = super::retarget::read_motion(path)?;
+            let partner = super::retarget::read_motion(path, args.joint_map.as_ref())?;
             let partner = if (partner.fps() - symoflow_model::pipeline::MODEL_FPS).abs() > 1e-3 {
                 bail!(
                     "--partner {}: {} fps; the model runs at {} fps (resample it first)",

@@ -2,13 +2,16 @@
 //! quality report (end-effector error after scaling, joint-limit violations, jitter in and out,
 //! retargeting speed).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
-use symoflow_motion::{Motion, bvh, deepmimic, interhuman};
+use symoflow_motion::Motion;
+use symoflow_motion::io::{MotionReadOptions, parse_joint_map, read_motion_file};
+use symoflow_motion::skeleton::Joint;
 use symoflow_retarget::{
     QualityReport, RetargetMode, Retargeter, assess, trajectory_csv, trajectory_npz,
 };
@@ -53,6 +56,10 @@ pub struct RetargetArgs {
     /// Output joint trajectory: .csv or .npz.
     #[arg(long)]
     pub out: PathBuf,
+    /// BVH joint names no preset knows: SMPL-22 joint = source joint, comma separated
+    /// (e.g. `pelvis=Hips,left_wrist=LeftHand`); wins over the preset.
+    #[arg(long, value_name = "SMPL=SOURCE,...", value_parser = parse_joint_map_arg)]
+    pub joint_map: Option<BTreeMap<Joint, String>>,
     /// Which part of the robot follows the human: full_body (base and all joints) or
     /// upper_body (waist and arms; legs hold their posture, the base stays).
     #[arg(long, default_value = "full_body", value_parser = parse_mode)]
@@ -71,25 +78,18 @@ fn parse_mode(s: &str) -> Result<ModeArg, String> {
         .map_err(|_| format!("unknown mode {s:?} (full_body or upper_body)"))
 }
 
-/// Reads any supported human motion file, chosen by extension.
-pub fn read_motion(path: &Path) -> Result<Motion> {
-    if !path.is_file() {
-        bail!("input {}: no such file", path.display());
-    }
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    let motion = match ext.as_deref() {
-        Some("bvh") => bvh::read_bvh_file(path, &Default::default())?,
-        Some("npy") => interhuman::read_person(path)?,
-        Some("txt") => deepmimic::read_deepmimic_file(path)?,
-        _ => bail!(
-            "input {}: unknown motion format (expected .bvh, .npy or .txt)",
-            path.display()
-        ),
-    };
-    Ok(motion)
+/// `--joint-map pelvis=Hips,left_wrist=LeftHand`: SMPL-22 joint -> the file's joint name.
+pub fn parse_joint_map_arg(s: &str) -> Result<BTreeMap<Joint, String>, String> {
+    parse_joint_map(s).map_err(|e| e.to_string())
+}
+
+/// Reads any supported human motion file ([`read_motion_file`]: chosen by extension), with
+/// the `--joint-map` overrides for a BVH file.
+pub fn read_motion(path: &Path, joint_map: Option<&BTreeMap<Joint, String>>) -> Result<Motion> {
+    let options = joint_map
+        .map(|m| MotionReadOptions::with_joint_map(m.clone()))
+        .unwrap_or_default();
+    Ok(read_motion_file(path, &options)?)
 }
 
 /// The preset file of a robot, with a clear error when it is not there.
@@ -146,7 +146,7 @@ pub fn run(args: RetargetArgs) -> Result<()> {
             args.out.display()
         );
     }
-    let motion = read_motion(&args.input)?;
+    let motion = read_motion(&args.input, args.joint_map.as_ref())?;
     let mode = RetargetMode::from(args.mode);
     let mut retargeter = Retargeter::from_preset_file(&preset, mode)
         .with_context(|| format!("robot {}", args.robot))?;

@@ -1,0 +1,77 @@
+//! The daemon in-process on the mock OP3 with a replayed partner and the shipped model: the
+//! robot moves, its motion depends on the partner, and the counters add up.
+//!
+//! Needs the MiniLM text encoder the shipped model was trained with (installed into the
+//! project's venv by `scripts/setup-python.sh`); without it this test fails and says so.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use symoflow_daemon::config::DaemonConfig;
+use symoflow_daemon::control::ControlState;
+use symoflow_daemon::{Daemon, ExitReason, Status, paths};
+use symoflow_drivers::SystemClock;
+
+const RUN_S: f64 = 7.0;
+
+fn config(partner: &str) -> DaemonConfig {
+    let mut c = DaemonConfig::from_file(&paths::configs_dir().join("op3-mock.toml")).unwrap();
+    c.partner.file = Some(format!("partners/{partner}").into());
+    c.control.soft_start_s = 0.5;
+    c
+}
+
+fn run(partner: &str) -> Status {
+    let d = Daemon::start(config(partner), Arc::new(SystemClock)).unwrap();
+    std::thread::sleep(Duration::from_secs_f64(RUN_S));
+    let s = d.status();
+    assert_eq!(s.exit, None, "{s:#?}");
+    let fin = d.shutdown();
+    assert_eq!(fin.exit, Some(ExitReason::Stopped));
+    assert_eq!(fin.control.state, ControlState::Stopped);
+    fin
+}
+
+#[test]
+fn the_mock_robot_reacts_to_the_partner_and_the_counters_add_up() {
+    let a = run("wave.npy");
+    let b = run("handshake.npy");
+    for s in [&a, &b] {
+        let (c, e, i) = (&s.control, &s.engine, &s.input);
+        // 30 fps in, hops every 8 frames after the first hop.
+        assert!(i.received >= 150, "{i:?}");
+        assert_eq!(i.drops.values().sum::<u64>(), 0, "{i:?}");
+        assert!(e.partner_frames <= i.ingested && i.ingested <= i.received + 1, "{i:?} {e:?}");
+        assert!(e.hops >= 10, "{e:?}");
+        assert_eq!(e.hops, e.plans_published + e.errors, "{e:?}");
+        assert_eq!(e.errors, 0, "{e:?}");
+        assert!(c.plans_taken >= 5 && c.plans_taken <= e.plans_published, "{c:?}");
+        // 100 Hz for ~7 s.
+        assert!(c.ticks >= 500, "{c:?}");
+        assert_eq!(c.non_finite_targets, 0);
+        // The arms moved.
+        let arm_travel: f64 = c
+            .joints
+            .iter()
+            .zip(&c.travel_rad)
+            .filter(|(n, _)| n.contains("sho") || n.contains("el"))
+            .map(|(_, t)| t)
+            .sum();
+        assert!(arm_travel > 0.5, "arm travel {arm_travel} rad: {c:?}");
+        // Mock hardware echoes the command.
+        for (m, q) in c.measured_rad.iter().zip(&c.commanded_rad) {
+            assert!((m - q).abs() < 1e-9);
+        }
+    }
+    // Another partner, another reaction.
+    let diff: f64 = a
+        .control
+        .travel_rad
+        .iter()
+        .zip(&b.control.travel_rad)
+        .map(|(x, y)| (x - y).abs())
+        .sum();
+    assert!(diff > 0.3, "travel differs by {diff} rad only");
+}
