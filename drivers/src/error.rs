@@ -4,6 +4,9 @@
 //! name, servo or motor id, register, the value that was refused) instead of a formatted string.
 
 use std::io;
+use std::path::PathBuf;
+
+use crate::joint::StopAction;
 
 /// A command or a bus exchange of a joint group failed.
 ///
@@ -137,6 +140,25 @@ pub enum DriverError {
     /// A CAN codec refused a value or a frame.
     #[error(transparent)]
     Codec(#[from] CodecError),
+    /// A [`MultiGroup`](crate::MultiGroup) could not be assembled (a configuration error).
+    #[error(transparent)]
+    MultiGroup(#[from] MultiGroupError),
+    /// A joint group's measured state did not have one value per joint (a driver bug, found
+    /// by a [`MultiGroup`](crate::MultiGroup) merging it); a fault.
+    #[error("measured {quantity}: expected {expected} values (one per joint), got {got}")]
+    StateCount {
+        quantity: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    /// The error of one sub-group of a [`MultiGroup`](crate::MultiGroup), with the bus it
+    /// came from; [`DriverError::innermost`] reaches the sub-group's own error.
+    #[error("bus `{bus}`: {source}")]
+    OnBus {
+        bus: String,
+        #[source]
+        source: Box<DriverError>,
+    },
 }
 
 /// Where a joint group is in its life cycle.
@@ -160,15 +182,104 @@ impl DriverError {
     /// A refusal, not a fault: the command was rejected before anything was sent, so the
     /// previous goal still stands and the group need not enter its safe state.
     pub fn is_refusal(&self) -> bool {
-        matches!(
-            self,
-            DriverError::InvalidTarget { .. }
-                | DriverError::TargetOutOfRange { .. }
-                | DriverError::TargetCount { .. }
-                | DriverError::NotEnabled { .. }
-                | DriverError::Config { .. }
-        )
+        match self {
+            DriverError::OnBus { source, .. } => source.is_refusal(),
+            other => matches!(
+                other,
+                DriverError::InvalidTarget { .. }
+                    | DriverError::TargetOutOfRange { .. }
+                    | DriverError::TargetCount { .. }
+                    | DriverError::NotEnabled { .. }
+                    | DriverError::Config { .. }
+                    | DriverError::MultiGroup(_)
+            ),
+        }
     }
+
+    /// The error under any [`DriverError::OnBus`] wrapping (itself when there is none), for
+    /// matching on what went wrong whichever bus it was.
+    pub fn innermost(&self) -> &DriverError {
+        match self {
+            DriverError::OnBus { source, .. } => source.innermost(),
+            other => other,
+        }
+    }
+
+    /// The bus named by an [`DriverError::OnBus`] wrapping, if any.
+    pub fn bus(&self) -> Option<&str> {
+        match self {
+            DriverError::OnBus { bus, .. } => Some(bus),
+            _ => None,
+        }
+    }
+}
+
+/// A robot driver file (`robots/<robot>/driver.toml`) could not be read, parsed or validated.
+///
+/// `key` is the dotted TOML path of the offending entry as the file spells it, with 0-based
+/// indices into arrays of tables (`servo[3].id`, `models.DM4310.t_max_nm`); `line` is 1-based.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotFileError {
+    /// The file could not be read.
+    #[error("cannot read robot driver file {}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    /// The file is not valid TOML, does not match the schema, or fails validation.
+    #[error("{}{}: {}{message}", path.display(), line_suffix(*line), key_prefix(key.as_deref()))]
+    Invalid {
+        path: PathBuf,
+        /// 1-based line of the offending key, when it could be located.
+        line: Option<usize>,
+        /// Dotted key path, when the error is about one key.
+        key: Option<String>,
+        message: String,
+    },
+}
+
+fn line_suffix(line: Option<usize>) -> String {
+    line.map(|l| format!(":{l}")).unwrap_or_default()
+}
+
+fn key_prefix(key: Option<&str>) -> String {
+    key.map(|k| format!("`{k}`: ")).unwrap_or_default()
+}
+
+/// A [`MultiGroup`](crate::MultiGroup) could not be assembled from its sub-groups.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum MultiGroupError {
+    /// No sub-group was given.
+    #[error("a multi-bus group needs at least one sub-group")]
+    NoSubGroups,
+    /// Two sub-groups carry the same bus name.
+    #[error("bus `{bus}` is given twice")]
+    DuplicateBus { bus: String },
+    /// A joint of the requested order is in no sub-group.
+    #[error("joint `{joint}` is on none of the buses {buses:?}")]
+    JointNotFound { joint: String, buses: Vec<String> },
+    /// A joint is in two sub-groups (or twice in one).
+    #[error("joint `{joint}` is on bus `{first_bus}` and again on bus `{second_bus}`")]
+    JointOnSeveralBuses {
+        joint: String,
+        first_bus: String,
+        second_bus: String,
+    },
+    /// A joint appears twice in the requested order.
+    #[error("joint `{joint}` is named twice in the joint order")]
+    DuplicateJoint { joint: String },
+    /// A sub-group's joint is missing from the requested order (it would get no target).
+    #[error("joint `{joint}` of bus `{bus}` is not in the joint order")]
+    JointNotInOrder { joint: String, bus: String },
+    /// The sub-groups disagree on what stopping does, so the group has no one stop action.
+    #[error("bus `{bus}` stops with {found:?}, bus `{first_bus}` with {expected:?}")]
+    StopActionMismatch {
+        bus: String,
+        found: StopAction,
+        first_bus: String,
+        expected: StopAction,
+    },
 }
 
 impl GroupState {

@@ -10,7 +10,8 @@
 //! (servo or motor silent, wrong model, hardware error, CRC error, port gone) is a typed
 //! [`DriverError`] naming the joint and id, after the group was put into its safe state;
 //! nothing panics on bus data. Dynamixel servos also get their Bus_Watchdog armed, so they
-//! stop by themselves if the daemon dies.
+//! stop by themselves if the daemon dies. A robot on several buses ([`MultiGroup`]) is never
+//! left half driven: a fault on one bus puts every other bus into its stop action.
 //!
 //! # Units
 //! | quantity | unit | names |
@@ -43,7 +44,13 @@
 //!   read_state, hold, damp, disable, stop. Values: [`JointTargets`], [`JointState`],
 //!   [`SoftStart`], [`StopAction`], [`LimitPolicy`]; time through [`Clock`]
 //!   ([`SystemClock`], [`ManualClock`]).
-//! - [`FakeJointGroup`]: records every call ([`JointGroupCall`]), scriptable failures.
+//! - [`FakeJointGroup`]: records every call ([`JointGroupCall`]), scriptable failures (tests).
+//! - [`MockJointGroup`]: echoes commands back as state, bounded counters ([`MockCounters`])
+//!   and the last command only, for running the daemon for hours without hardware.
+//! - [`MultiGroup`]: several groups (one per bus) as one [`JointGroup`] in one joint order;
+//!   a fault on one bus stops the others ([`DriverError::OnBus`], [`MultiGroupError`]).
+//! - [`robot_file::DriverFile`]: the typed `robots/<robot>/driver.toml` ([`RobotFileError`]),
+//!   converted into [`dynamixel::DynamixelConfig`] or one [`can::MitGroupConfig`] per bus.
 //! - [`dynamixel::DynamixelJointGroup`] with [`dynamixel::DynamixelConfig`]; the pure codec
 //!   and [`dynamixel::x_series`] control table in [`dynamixel`]; feature `emulator`:
 //!   `dynamixel::DynamixelEmulator`.
@@ -61,11 +68,19 @@ mod joint;
 
 pub mod can;
 pub mod dynamixel;
+pub mod mock;
+pub mod multi;
+pub mod robot_file;
 pub mod zenoh;
 
-pub use error::{CodecError, DriverError, GroupState, PacketError, TransportError};
+pub use error::{
+    CodecError, DriverError, GroupState, MultiGroupError, PacketError, RobotFileError,
+    TransportError,
+};
 pub use fake::{FakeJointGroup, FakeOperation, JointGroupCall, ScriptedFailure};
 pub use joint::{
     Clock, DEFAULT_SOFT_START_DURATION_S, DEFAULT_SOFT_START_RATE_HZ, JointGroup, JointRange,
     JointState, JointTargets, LimitPolicy, ManualClock, SoftStart, StopAction, SystemClock,
 };
+pub use mock::{MockCounters, MockJointGroup};
+pub use multi::MultiGroup;

@@ -6,11 +6,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::sync::Arc;
 use std::time::Instant;
 
-use symoflow_drivers::dynamixel::{DynamixelConfig, DynamixelJointConfig, DynamixelJointGroup};
+use symoflow_drivers::dynamixel::{DynamixelConfig, DynamixelJointGroup};
+use symoflow_drivers::robot_file::DriverFile;
 use symoflow_drivers::{GroupState, JointGroup, JointTargets, ManualClock, SoftStart};
 
 mod sidecar_common;
@@ -39,35 +41,16 @@ const ARM_JOINTS: [&str; 6] = [
     "l_el",
 ];
 
-/// The OP3 bus map from robots/op3/driver.toml, with the MJCF joint ranges as goal limits.
+/// The OP3 bus map from robots/op3/driver.toml. Goal limits +-1 rad for every joint instead of
+/// the MJCF's ranges: the knees are one-sided there, and the goals below stay inside +-1.
 fn op3_config() -> DynamixelConfig {
-    let text = std::fs::read_to_string(repo_root().join("robots/op3/driver.toml")).unwrap();
-    let doc: toml::Table = text.parse().unwrap();
-    let joints = doc["servo"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| {
-            let name = s["joint"].as_str().unwrap();
-            let id = u8::try_from(s["id"].as_integer().unwrap()).unwrap();
-            assert_eq!(
-                s["direction"].as_integer(),
-                Some(1),
-                "{name}: test assumes direction 1"
-            );
-            assert_eq!(
-                s["zero_offset_rad"].as_float(),
-                Some(0.0),
-                "{name}: zero offset 0"
-            );
-            let mut j = DynamixelJointConfig::new(name, id);
-            // Knees are one-sided in the MJCF; the goals below stay inside every range.
-            j.min_position_rad = -1.0;
-            j.max_position_rad = 1.0;
-            j
-        })
+    let file = DriverFile::from_file(repo_root().join("robots/op3/driver.toml")).unwrap();
+    let ranges: HashMap<String, (f64, f64)> = file
+        .joint_names()
+        .into_iter()
+        .map(|j| (j, (-1.0, 1.0)))
         .collect();
-    DynamixelConfig::new(joints)
+    file.to_dynamixel_config(&ranges).unwrap()
 }
 
 fn goal_at(names: &[String], t: f64) -> Vec<f64> {

@@ -4,11 +4,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use std::collections::HashMap;
 use std::f64::consts::TAU;
 use std::sync::Arc;
 
-use symoflow_drivers::can::mit::MitModel;
-use symoflow_drivers::can::{MitGroupConfig, MitMotorConfig, MitMotorGroup, SlcanTransport};
+use symoflow_drivers::can::{MitGroupConfig, MitMotorGroup, SlcanTransport};
+use symoflow_drivers::robot_file::DriverFile;
 use symoflow_drivers::{GroupState, JointGroup, JointTargets, ManualClock, SoftStart};
 
 mod sidecar_common;
@@ -26,36 +27,27 @@ const SETTLED_TOLERANCE_RAD: f64 = 0.05;
 /// measured 0.077 rad worst after the first 0.2 s.
 const TRACKING_TOLERANCE_RAD: f64 = 0.15;
 
-/// The can3 motors of robots/g1/driver.toml, with their gains.
-fn right_arm_config() -> MitGroupConfig {
-    let text = std::fs::read_to_string(repo_root().join("robots/g1/driver.toml")).unwrap();
-    let doc: toml::Table = text.parse().unwrap();
-    let motors = doc["motor"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|m| m["bus"].as_str() == Some("can3"))
-        .map(|m| {
-            let model = match m["model"].as_str().unwrap() {
-                "DM4310" => MitModel::Dm4310,
-                "DM4340" => MitModel::Dm4340,
-                "DM8009" => MitModel::Dm8009,
-                other => panic!("unknown motor model {other}"),
-            };
-            let id = u16::try_from(m["id"].as_integer().unwrap()).unwrap();
-            let mut c = MitMotorConfig::new(m["joint"].as_str().unwrap(), id, model);
-            c.kp = m["kp"].as_float().unwrap();
-            c.kd = m["kd"].as_float().unwrap();
-            assert_eq!(m["direction"].as_integer(), Some(1));
-            c.min_position_rad = -1.0;
-            c.max_position_rad = 1.0;
-            c
-        })
+/// The can3 motors of robots/g1/driver.toml, with their gains, and the buses' bit rate. Goal
+/// limits +-1 rad instead of the MJCF's ranges: the goals below stay inside them.
+fn right_arm_config() -> (MitGroupConfig, u32) {
+    let file = DriverFile::from_file(repo_root().join("robots/g1/driver.toml")).unwrap();
+    let DriverFile::Can(can) = &file else {
+        panic!("g1 is a CAN robot")
+    };
+    let ranges: HashMap<String, (f64, f64)> = file
+        .joint_names()
+        .into_iter()
+        .map(|j| (j, (-1.0, 1.0)))
         .collect();
-    let mut cfg = MitGroupConfig::new(motors);
+    let (_, mut cfg) = file
+        .to_mit_group_configs(&ranges)
+        .unwrap()
+        .into_iter()
+        .find(|(bus, _)| bus == "can3")
+        .unwrap();
     // Generous: the sidecar shares two busy cores with the build.
     cfg.feedback_timeout_ms = 200;
-    cfg
+    (cfg, can.bitrate)
 }
 
 fn goal_at(n: usize, t: f64) -> Vec<f64> {
@@ -85,8 +77,9 @@ fn rust_mit_group_over_slcan_moves_the_g1_arm_in_mujoco() {
         ],
     );
     let mut transport = SlcanTransport::open(&sidecar.link, 115_200).unwrap();
-    transport.start(1_000_000).expect("C / S8 / O accepted");
-    let mut group = MitMotorGroup::new(right_arm_config(), transport)
+    let (config, bitrate) = right_arm_config();
+    transport.start(bitrate).expect("C / S8 / O accepted");
+    let mut group = MitMotorGroup::new(config, transport)
         .unwrap()
         .with_clock(Arc::new(ManualClock::new()));
     group.connect().expect("every motor answers the disable");

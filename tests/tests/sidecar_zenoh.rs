@@ -16,6 +16,7 @@ use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use symoflow_drivers::robot_file::DriverFile;
 use symoflow_drivers::zenoh::{
     JointStateEncoding, JointStateMessage, JointStatePublisher, Stamp, ZenohGroupConfig,
     ZenohJointConfig, ZenohJointGroup, ZenohSessionConfig, compact_key, encode_cdr,
@@ -52,14 +53,9 @@ const SETTLED_TOLERANCE_RAD: f64 = 0.02;
 const TRACKING_TOLERANCE_RAD: f64 = 0.35;
 
 fn op3_joints() -> Vec<String> {
-    let text = std::fs::read_to_string(repo_root().join("robots/op3/driver.toml")).unwrap();
-    let doc: toml::Table = text.parse().unwrap();
-    doc["servo"]
-        .as_array()
+    DriverFile::from_file(repo_root().join("robots/op3/driver.toml"))
         .unwrap()
-        .iter()
-        .map(|s| s["joint"].as_str().unwrap().to_owned())
-        .collect()
+        .joint_names()
 }
 
 #[test]

@@ -59,6 +59,25 @@ pub enum MitModel {
 }
 
 impl MitModel {
+    /// Every model with published limits.
+    pub const ALL: [MitModel; 3] = [Self::Dm4310, Self::Dm4340, Self::Dm8009];
+
+    /// The maker's name, as robot files write it (`DM4310`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Dm4310 => "DM4310",
+            Self::Dm4340 => "DM4340",
+            Self::Dm8009 => "DM8009",
+        }
+    }
+
+    /// The model of a maker's name (`DM4310`, any case).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(name))
+    }
+
     /// The model's limits: DM4310 (12.5 rad, 30 rad/s, 10 N m), DM4340 (12.5, 8, 28),
     /// DM8009 (12.5, 45, 54).
     pub fn limits(self) -> MitLimits {
@@ -283,6 +302,15 @@ mod tests {
         assert!((fb.torque_nm - (2048.0 * 20.0 / 4095.0 - 10.0)).abs() < 1e-12);
         assert_eq!((fb.mosfet_temp_c, fb.rotor_temp_c), (40, 35));
         assert!(!fb.is_fault());
+    }
+
+    #[test]
+    fn model_names_round_trip() {
+        for m in MitModel::ALL {
+            assert_eq!(MitModel::from_name(m.name()), Some(m));
+        }
+        assert_eq!(MitModel::from_name("dm8009"), Some(MitModel::Dm8009));
+        assert_eq!(MitModel::from_name("DM4311"), None);
     }
 
     #[test]

@@ -107,6 +107,11 @@ pub mod x_series {
         pub const OVERLOAD: u8 = 1 << 5;
     }
 
+    /// The serial rates an X-series Baud_Rate register can select (values 0..=7), bit/s.
+    pub const BAUD_RATES_BPS: [u32; 8] = [
+        9_600, 57_600, 115_200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000,
+    ];
+
     /// Encoder ticks per turn of the X-series (12-bit magnetic encoder).
     pub const TICKS_PER_TURN: u32 = 4096;
     /// Present/Goal_Velocity and Profile_Velocity unit: 0.229 rev/min.
