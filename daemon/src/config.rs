@@ -748,7 +748,10 @@ impl DaemonConfig {
         self.safety.validate()?;
         let t = &self.telemetry;
         in_range("telemetry.status_rate_hz", t.status_rate_hz, 0.1, 50.0)?;
-        if t.log_level.parse::<tracing_subscriber::EnvFilter>().is_err() {
+        if t.log_level
+            .parse::<tracing_subscriber::EnvFilter>()
+            .is_err()
+        {
             return Err(ConfigError::new(
                 "telemetry.log_level",
                 format!("{:?}", t.log_level),
@@ -931,13 +934,21 @@ kind = "mock"
     #[test]
     fn bad_values_name_key_value_and_range() {
         let e = parse(&format!("{MINIMAL}\n[control]\nrate_hz = 1000\n")).unwrap_err();
-        assert_eq!(e, "config key `control.rate_hz` = 1000: must be in 50..=500");
+        assert_eq!(
+            e,
+            "config key `control.rate_hz` = 1000: must be in 50..=500"
+        );
         let e = parse(&format!("{MINIMAL}\n[model]\nhop_frames = 6\n")).unwrap_err();
         assert!(e.starts_with("config key `model.hop_frames` = 6"), "{e}");
         let e = parse(&format!("{MINIMAL}\n[safety]\nmax_step_rad = nan\n")).unwrap_err();
-        assert!(e.contains("safety.max_step_rad") && e.contains("NaN"), "{e}");
-        let e = parse(&format!("{MINIMAL}\n[model]\nwindow_frames = 8\nhop_frames = 8\n"))
-            .unwrap_err();
+        assert!(
+            e.contains("safety.max_step_rad") && e.contains("NaN"),
+            "{e}"
+        );
+        let e = parse(&format!(
+            "{MINIMAL}\n[model]\nwindow_frames = 8\nhop_frames = 8\n"
+        ))
+        .unwrap_err();
         assert!(e.contains("model.window_frames"), "{e}");
         let e = parse(&MINIMAL.replace("file = \"wave.npy\"", "")).unwrap_err();
         assert!(e.contains("partner.file"), "{e}");
@@ -965,7 +976,13 @@ kind = "mock"
     fn schema_names_every_section() {
         let s = DaemonConfig::json_schema().to_string();
         for k in [
-            "robot", "partner", "model", "control", "driver", "safety", "telemetry",
+            "robot",
+            "partner",
+            "model",
+            "control",
+            "driver",
+            "safety",
+            "telemetry",
         ] {
             assert!(s.contains(&format!("\"{k}\"")), "{k}");
         }

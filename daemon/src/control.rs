@@ -229,10 +229,7 @@ impl ControlCore {
                     self.stats.state = ControlState::SoftStart;
                     let s = e.as_secs_f64() / self.soft_start.as_secs_f64();
                     let w = 0.5 - 0.5 * (std::f64::consts::PI * s).cos();
-                    from.iter()
-                        .zip(&t)
-                        .map(|(a, b)| a + (b - a) * w)
-                        .collect()
+                    from.iter().zip(&t).map(|(a, b)| a + (b - a) * w).collect()
                 } else {
                     self.stats.state = if self.follower.starved(now) {
                         ControlState::Starved
@@ -268,7 +265,9 @@ impl ControlCore {
                 *v = prev + s;
             }
         }
-        let sent = self.group.send_targets(&JointTargets::positions(target.clone()));
+        let sent = self
+            .group
+            .send_targets(&JointTargets::positions(target.clone()));
         if let Err(e) = sent {
             self.fault(&e);
             return Err(e);

@@ -296,7 +296,10 @@ fn engine_thread(
     shared: &Shared,
     stop: &AtomicBool,
 ) -> Result<(), String> {
-    let threads = cfg.model.threads.unwrap_or_else(paths::default_model_threads);
+    let threads = cfg
+        .model
+        .threads
+        .unwrap_or_else(paths::default_model_threads);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .thread_name(|i| format!("symoflow-model-{i}"))
@@ -411,17 +414,8 @@ fn input_thread(
     }
 }
 
-fn build_status(
-    shared: &Shared,
-    robot: &str,
-    driver: &str,
-    uptime: Duration,
-) -> Status {
-    let control = shared
-        .control
-        .lock()
-        .map(|c| c.clone())
-        .unwrap_or_default();
+fn build_status(shared: &Shared, robot: &str, driver: &str, uptime: Duration) -> Status {
+    let control = shared.control.lock().map(|c| c.clone()).unwrap_or_default();
     let (reloads, reload_errors) = *shared.reloads.lock().unwrap_or_else(|p| p.into_inner());
     Status {
         robot: robot.to_string(),

@@ -521,7 +521,10 @@ mod tests {
             // Frame k of the plan is performed when partner frame k was due: the plan starts
             // at the partner's newest frame.
             let expect = Duration::from_secs_f64(*i as f64 / 30.0);
-            assert!(p.start.abs_diff(expect) < Duration::from_micros(50), "{p:?}");
+            assert!(
+                p.start.abs_diff(expect) < Duration::from_micros(50),
+                "{p:?}"
+            );
         }
         assert_eq!(core.stats.overruns, 0);
         assert_eq!(core.stats.hops, 7);
@@ -536,7 +539,10 @@ mod tests {
             if let Some(p) = core.step() {
                 // The reaction only depends on frames pushed before the hop ran.
                 let x = -p.frames[0].positions[0].x;
-                assert!((x as usize) < before, "hop used frame {x} with {before} known");
+                assert!(
+                    (x as usize) < before,
+                    "hop used frame {x} with {before} known"
+                );
             }
         }
     }

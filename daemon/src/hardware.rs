@@ -8,7 +8,9 @@ use symoflow_drivers::can::{MitMotorGroup, SlcanTransport, SocketCanTransport};
 use symoflow_drivers::dynamixel::DynamixelJointGroup;
 use symoflow_drivers::mock::MockJointGroup;
 use symoflow_drivers::multi::MultiGroup;
-use symoflow_drivers::zenoh::{JointStateEncoding, ZenohGroupConfig, ZenohJointConfig, ZenohJointGroup};
+use symoflow_drivers::zenoh::{
+    JointStateEncoding, ZenohGroupConfig, ZenohJointConfig, ZenohJointGroup,
+};
 use symoflow_drivers::{Clock, DriverError, JointGroup, JointRange, LimitPolicy};
 
 use crate::config::{CanTransportKey, DaemonConfig, DriverSection, JointEncodingKey};
@@ -139,7 +141,9 @@ pub fn open_group(
             let mut subs: Vec<(String, Box<dyn JointGroup>)> = Vec::new();
             for (bus, mut g) in groups {
                 let device = buses.get(&bus).ok_or_else(|| {
-                    HardwareError::Buses(format!("no device for bus `{bus}` of the robot's driver.toml"))
+                    HardwareError::Buses(format!(
+                        "no device for bus `{bus}` of the robot's driver.toml"
+                    ))
                 })?;
                 g.stop_action = stop_action;
                 for m in &mut g.motors {

@@ -11,10 +11,10 @@ use symoflow_motion::io::MotionReadOptions;
 use symoflow_motion::skeleton::Joint;
 
 use crate::config::{ConfigError, DaemonConfig, PartnerSourceKind};
+use crate::input::PartnerSource;
 use crate::input::ingest::{Ingest, IngestConfig, PartnerToRobot};
 use crate::input::replay::{ReplayOptions, ReplaySource};
 use crate::input::zenoh::{ZenohPartnerConfig, ZenohPartnerSource};
-use crate::input::PartnerSource;
 
 /// The config's joint map as SMPL-22 joints (keys were validated as SMPL-22 names).
 pub fn joint_map(config: &DaemonConfig) -> Result<BTreeMap<Joint, String>, ConfigError> {

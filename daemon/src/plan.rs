@@ -43,7 +43,11 @@ impl Plan {
         if i + 1 >= self.frames.len() {
             return self.frames.last().copied();
         }
-        Some(blend(&self.frames[i], &self.frames[i + 1], (x - i as f64) as f32))
+        Some(blend(
+            &self.frames[i],
+            &self.frames[i + 1],
+            (x - i as f64) as f32,
+        ))
     }
 
     /// Whether `t` is past the plan's last frame.
@@ -176,10 +180,16 @@ mod tests {
     #[test]
     fn sample_interpolates_and_holds_at_the_ends() {
         let p = plan(1, 1000, &[0.0, 1.0, 3.0]);
-        assert_eq!(p.sample(Duration::from_millis(0)).unwrap().positions[0].x, 0.0);
+        assert_eq!(
+            p.sample(Duration::from_millis(0)).unwrap().positions[0].x,
+            0.0
+        );
         let mid = p.sample(Duration::from_millis(1150)).unwrap().positions[0].x;
         assert!((mid - 2.0).abs() < 1e-5, "{mid}");
-        assert_eq!(p.sample(Duration::from_secs(5)).unwrap().positions[0].x, 3.0);
+        assert_eq!(
+            p.sample(Duration::from_secs(5)).unwrap().positions[0].x,
+            3.0
+        );
         assert!(p.is_past(Duration::from_millis(1201)));
         assert!(!p.is_past(Duration::from_millis(1200)));
     }
@@ -204,6 +214,9 @@ mod tests {
         assert!(max_step < 0.08, "{max_step}");
         // An older plan is ignored.
         f.offer(&plan(1, 0, &[5.0; 30]), Duration::from_millis(900));
-        assert_eq!(f.sample(Duration::from_millis(900)).unwrap().positions[0].x, 1.0);
+        assert_eq!(
+            f.sample(Duration::from_millis(900)).unwrap().positions[0].x,
+            1.0
+        );
     }
 }

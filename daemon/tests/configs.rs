@@ -42,7 +42,12 @@ fn every_shipped_config_parses_validates_and_its_robot_loads() {
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert!(!files.joint_names().is_empty());
         if let Some(f) = &c.partner.file {
-            assert!(c.resolve(f).is_file(), "{}: {}", path.display(), f.display());
+            assert!(
+                c.resolve(f).is_file(),
+                "{}: {}",
+                path.display(),
+                f.display()
+            );
         }
         if matches!(c.driver, DriverSection::Mock { .. }) {
             mocks.insert(c.robot.name.clone());
@@ -75,7 +80,10 @@ fn every_robot_folder_loads_through_one_type() {
     }
     assert!(n >= 2, "robots found: {n}");
     let err = RobotFiles::load(&dir, "nao").unwrap_err().to_string();
-    assert!(err.contains("nao") && err.contains("g1") && err.contains("op3"), "{err}");
+    assert!(
+        err.contains("nao") && err.contains("g1") && err.contains("op3"),
+        "{err}"
+    );
 }
 
 fn load_text(text: &str) -> String {

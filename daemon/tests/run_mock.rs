@@ -43,11 +43,17 @@ fn the_mock_robot_reacts_to_the_partner_and_the_counters_add_up() {
         // 30 fps in, hops every 8 frames after the first hop.
         assert!(i.received >= 150, "{i:?}");
         assert_eq!(i.drops.values().sum::<u64>(), 0, "{i:?}");
-        assert!(e.partner_frames <= i.ingested && i.ingested <= i.received + 1, "{i:?} {e:?}");
+        assert!(
+            e.partner_frames <= i.ingested && i.ingested <= i.received + 1,
+            "{i:?} {e:?}"
+        );
         assert!(e.hops >= 10, "{e:?}");
         assert_eq!(e.hops, e.plans_published + e.errors, "{e:?}");
         assert_eq!(e.errors, 0, "{e:?}");
-        assert!(c.plans_taken >= 5 && c.plans_taken <= e.plans_published, "{c:?}");
+        assert!(
+            c.plans_taken >= 5 && c.plans_taken <= e.plans_published,
+            "{c:?}"
+        );
         // 100 Hz for ~7 s.
         assert!(c.ticks >= 500, "{c:?}");
         assert_eq!(c.non_finite_targets, 0);

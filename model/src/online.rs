@@ -12,9 +12,9 @@
 
 use std::collections::VecDeque;
 
-use symoflow_motion::{Frame, Motion};
 use symoflow_motion::features::Canonicalisation;
 use symoflow_motion::rng::Rng;
+use symoflow_motion::{Frame, Motion};
 
 use crate::config::VqVaeConfig;
 use crate::error::ModelError;
@@ -134,7 +134,9 @@ impl<'m> StreamingReaction<'m> {
     ) -> Result<Self, ModelError> {
         config.validate(model.max_frames())?;
         let d = VqVaeConfig::TIME_DOWNSAMPLE;
-        if !horizon_frames.is_multiple_of(d) || horizon_frames + config.hop_frames > config.window_frames {
+        if !horizon_frames.is_multiple_of(d)
+            || horizon_frames + config.hop_frames > config.window_frames
+        {
             return Err(ModelError::InvalidConfig {
                 field: "horizon_frames",
                 reason: format!(
@@ -249,7 +251,8 @@ impl<'m> StreamingReaction<'m> {
     pub fn replace_committed(&mut self, from: usize, tokens: &[u32]) -> Result<(), ModelError> {
         let j = self.model.latent_joints();
         let steps = tokens.len() / j;
-        if !tokens.len().is_multiple_of(j) || from < self.own_base || from + steps > self.committed {
+        if !tokens.len().is_multiple_of(j) || from < self.own_base || from + steps > self.committed
+        {
             return Err(ModelError::InvalidConfig {
                 field: "replace_committed",
                 reason: format!(
@@ -261,7 +264,11 @@ impl<'m> StreamingReaction<'m> {
             });
         }
         let vocab = self.model.vq.codebook_size();
-        if let Some((index, &token)) = tokens.iter().enumerate().find(|(_, t)| **t as usize >= vocab) {
+        if let Some((index, &token)) = tokens
+            .iter()
+            .enumerate()
+            .find(|(_, t)| **t as usize >= vocab)
+        {
             return Err(ModelError::TokenOutOfRange {
                 what: "replaced robot token",
                 index,
@@ -335,7 +342,9 @@ impl<'m> StreamingReaction<'m> {
         // limit (the default 64 of 300 frames) lies beyond the encoder's receptive field from
         // the stretch's start, so its tokens equal a longer encoding's
         // (`tests/online_reaction.rs`); a window near the limit sees edge effects at its start.
-        let lo = now.saturating_sub(m.max_frames() / d).max(self.partner_base.div_ceil(d));
+        let lo = now
+            .saturating_sub(m.max_frames() / d)
+            .max(self.partner_base.div_ceil(d));
         let stretch = self.partner_motion(lo * d, now * d + 1)?;
         let known_partner = m.tokens_in_frame(&stretch, &frame)?;
         let target = self.capped(now + self.hop);
@@ -386,8 +395,10 @@ impl<'m> StreamingReaction<'m> {
         let done = self.committed..target;
         self.committed = target;
         // Forget the steps the next window cannot reach.
-        let next_start = (self.capped(self.committed + self.hop + self.horizon).max(self.window))
-            .saturating_sub(self.window);
+        let next_start = (self
+            .capped(self.committed + self.hop + self.horizon)
+            .max(self.window))
+        .saturating_sub(self.window);
         while self.own_base < next_start.min(self.committed) {
             for _ in 0..j {
                 self.own.pop_front();

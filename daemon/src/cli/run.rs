@@ -241,7 +241,10 @@ pub fn run(args: RunArgs) -> Result<u8> {
     let mut last_line = Instant::now();
     while !stop.load(Ordering::Relaxed) && !handle.stopping() {
         std::thread::sleep(Duration::from_millis(50));
-        if args.duration.is_some_and(|d| started.elapsed().as_secs_f64() >= d) {
+        if args
+            .duration
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
+        {
             break;
         }
         let changed = mtime(&path);
@@ -249,7 +252,9 @@ pub fn run(args: RunArgs) -> Result<u8> {
             seen = changed;
             match DaemonConfig::from_file(&path) {
                 Ok(new) => match handle.reload(new) {
-                    Ok(o) => tracing::info!(applied = ?o.applied, need_restart = ?o.need_restart, "reload"),
+                    Ok(o) => {
+                        tracing::info!(applied = ?o.applied, need_restart = ?o.need_restart, "reload")
+                    }
                     Err(e) => tracing::error!(error = %e, "reload refused"),
                 },
                 Err(e) => tracing::error!(error = %e, "reload refused: the running config stays"),
