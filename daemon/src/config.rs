@@ -81,7 +81,7 @@ impl ConfigError {
 /// Reading a config file failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigFileError {
-    #[error("config {path}: {source}")]
+    #[error("config {path}: cannot be read")]
     Io {
         path: PathBuf,
         #[source]
@@ -90,12 +90,8 @@ pub enum ConfigFileError {
     /// Not TOML, an unknown key, or a value of the wrong type (toml names the key and line).
     #[error("config {path}: {message}")]
     Parse { path: PathBuf, message: String },
-    #[error("config {path}: {source}")]
-    Invalid {
-        path: PathBuf,
-        #[source]
-        source: ConfigError,
-    },
+    #[error("config {path}: {error}")]
+    Invalid { path: PathBuf, error: ConfigError },
 }
 
 /// The whole daemon config.
@@ -638,9 +634,9 @@ impl DaemonConfig {
             path: path.to_path_buf(),
             message: message.trim_end().to_string(),
         })?;
-        c.validate().map_err(|source| ConfigFileError::Invalid {
+        c.validate().map_err(|error| ConfigFileError::Invalid {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         Ok(c)
     }

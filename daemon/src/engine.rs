@@ -365,7 +365,11 @@ impl ReactionGenerator for ModelGenerator<'_> {
             if stretch.len() > d {
                 let tokens = m.tokens_in_frame(&Motion::new(MODEL_FPS, stretch)?, &frame)?;
                 let j = m.latent_joints();
-                let from = r.committed.start.max(first / d);
+                let from = r
+                    .committed
+                    .start
+                    .max(first / d)
+                    .max(self.stream.held_from());
                 let skip = (from - first / d) * j;
                 let upto = (r.committed.end - first / d) * j;
                 if upto <= tokens.len() && skip < upto {

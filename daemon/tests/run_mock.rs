@@ -42,7 +42,14 @@ fn the_mock_robot_reacts_to_the_partner_and_the_counters_add_up() {
         let (c, e, i) = (&s.control, &s.engine, &s.input);
         // 30 fps in, hops every 8 frames after the first hop.
         assert!(i.received >= 150, "{i:?}");
-        assert_eq!(i.drops.values().sum::<u64>(), 0, "{i:?}");
+        // A looped clip that ends away from where it starts may drop its seam as jumps.
+        let other: u64 = i
+            .drops
+            .iter()
+            .filter(|(k, _)| *k != "jump")
+            .map(|(_, v)| v)
+            .sum();
+        assert_eq!(other, 0, "{i:?}");
         assert!(
             e.partner_frames <= i.ingested && i.ingested <= i.received + 1,
             "{i:?} {e:?}"

@@ -185,6 +185,12 @@ impl<'m> StreamingReaction<'m> {
         self.partner_base + self.partner.len()
     }
 
+    /// The first latent step whose robot tokens are still held (earlier ones are out of
+    /// every future window's reach).
+    pub fn held_from(&self) -> usize {
+        self.own_base
+    }
+
     /// Partner frames held (at most the model's window limit + 1).
     pub fn partner_history_len(&self) -> usize {
         self.partner.len()
