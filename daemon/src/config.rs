@@ -9,6 +9,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use schemars::JsonSchema;
+
+// The partner defaults are the input's own.
+use crate::input::ingest::{
+    DEFAULT_BONE_TOLERANCE, DEFAULT_CALIBRATION_FRAMES, DEFAULT_MAX_JUMP_M,
+};
+use crate::input::zenoh::DEFAULT_PARTNER_KEY;
 use serde::{Deserialize, Serialize};
 
 /// Default control rate, Hz.
@@ -39,14 +45,6 @@ pub const DEFAULT_DEADLINE_FACTOR: f64 = 1.0;
 pub const DEFAULT_BACKEND: &str = "flex";
 /// Default replay speed (1 = real time).
 pub const DEFAULT_REPLAY_SPEED: f64 = 1.0;
-/// Default zenoh key of the partner skeleton.
-pub const DEFAULT_PARTNER_KEY: &str = "symoflow/partner/skeleton";
-/// Default maximum jump of a joint between two partner frames, m.
-pub const DEFAULT_MAX_JUMP_M: f64 = 0.5;
-/// Default allowed relative deviation of a bone length from the calibration.
-pub const DEFAULT_BONE_TOLERANCE: f64 = 0.25;
-/// Default number of frames that calibrate the partner's bone lengths.
-pub const DEFAULT_CALIBRATION_FRAMES: usize = 5;
 /// Default maximum step of a joint target per control tick, rad (a last-resort limit; the
 /// supervisor issue adds velocity, acceleration and separation limits).
 pub const DEFAULT_MAX_STEP_RAD: f64 = 0.05;
@@ -525,10 +523,10 @@ fn default_partner_position() -> [f64; 3] {
     [1.0, 0.0, 0.0]
 }
 fn default_max_jump() -> f64 {
-    DEFAULT_MAX_JUMP_M
+    f64::from(DEFAULT_MAX_JUMP_M)
 }
 fn default_bone_tolerance() -> f64 {
-    DEFAULT_BONE_TOLERANCE
+    f64::from(DEFAULT_BONE_TOLERANCE)
 }
 fn default_calibration_frames() -> usize {
     DEFAULT_CALIBRATION_FRAMES
@@ -695,18 +693,7 @@ impl DaemonConfig {
                 "must be in 1..=300",
             ));
         }
-        for smpl in p.joint_map.keys() {
-            if symoflow_motion::skeleton::joint_index(smpl).is_none() {
-                return Err(ConfigError::new(
-                    &format!("partner.joint_map.{smpl}"),
-                    format!("{smpl:?}"),
-                    format!(
-                        "keys are SMPL-22 joint names: {}",
-                        symoflow_motion::skeleton::JOINT_NAMES.join(", ")
-                    ),
-                ));
-            }
-        }
+        crate::partner::joint_map(self)?;
         self.validate_model()?;
         let c = &self.control;
         in_range(
@@ -952,7 +939,6 @@ kind = "mock"
         assert!(e.contains("model.mode"), "{e}");
         let mut text = MINIMAL.to_string();
         text.push_str("\n[partner.joint_map]\nhips = \"Hips\"\n");
-        let text = text.replacen("[partner.joint_map]", "", 0);
         let e = parse(&text).unwrap_err();
         assert!(e.contains("partner.joint_map.hips"), "{e}");
     }

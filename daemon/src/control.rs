@@ -19,6 +19,9 @@ use crate::config::SafetySection;
 use crate::plan::{PlanFollower, PlanSlot};
 use crate::stats::Samples;
 
+/// How often the loop copies its stats out for the status.
+pub const STATS_PUBLISH_PERIOD: Duration = Duration::from_millis(50);
+
 /// The loop could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum ControlError {
@@ -321,6 +324,7 @@ impl ControlCore {
         stats: &Arc<Mutex<ControlStats>>,
     ) -> Result<(), DriverError> {
         let mut next = clock.now();
+        let mut published = Duration::ZERO;
         let result = loop {
             if stop.load(Ordering::Relaxed) {
                 break Ok(());
@@ -334,8 +338,13 @@ impl ControlCore {
             self.stats
                 .command_latency_ms
                 .push(done.saturating_sub(start).as_secs_f64() * 1e3);
-            if let Ok(mut s) = stats.try_lock() {
+            // The stats hold thousands of samples: copy them out a few times a second,
+            // not on every tick.
+            if start.saturating_sub(published) >= STATS_PUBLISH_PERIOD
+                && let Ok(mut s) = stats.try_lock()
+            {
                 *s = self.stats.clone();
+                published = start;
             }
             if let Err(e) = r {
                 break Err(e);

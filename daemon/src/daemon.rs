@@ -3,7 +3,7 @@
 //! (its own thread) and the status publisher; [`DaemonHandle`] stops them, reloads the live
 //! keys and reads the status.
 
-use std::path::PathBuf;
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
@@ -22,6 +22,7 @@ use crate::engine::{
     run_engine,
 };
 use crate::hardware;
+use crate::input::ingest::{Ingest, Pulled};
 use crate::input::{self, PartnerSource};
 use crate::partner;
 use crate::paths;
@@ -154,7 +155,7 @@ impl Daemon {
             .map_or_else(paths::robots_dir, |d| config.resolve(d));
         let files = RobotFiles::load(&robots_dir, &config.robot.name)?;
         let retargeter = files.retargeter(config.robot.mode)?;
-        let group = hardware::open_group(&config, &files, clock.clone())?;
+        let group = hardware::open_group(&config, &files, &retargeter, clock.clone())?;
         let source = partner::open_source(&config, clock.clone())?;
         let ingest = partner::ingest_for(&config)?;
 
@@ -349,54 +350,26 @@ fn engine_thread(
 
 fn input_thread(
     mut source: Box<dyn PartnerSource>,
-    mut ingest: input::ingest::Ingest,
+    mut ingest: Ingest,
     frames: &SyncSender<EngineFrame>,
     clock: Arc<dyn Clock>,
     shared: &Shared,
     stop: &AtomicBool,
 ) {
-    let mut arrivals: std::collections::VecDeque<Duration> = Default::default();
-    let name = source.name().to_string();
     let mut stats = InputStats {
-        source: name,
+        source: source.name().to_string(),
         ..Default::default()
     };
     while !stop.load(Ordering::Relaxed) {
-        match source.next_frame(Duration::from_millis(20)) {
-            Ok(Some(raw)) => {
-                stats.received += 1;
-                let now = clock.now();
-                arrivals.push_back(now);
-                while arrivals
-                    .front()
-                    .is_some_and(|t| now.saturating_sub(*t) > Duration::from_secs(1))
-                {
-                    arrivals.pop_front();
-                }
-                stats.rate_hz = arrivals.len() as f64;
-                ingest.count_source_drops(source.take_drops());
-                if let Err(reason) = ingest.push(raw) {
-                    tracing::debug!(%reason, "partner frame dropped");
-                }
-                for f in ingest.drain() {
-                    stats.ingested += 1;
-                    let ef = EngineFrame {
-                        index: f.index,
-                        receive_time: f.receive_time,
-                        frame: f.frame,
-                    };
-                    if let Err(TrySendError::Full(_)) = frames.try_send(ef) {
-                        stats.engine_queue_full += 1;
-                    }
-                }
-            }
-            Ok(None) => {
-                ingest.count_source_drops(source.take_drops());
+        match ingest.pull(source.as_mut(), Duration::from_millis(20)) {
+            Ok(Pulled::Dropped(reason)) => tracing::debug!(%reason, "partner frame dropped"),
+            Ok(Pulled::Nothing) => {
                 if source.finished() && !stats.finished {
                     stats.finished = true;
                     tracing::info!("partner replay finished: the robot holds its last plan");
                 }
             }
+            Ok(Pulled::Frames(_)) => {}
             Err(e) => {
                 tracing::error!(error = %e, "partner input failed");
                 stats.last_error = Some(e.to_string());
@@ -404,7 +377,21 @@ fn input_thread(
                 stop.store(true, Ordering::Relaxed);
             }
         }
-        stats.drops = ingest.counters().by_reason();
+        for f in ingest.drain() {
+            stats.ingested += 1;
+            let ef = EngineFrame {
+                index: f.index,
+                receive_time: f.receive_time,
+                frame: f.frame,
+            };
+            if let Err(TrySendError::Full(_)) = frames.try_send(ef) {
+                stats.engine_queue_full += 1;
+            }
+        }
+        let counters = ingest.ingest_counters();
+        stats.received = counters.received;
+        stats.drops = counters.drops.by_reason();
+        stats.rate_hz = ingest.input_stats(clock.now()).rate_hz;
         if let Ok(mut s) = shared.input.try_lock() {
             *s = stats.clone();
         }
@@ -530,9 +517,7 @@ impl DaemonHandle {
         let need_restart = cfg.restart_keys(&new);
         let mut applied = Vec::new();
         if new.model.prompt != cfg.model.prompt {
-            if let Ok(tx) = self.commands.lock() {
-                let _ = tx.send(EngineCommand::Prompt(new.model.prompt.clone()));
-            }
+            self.send_prompt(&new.model.prompt);
             cfg.model.prompt = new.model.prompt.clone();
             applied.push("model.prompt");
         }
@@ -555,14 +540,19 @@ impl DaemonHandle {
 
     /// Sends a new prompt to the engine (as the prompt topic does).
     pub fn set_prompt(&self, prompt: &str) {
-        if let Ok(tx) = self.commands.lock() {
-            let _ = tx.send(EngineCommand::Prompt(prompt.to_string()));
-        }
+        self.send_prompt(prompt);
         self.config
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .model
             .prompt = prompt.to_string();
+    }
+
+    fn send_prompt(&self, prompt: &str) {
+        if let Ok(tx) = self.commands.lock() {
+            // A stopped engine has dropped its receiver: nothing left to tell.
+            let _ = tx.send(EngineCommand::Prompt(prompt.to_string()));
+        }
     }
 
     /// Stops and joins every thread; the final status.
@@ -580,7 +570,7 @@ impl DaemonHandle {
 }
 
 /// Where the report goes.
-pub fn write_report(path: &PathBuf, status: &Status) -> std::io::Result<()> {
+pub fn write_report(path: &Path, status: &Status) -> std::io::Result<()> {
     if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(d)?;
     }

@@ -102,7 +102,7 @@ pub struct EngineStats {
     pub encode_ms: Samples,
     pub sample_ms: Samples,
     pub decode_ms: Samples,
-    /// Frames the model thread pool uses.
+    /// Threads of the model's pool.
     pub threads: usize,
 }
 
@@ -408,6 +408,7 @@ pub fn run_engine<G: ReactionGenerator>(
     stats: &Arc<Mutex<EngineStats>>,
     stop: &AtomicBool,
 ) {
+    let mut published = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         match frames.recv_timeout(Duration::from_millis(5)) {
             Ok(f) => {
@@ -419,17 +420,28 @@ pub fn run_engine<G: ReactionGenerator>(
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
+        let mut prompted = false;
         while let Ok(c) = commands.try_recv() {
             match c {
                 EngineCommand::Prompt(p) => core.set_prompt(&p),
             }
+            prompted = true;
         }
+        // The stats hold thousands of samples: copied out when a hop or a prompt changed them.
+        let mut changed = prompted;
         if let Some(plan) = core.step() {
             plans.publish(plan);
+            changed = true;
         }
-        if let Ok(mut s) = stats.lock() {
+        if (changed || published.elapsed() >= crate::control::STATS_PUBLISH_PERIOD)
+            && let Ok(mut s) = stats.lock()
+        {
             *s = core.stats.clone();
+            published = Instant::now();
         }
+    }
+    if let Ok(mut s) = stats.lock() {
+        *s = core.stats.clone();
     }
 }
 

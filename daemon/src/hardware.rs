@@ -13,6 +13,8 @@ use symoflow_drivers::zenoh::{
 };
 use symoflow_drivers::{Clock, DriverError, JointGroup, JointRange, LimitPolicy};
 
+use symoflow_retarget::Retargeter;
+
 use crate::config::{CanTransportKey, DaemonConfig, DriverSection, JointEncodingKey};
 use crate::robot::RobotFiles;
 
@@ -31,10 +33,12 @@ pub enum HardwareError {
     Buses(String),
 }
 
-/// Opens (does not connect) the group the config names, joints in the driver file's order.
+/// Opens (does not connect) the group the config names, joints in the driver file's order;
+/// mock hardware starts in `retargeter`'s rest pose.
 pub fn open_group(
     config: &DaemonConfig,
     files: &RobotFiles,
+    retargeter: &Retargeter,
     clock: Arc<dyn Clock>,
 ) -> Result<Box<dyn JointGroup>, HardwareError> {
     let ranges = files.joint_ranges();
@@ -42,15 +46,16 @@ pub fn open_group(
     let stop_action = config.driver.stop_action();
     match &config.driver {
         DriverSection::Mock { .. } => {
-            let rest = files.retargeter(config.robot.mode).ok();
+            // The mock starts in the retargeter's rest pose (qpos0 with the posture reference).
+            let model = retargeter.model();
             let initial: Vec<f64> = names
                 .iter()
                 .map(|n| {
-                    let q = rest.as_ref().and_then(|r| {
-                        let id = r.model().joint_id(n)?;
-                        r.rest_qpos().get(r.model().joints()[id].qpos_adr).copied()
-                    });
-                    q.unwrap_or(0.0)
+                    model
+                        .joint_id(n)
+                        .and_then(|id| retargeter.rest_qpos().get(model.joints()[id].qpos_adr))
+                        .copied()
+                        .unwrap_or(0.0)
                 })
                 .collect();
             let r: Vec<JointRange> = names

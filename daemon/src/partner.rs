@@ -16,7 +16,8 @@ use crate::input::ingest::{Ingest, IngestConfig, PartnerToRobot};
 use crate::input::replay::{ReplayOptions, ReplaySource};
 use crate::input::zenoh::{ZenohPartnerConfig, ZenohPartnerSource};
 
-/// The config's joint map as SMPL-22 joints (keys were validated as SMPL-22 names).
+/// The config's joint map as SMPL-22 joints; a key that is no SMPL-22 joint name is an error
+/// naming it.
 pub fn joint_map(config: &DaemonConfig) -> Result<BTreeMap<Joint, String>, ConfigError> {
     config
         .partner
@@ -29,7 +30,10 @@ pub fn joint_map(config: &DaemonConfig) -> Result<BTreeMap<Joint, String>, Confi
                 .ok_or_else(|| ConfigError {
                     key: format!("partner.joint_map.{k}"),
                     value: format!("{k:?}"),
-                    allowed: "an SMPL-22 joint name".into(),
+                    allowed: format!(
+                        "keys are SMPL-22 joint names: {}",
+                        symoflow_motion::skeleton::JOINT_NAMES.join(", ")
+                    ),
                 })
         })
         .collect()

@@ -41,33 +41,44 @@ pub struct RobotFiles {
     pub driver: DriverFile,
 }
 
+/// The retarget preset's file name in a robot folder (its presence makes a folder a robot).
+pub const PRESET_FILE: &str = "retarget.toml";
+
 impl RobotFiles {
+    /// `robots_dir/name`, when it is a robot folder; otherwise an error that lists the robots
+    /// there.
+    pub fn robot_dir(robots_dir: &Path, name: &str) -> Result<PathBuf, RobotFilesError> {
+        let dir = robots_dir.join(name);
+        let preset_path = dir.join(PRESET_FILE);
+        if !name.is_empty() && !name.contains(['/', '\\']) && preset_path.is_file() {
+            return Ok(dir);
+        }
+        let mut known: Vec<String> = std::fs::read_dir(robots_dir)
+            .map(|rd| {
+                rd.filter_map(Result::ok)
+                    .filter(|e| e.path().join(PRESET_FILE).is_file())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        known.sort();
+        Err(RobotFilesError::Unknown {
+            name: name.to_string(),
+            path: preset_path,
+            dir: robots_dir.to_path_buf(),
+            known: if known.is_empty() {
+                "none".into()
+            } else {
+                known.join(", ")
+            },
+        })
+    }
+
     /// Loads `robots_dir/name/{retarget.toml, <mjcf>, driver.toml}` and checks that every
     /// driver joint is a scalar joint of the MJCF.
     pub fn load(robots_dir: &Path, name: &str) -> Result<Self, RobotFilesError> {
-        let dir = robots_dir.join(name);
-        let preset_path = dir.join("retarget.toml");
-        if name.is_empty() || name.contains(['/', '\\']) || !preset_path.is_file() {
-            let mut known: Vec<String> = std::fs::read_dir(robots_dir)
-                .map(|rd| {
-                    rd.filter_map(Result::ok)
-                        .filter(|e| e.path().join("retarget.toml").is_file())
-                        .map(|e| e.file_name().to_string_lossy().into_owned())
-                        .collect()
-                })
-                .unwrap_or_default();
-            known.sort();
-            return Err(RobotFilesError::Unknown {
-                name: name.to_string(),
-                path: preset_path,
-                dir: robots_dir.to_path_buf(),
-                known: if known.is_empty() {
-                    "none".into()
-                } else {
-                    known.join(", ")
-                },
-            });
-        }
+        let dir = Self::robot_dir(robots_dir, name)?;
+        let preset_path = dir.join(PRESET_FILE);
         let preset = RetargetPreset::from_file(&preset_path)?;
         let model = RobotModel::from_file(preset.mjcf_path())?;
         let driver_path = dir.join("driver.toml");

@@ -15,7 +15,7 @@ use symoflow_model::bench::{BackendBench, ModelBenchOptions, bench_backend};
 use symoflow_motion::{Motion, deepmimic, synth};
 use symoflow_retarget::{RetargetMode, Retargeter};
 
-use super::retarget::{default_robots_dir, preset_path};
+use super::retarget::preset_path;
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
@@ -232,7 +232,7 @@ fn bench_retarget(
     deepmimic_dir: Option<PathBuf>,
     robots_dir: Option<PathBuf>,
 ) -> Result<()> {
-    let robots_dir = robots_dir.unwrap_or_else(default_robots_dir);
+    let robots_dir = robots_dir.unwrap_or_else(symoflow_daemon::paths::robots_dir);
     let clips = clip_set(synth_clips, deepmimic_dir)?;
     let frames: usize = clips.iter().map(|(_, m)| m.len()).sum();
     let mut results = Vec::new();

@@ -11,17 +11,6 @@ use symoflow_model::flow::SamplerOptions;
 use symoflow_model::pipeline::{GeneratedPair, SymoflowModel, text_encoder_by_name};
 use symoflow_motion::{Motion, bvh, interhuman};
 
-/// Environment variable naming the default model folder.
-pub const MODEL_DIR_ENV: &str = "SYMOFLOW_MODEL_DIR";
-
-/// The shipped default model: `$SYMOFLOW_MODEL_DIR`, else the source tree's `model/default/`.
-pub fn default_model_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os(MODEL_DIR_ENV) {
-        return PathBuf::from(d);
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../model/default")
-}
-
 #[derive(Debug, Args)]
 pub struct GenerateArgs {
     /// What happens, e.g. "Two people shake hands."
@@ -110,7 +99,10 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
-    let dir = args.model.clone().unwrap_or_else(default_model_dir);
+    let dir = args
+        .model
+        .clone()
+        .unwrap_or_else(symoflow_daemon::paths::model_dir);
     let device = symoflow_model::backend::device_by_name(&args.backend)?;
     let model = SymoflowModel::load(&dir, &device)
         .with_context(|| format!("loading the model in {}", dir.display()))?;

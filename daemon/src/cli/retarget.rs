@@ -9,24 +9,14 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
+use symoflow_daemon::paths;
+use symoflow_daemon::robot::{PRESET_FILE, RobotFiles};
 use symoflow_motion::Motion;
 use symoflow_motion::io::{MotionReadOptions, parse_joint_map, read_motion_file};
 use symoflow_motion::skeleton::Joint;
 use symoflow_retarget::{
     QualityReport, RetargetMode, Retargeter, assess, trajectory_csv, trajectory_npz,
 };
-
-/// Environment variable naming the robots folder (one sub-folder per robot with `retarget.toml`).
-pub const ROBOTS_DIR_ENV: &str = "SYMOFLOW_ROBOTS_DIR";
-
-/// `robots/` of the source tree this binary was built from: works from the repo root, from
-/// tests and from any working directory on the build machine.
-pub fn default_robots_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os(ROBOTS_DIR_ENV) {
-        return PathBuf::from(d);
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots")
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ModeArg {
@@ -94,28 +84,7 @@ pub fn read_motion(path: &Path, joint_map: Option<&BTreeMap<Joint, String>>) -> 
 
 /// The preset file of a robot, with a clear error when it is not there.
 pub fn preset_path(robots_dir: &Path, robot: &str) -> Result<PathBuf> {
-    let p = robots_dir.join(robot).join("retarget.toml");
-    if robot.is_empty() || robot.contains(['/', '\\']) || !p.is_file() {
-        let known: Vec<String> = std::fs::read_dir(robots_dir)
-            .map(|rd| {
-                rd.filter_map(|e| e.ok())
-                    .filter(|e| e.path().join("retarget.toml").is_file())
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .collect()
-            })
-            .unwrap_or_default();
-        bail!(
-            "unknown robot {robot:?}: no {} (robots in {}: {})",
-            p.display(),
-            robots_dir.display(),
-            if known.is_empty() {
-                "none".to_string()
-            } else {
-                known.join(", ")
-            }
-        );
-    }
-    Ok(p)
+    Ok(RobotFiles::robot_dir(robots_dir, robot)?.join(PRESET_FILE))
 }
 
 #[derive(Debug, Serialize)]
@@ -133,7 +102,7 @@ struct Report<'a> {
 
 #[allow(clippy::print_stdout)] // printing the report is this command's job
 pub fn run(args: RetargetArgs) -> Result<()> {
-    let robots_dir = args.robots_dir.clone().unwrap_or_else(default_robots_dir);
+    let robots_dir = args.robots_dir.clone().unwrap_or_else(paths::robots_dir);
     let preset = preset_path(&robots_dir, &args.robot)?;
     let ext = args
         .out
