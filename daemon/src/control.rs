@@ -98,7 +98,6 @@ pub struct ControlCore {
     range: Vec<(f64, f64)>,
     period: Duration,
     soft_start: Duration,
-    held: Vec<f64>,
     last: Vec<f64>,
     ramp_from: Option<(Vec<f64>, Duration)>,
     last_retarget: Option<Duration>,
@@ -160,7 +159,6 @@ impl ControlCore {
             range,
             period: Duration::from_secs_f64(1.0 / rate_hz),
             soft_start,
-            held: Vec::new(),
             last: Vec::new(),
             ramp_from: None,
             last_retarget: None,
@@ -181,13 +179,12 @@ impl ControlCore {
             &JointTargets::positions(measured.clone()),
             &SoftStart::IMMEDIATE,
         )?;
-        self.held = measured.clone();
         self.last = measured.clone();
         self.stats.measured_rad = measured.clone();
         self.stats.commanded_rad = measured;
         self.stats.state = ControlState::Holding;
         tracing::info!(
-            joints = self.held.len(),
+            joints = self.last.len(),
             "driver enabled: holding the measured pose"
         );
         Ok(())
@@ -225,9 +222,8 @@ impl ControlCore {
             Some(t) => {
                 let (from, since) = self
                     .ramp_from
-                    .get_or_insert_with(|| (self.last.clone(), now))
-                    .clone();
-                let e = now.saturating_sub(since);
+                    .get_or_insert_with(|| (self.last.clone(), now));
+                let e = now.saturating_sub(*since);
                 if !self.soft_start.is_zero() && e < self.soft_start {
                     self.stats.state = ControlState::SoftStart;
                     let s = e.as_secs_f64() / self.soft_start.as_secs_f64();
@@ -321,7 +317,7 @@ impl ControlCore {
         &mut self,
         clock: &dyn Clock,
         stop: &AtomicBool,
-        stats: &Arc<Mutex<ControlStats>>,
+        stats: &Mutex<ControlStats>,
     ) -> Result<(), DriverError> {
         let mut next = clock.now();
         let mut published = Duration::ZERO;

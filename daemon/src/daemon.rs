@@ -111,8 +111,8 @@ pub struct Status {
 #[derive(Debug, Default)]
 struct Shared {
     input: Mutex<InputStats>,
-    engine: Arc<Mutex<EngineStats>>,
-    control: Arc<Mutex<ControlStats>>,
+    engine: Mutex<EngineStats>,
+    control: Mutex<ControlStats>,
     reloads: Mutex<(u64, u64)>,
     exit: Mutex<Option<ExitReason>>,
 }
@@ -185,8 +185,7 @@ impl Daemon {
                 std::thread::Builder::new()
                     .name("symoflow-control".into())
                     .spawn(move || {
-                        let stats = shared.control.clone();
-                        if let Err(e) = control.run(clock.as_ref(), &stop, &stats) {
+                        if let Err(e) = control.run(clock.as_ref(), &stop, &shared.control) {
                             tracing::error!(error = %e, "control loop ended on a driver fault");
                             shared.set_exit(ExitReason::DriverFault);
                             stop.store(true, Ordering::Relaxed);

@@ -66,10 +66,12 @@ pub struct GeneratedHop {
     pub frames: Vec<Frame>,
     /// How many of `frames` are committed (the rest are estimates).
     pub committed_frames: usize,
-    /// Time spent encoding, sampling and decoding (ms), measured on the wall clock.
-    pub encode_ms: f64,
-    pub sample_ms: f64,
+    /// Wall-clock ms of the hop's parts: the infill (the partner's window encoded + the
+    /// robot's tokens sampled), decoding the window to frames, and re-encoding the executed
+    /// steps (fixed base only).
+    pub infill_ms: f64,
     pub decode_ms: f64,
+    pub reencode_ms: f64,
 }
 
 /// What the engine needs from a reaction model: the model-backed one, or a scripted one in
@@ -97,11 +99,12 @@ pub struct EngineStats {
     pub errors: u64,
     pub last_error: Option<String>,
     pub prompt: String,
-    /// Whole hop (encode + sample + decode) on the daemon's clock, ms.
+    /// Whole hop (infill + decode + re-encode) on the daemon's clock, ms.
     pub hop_ms: Samples,
-    pub encode_ms: Samples,
-    pub sample_ms: Samples,
+    /// The hop's parts (see [`GeneratedHop`]), ms.
+    pub infill_ms: Samples,
     pub decode_ms: Samples,
+    pub reencode_ms: Samples,
     /// Threads of the model's pool.
     pub threads: usize,
 }
@@ -183,9 +186,9 @@ impl<G: ReactionGenerator> EngineCore<G> {
         }
         match result {
             Ok(h) => {
-                self.stats.encode_ms.push(h.encode_ms);
-                self.stats.sample_ms.push(h.sample_ms);
+                self.stats.infill_ms.push(h.infill_ms);
                 self.stats.decode_ms.push(h.decode_ms);
+                self.stats.reencode_ms.push(h.reencode_ms);
                 let epoch = self.epoch.unwrap_or(t0);
                 let plan = Plan {
                     id: self.next_plan_id,
@@ -270,7 +273,7 @@ impl<'m> ModelGenerator<'m> {
             stream,
             encoder,
             text: Vec::new(),
-            options: s.options.clone(),
+            options: s.options,
             rng: Rng::new(s.seed),
             hop_frames: s.hop_frames,
             pin_root: s.pin_root,
@@ -338,7 +341,7 @@ impl ReactionGenerator for ModelGenerator<'_> {
         // The committed steps as performed: appended to the executed past, re-encoded, and
         // put back into the window in place of the generated tokens.
         let (c0, c1) = (r.committed.start * d, r.committed.end * d);
-        let mut encode_s = 0.0;
+        let mut reencode_s = 0.0;
         if self.pin_root && c1 > c0 {
             let te = Instant::now();
             if self.executed.is_empty() {
@@ -376,7 +379,7 @@ impl ReactionGenerator for ModelGenerator<'_> {
                     self.stream.replace_committed(from, &tokens[skip..upto])?;
                 }
             }
-            encode_s = te.elapsed().as_secs_f64();
+            reencode_s = te.elapsed().as_secs_f64();
         }
         let now_f = (r.now * d).max(w0);
         let plan_frames = frames.split_off(now_f - w0);
@@ -386,9 +389,9 @@ impl ReactionGenerator for ModelGenerator<'_> {
             first_frame: now_f,
             frames: plan_frames,
             committed_frames,
-            encode_ms: encode_s * 1e3,
-            sample_ms: (t1 - t0).as_secs_f64() * 1e3,
-            decode_ms: ((t2 - t1).as_secs_f64() - encode_s) * 1e3,
+            infill_ms: (t1 - t0).as_secs_f64() * 1e3,
+            decode_ms: ((t2 - t1).as_secs_f64() - reencode_s) * 1e3,
+            reencode_ms: reencode_s * 1e3,
         })
     }
 }
@@ -405,7 +408,7 @@ pub fn run_engine<G: ReactionGenerator>(
     frames: &Receiver<EngineFrame>,
     commands: &Receiver<EngineCommand>,
     plans: &PlanSlot,
-    stats: &Arc<Mutex<EngineStats>>,
+    stats: &Mutex<EngineStats>,
     stop: &AtomicBool,
 ) {
     let mut published = Instant::now();
@@ -484,9 +487,9 @@ mod tests {
                 first_frame: now,
                 frames: vec![f; 2 * self.hop],
                 committed_frames: self.hop,
-                encode_ms: 0.0,
-                sample_ms: 0.0,
+                infill_ms: 0.0,
                 decode_ms: 0.0,
+                reencode_ms: 0.0,
             })
         }
         fn set_prompt(&mut self, _: &str) -> Result<(), EngineError> {

@@ -56,6 +56,9 @@ pub struct RawPartnerFrame {
 }
 
 /// The joints of a [`RawPartnerFrame`].
+// The SMPL-22 variant is ~600 bytes inline; boxing it would allocate once per source frame,
+// and frames are moved only from the source to the ingest.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum RawJoints {
     /// SMPL-22 in skeleton order (positions m; rotations optional, local as
