@@ -88,3 +88,27 @@ fn the_mock_robot_reacts_to_the_partner_and_the_counters_add_up() {
         .sum();
     assert!(diff > 0.3, "travel differs by {diff} rad only");
 }
+
+#[test]
+fn the_pipeline_bench_measures_every_figure() {
+    use symoflow_daemon::bench::{PipelineBenchOptions, bench_pipeline};
+    let config = DaemonConfig::from_file(&paths::configs_dir().join("g1-mock.toml")).unwrap();
+    let opts = PipelineBenchOptions {
+        config,
+        latency_frames: 50,
+        jitter_rate_hz: 200.0,
+        jitter_s: 0.5,
+        hops: 2,
+        paper: false,
+    };
+    let b = bench_pipeline(&opts).unwrap();
+    assert_eq!(b.command_latency_ms.count, 50);
+    assert!(b.command_latency_ms.p99.unwrap() > 0.0);
+    // 0.5 s at 200 Hz, give or take the ticks a busy machine misses.
+    assert!(b.ticks + b.missed_ticks >= 80, "{b:?}");
+    assert_eq!(b.hop_shipped_ms.count, 2);
+    assert!(b.hop_paper_ms.is_none());
+    assert!(b.peak_rss_mb.unwrap() > 10.0);
+    let json = serde_json::to_value(&b).unwrap();
+    assert!(json["goals"]["command_latency_p99_ms"][0].as_f64() == Some(2.0));
+}

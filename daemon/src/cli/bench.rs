@@ -38,6 +38,33 @@ pub enum BenchCommand {
         #[arg(long)]
         robots_dir: Option<PathBuf>,
     },
+    /// The daemon's own path on the mock robot: partner frame in -> joint command out latency
+    /// (model excluded), control tick jitter, the engine's hop at the shipped model and at
+    /// `paper`, resident memory; each against the daemon issue's goal.
+    Pipeline {
+        /// Also write the JSON report here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Daemon config (robot, partner file, model settings) [default: the shipped
+        /// daemon/configs/g1-mock.toml].
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Partner frames timed for the latency.
+        #[arg(long, default_value_t = 2000)]
+        latency_frames: usize,
+        /// Control rate of the jitter run, Hz.
+        #[arg(long, default_value_t = 500.0)]
+        jitter_rate_hz: f64,
+        /// Length of the jitter run, s.
+        #[arg(long, default_value_t = 10.0)]
+        jitter_s: f64,
+        /// Hops timed per model.
+        #[arg(long, default_value_t = 20)]
+        hops: usize,
+        /// Skip the `paper` config's hop.
+        #[arg(long)]
+        no_paper: bool,
+    },
     /// The model's speed on this CPU: the Inter-M forward of one two-person window with the CFG
     /// pair batched (ms, GFLOP/s), a whole reaction generation, one sliding-window hop, and the
     /// backend's f32 matmul ceiling, for every backend compiled in (build with `--features
@@ -136,16 +163,43 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             };
             bench_model(out.as_deref(), &config, backends, &opts)
         }
+        BenchCommand::Pipeline {
+            out,
+            config,
+            latency_frames,
+            jitter_rate_hz,
+            jitter_s,
+            hops,
+            no_paper,
+        } => {
+            let path = config
+                .unwrap_or_else(|| symoflow_daemon::paths::configs_dir().join("g1-mock.toml"));
+            let config = symoflow_daemon::DaemonConfig::from_file(&path)?;
+            if !(symoflow_daemon::config::CONTROL_RATE_RANGE_HZ.0
+                ..=symoflow_daemon::config::CONTROL_RATE_RANGE_HZ.1)
+                .contains(&jitter_rate_hz)
+            {
+                anyhow::bail!("--jitter-rate-hz {jitter_rate_hz}: must be in 50..=500");
+            }
+            if !(jitter_s.is_finite() && jitter_s > 0.0) || latency_frames == 0 || hops == 0 {
+                anyhow::bail!("--jitter-s, --latency-frames and --hops must be positive");
+            }
+            let opts = symoflow_daemon::bench::PipelineBenchOptions {
+                config,
+                latency_frames,
+                jitter_rate_hz,
+                jitter_s,
+                hops,
+                paper: !no_paper,
+            };
+            let report = symoflow_daemon::bench::bench_pipeline(&opts)
+                .with_context(|| format!("bench pipeline with {}", path.display()))?;
+            write_report(out.as_deref(), &report)
+        }
     }
 }
 
-fn build_profile() -> &'static str {
-    if cfg!(debug_assertions) {
-        "debug"
-    } else {
-        "release"
-    }
-}
+use symoflow_daemon::bench::build_profile;
 
 fn write_report(out: Option<&Path>, report: &impl Serialize) -> Result<()> {
     let json = serde_json::to_string_pretty(report)?;

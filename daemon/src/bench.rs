@@ -1,0 +1,430 @@
+//! `symoflow bench pipeline`: the daemon's own path measured piece by piece, on the mock
+//! robot, written as JSON.
+//!
+//! - **Command latency** (model time excluded): one partner frame through the ingest (validate,
+//!   place, resample, fit) and then one control tick (newest plan sampled with the crossfade,
+//!   streaming retarget, limits, the mock's send and read), timed together per frame.
+//! - **Tick jitter**: the control loop's own thread at `rate_hz` on the wall clock for
+//!   `jitter_s`, tick start minus its schedule.
+//! - **Hop**: the engine's hop exactly as the daemon runs it ([`ModelGenerator`]: partner
+//!   window encoded, robot tokens sampled, window decoded, executed steps re-encoded) with the
+//!   shipped model and with the `paper` config (random weights, the shipped model's
+//!   normalisation, a hashed text embedding), in the model's own thread pool.
+//! - **Memory**: resident and peak resident set of the process (`/proc/self/status`).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use symoflow_drivers::{Clock, ManualClock, SystemClock};
+use symoflow_model::flow::SamplerOptions;
+use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
+use symoflow_model::vqvae::JointNorm;
+use symoflow_model::{ModelConfig, ModelError};
+use symoflow_motion::Motion;
+use symoflow_motion::io::{MotionReadOptions, read_motion_file};
+
+use crate::config::{self, DaemonConfig, RobotMode};
+use crate::control::{ControlCore, ControlStats};
+use crate::engine::{GeneratorSettings, ModelGenerator, ReactionGenerator};
+use crate::input::PartnerSource;
+use crate::input::replay::{ReplayOptions, ReplaySource};
+use crate::plan::{Plan, PlanSlot};
+use crate::robot::RobotFiles;
+use crate::stats::{Samples, Summary};
+use crate::{hardware, partner, paths};
+
+/// Goals of the daemon issue.
+pub const GOAL_LATENCY_P99_MS: f64 = 2.0;
+pub const GOAL_JITTER_P99_MS: f64 = 0.5;
+pub const GOAL_HOP_PAPER_MS: f64 = 267.0;
+pub const GOAL_HOP_SHIPPED_MS: f64 = 60.0;
+pub const GOAL_RSS_MB: f64 = 400.0;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct PipelineBenchOptions {
+    /// Daemon config whose robot, partner file and model settings are used (driver: mock).
+    pub config: DaemonConfig,
+    /// Partner frames timed for the command latency.
+    pub latency_frames: usize,
+    /// Control rate and duration of the jitter run.
+    pub jitter_rate_hz: f64,
+    pub jitter_s: f64,
+    /// Hops timed per model (after one warm-up hop).
+    pub hops: usize,
+    /// Also time the hop at the `paper` config.
+    pub paper: bool,
+}
+
+/// The figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct PipelineBench {
+    pub robot: String,
+    pub build: &'static str,
+    pub model_threads: usize,
+    pub latency_frames: usize,
+    /// Partner frame in -> joint command out, model excluded, ms.
+    pub command_latency_ms: Summary,
+    pub jitter_rate_hz: f64,
+    pub jitter_s: f64,
+    pub tick_jitter_ms: Summary,
+    pub missed_ticks: u64,
+    pub ticks: u64,
+    /// The hop at the shipped model, ms, and its parts.
+    pub hop_shipped_ms: Summary,
+    pub hop_shipped_infill_ms: Summary,
+    pub hop_shipped_decode_ms: Summary,
+    pub hop_shipped_reencode_ms: Summary,
+    /// The hop at the `paper` config (random weights), ms.
+    pub hop_paper_ms: Option<Summary>,
+    pub window_frames: usize,
+    pub hop_frames: usize,
+    pub steps_per_hop: usize,
+    pub rss_mb: Option<f64>,
+    pub peak_rss_mb: Option<f64>,
+    pub goals: Goals,
+}
+
+/// Each goal and whether it was met.
+#[derive(Debug, Clone, Serialize)]
+pub struct Goals {
+    pub command_latency_p99_ms: (f64, Option<bool>),
+    pub tick_jitter_p99_ms: (f64, Option<bool>),
+    pub hop_paper_p50_ms: (f64, Option<bool>),
+    pub hop_shipped_p50_ms: (f64, Option<bool>),
+    pub peak_rss_mb: (f64, Option<bool>),
+}
+
+/// The bench failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error("{0}")]
+    Start(#[from] crate::daemon::StartError),
+    #[error("{0}")]
+    Robot(#[from] crate::robot::RobotFilesError),
+    #[error("{0}")]
+    Model(#[from] ModelError),
+    #[error("{0}")]
+    Engine(#[from] crate::engine::EngineError),
+    #[error("{0}")]
+    Other(String),
+}
+
+fn partner_motion(config: &DaemonConfig) -> Result<Motion, BenchError> {
+    let file = config.partner.file.as_ref().ok_or_else(|| {
+        BenchError::Other("the bench needs a replay config (partner.file)".into())
+    })?;
+    let read = MotionReadOptions::with_joint_map(
+        partner::joint_map(config).map_err(crate::daemon::StartError::from)?,
+    );
+    read_motion_file(&config.resolve(file), &read).map_err(|e| BenchError::Other(e.to_string()))
+}
+
+/// A control loop on the mock robot with a plan of `frames` (model frame) starting now.
+fn control_on_mock(
+    config: &DaemonConfig,
+    files: &RobotFiles,
+    clock: Arc<dyn Clock>,
+    frames: Vec<symoflow_motion::Frame>,
+    rate_hz: f64,
+) -> Result<ControlCore, BenchError> {
+    let mut cfg = config.clone();
+    cfg.driver = config::DriverSection::Mock {
+        stop_action: config::StopActionKey::Hold,
+    };
+    let retargeter = files.retargeter(cfg.robot.mode)?;
+    let group = hardware::open_group(&cfg, files, &retargeter, clock.clone())
+        .map_err(crate::daemon::StartError::from)?;
+    let plans = PlanSlot::new();
+    plans.publish(Plan {
+        id: 1,
+        start: clock.now(),
+        period: Duration::from_secs_f64(1.0 / 30.0),
+        committed_frames: frames.len(),
+        frames,
+        published: clock.now(),
+    });
+    let mut control = ControlCore::new(
+        group,
+        retargeter,
+        plans,
+        Arc::new(Mutex::new(cfg.safety.clone())),
+        rate_hz,
+        Duration::from_secs_f64(cfg.control.crossfade_ms / 1e3),
+        Duration::ZERO,
+    )
+    .map_err(crate::daemon::StartError::from)?;
+    control.start().map_err(crate::daemon::StartError::from)?;
+    Ok(control)
+}
+
+fn command_latency(
+    opts: &PipelineBenchOptions,
+    files: &RobotFiles,
+    motion: &Motion,
+    plan: Vec<symoflow_motion::Frame>,
+) -> Result<Samples, BenchError> {
+    let clock = ManualClock::new();
+    let mut source = ReplaySource::from_motion(
+        "bench",
+        motion.clone(),
+        ReplayOptions {
+            looped: true,
+            ..ReplayOptions::default()
+        },
+        Arc::new(clock.clone()),
+    )
+    .map_err(crate::daemon::StartError::from)?;
+    let mut ingest = partner::ingest_for(&opts.config)?;
+    let mut control = control_on_mock(
+        &opts.config,
+        files,
+        Arc::new(clock.clone()),
+        plan,
+        opts.config.control.rate_hz,
+    )?;
+    let mut latency = Samples::default();
+    let mut timed = 0;
+    while timed < opts.latency_frames {
+        // The replay paces itself on the manual clock: each call advances it one frame.
+        let Some(raw) = source
+            .next_frame(Duration::from_secs(1))
+            .map_err(crate::daemon::StartError::from)?
+        else {
+            continue;
+        };
+        let t0 = Instant::now();
+        let accepted = ingest.push(raw).is_ok();
+        let frames = ingest.drain();
+        let tick = control.tick(clock.now());
+        let took = t0.elapsed();
+        tick.map_err(|e| BenchError::Other(format!("mock driver: {e}")))?;
+        std::hint::black_box(frames);
+        if accepted {
+            latency.push(took.as_secs_f64() * 1e3);
+            timed += 1;
+        }
+    }
+    Ok(latency)
+}
+
+/// The partner's own motion placed in the robot's frame as the ingest places it: the plan the
+/// control loop follows in the bench (the model is not what is timed there).
+fn placed_frames(
+    opts: &PipelineBenchOptions,
+    motion: &Motion,
+) -> Result<Vec<symoflow_motion::Frame>, BenchError> {
+    let mut ingest = partner::ingest_for(&opts.config)?;
+    let mut frames = Vec::new();
+    for (i, f) in motion.frames().iter().enumerate() {
+        let raw = crate::input::RawPartnerFrame {
+            seq: i as u64,
+            source_time: Duration::from_secs_f64(i as f64 / f64::from(motion.fps())),
+            receive_time: Duration::ZERO,
+            joints: crate::input::RawJoints::Smpl22 {
+                positions: f.positions,
+                rotations: None,
+            },
+        };
+        let _ = ingest.push(raw);
+        frames.extend(ingest.drain().into_iter().map(|f| f.frame));
+    }
+    if frames.is_empty() {
+        return Err(BenchError::Other("the partner file gave no frames".into()));
+    }
+    Ok(frames)
+}
+
+fn tick_jitter(
+    opts: &PipelineBenchOptions,
+    files: &RobotFiles,
+    plan: Vec<symoflow_motion::Frame>,
+) -> Result<ControlStats, BenchError> {
+    let clock: Arc<dyn Clock> = Arc::new(SystemClock);
+    let mut control = control_on_mock(
+        &opts.config,
+        files,
+        clock.clone(),
+        plan,
+        opts.jitter_rate_hz,
+    )?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let stats = Mutex::new(ControlStats::default());
+    std::thread::scope(|s| {
+        let stop2 = stop.clone();
+        s.spawn(move || {
+            std::thread::sleep(Duration::from_secs_f64(opts.jitter_s));
+            stop2.store(true, Ordering::Relaxed);
+        });
+        control.run(clock.as_ref(), &stop, &stats)
+    })
+    .map_err(|e| BenchError::Other(format!("mock driver: {e}")))?;
+    Ok(stats.into_inner().unwrap_or_else(|p| p.into_inner()))
+}
+
+/// Hop times (whole, infill, decode, re-encode) of `model` over the partner motion.
+fn hops(
+    model: &SymoflowModel,
+    opts: &PipelineBenchOptions,
+    motion: &Motion,
+) -> Result<[Samples; 4], BenchError> {
+    let m = &opts.config.model;
+    let settings = GeneratorSettings {
+        window_frames: m.window_frames,
+        hop_frames: m.hop_frames,
+        horizon_frames: m.horizon_frames,
+        options: SamplerOptions {
+            nfe: m.steps_per_hop,
+            cfg_scale: m.guidance,
+            temperature: m.temperature,
+            ..SamplerOptions::default()
+        },
+        seed: m.seed,
+        pin_root: opts.config.robot.mode == RobotMode::UpperBody,
+    };
+    let encoder = text_encoder_by_name(&model.text_encoder, &model.device)?;
+    let mut g = ModelGenerator::new(model, encoder, &m.prompt, &settings)?;
+    let mut out: [Samples; 4] = Default::default();
+    let mut done = 0;
+    let frames = motion.frames();
+    let mut i = 0;
+    while done <= opts.hops {
+        g.push_partner(frames[i % frames.len()]);
+        i += 1;
+        if g.ready() {
+            let t0 = Instant::now();
+            let h = g.hop()?;
+            let took = t0.elapsed().as_secs_f64() * 1e3;
+            // The first hop warms the caches and the allocator up.
+            if done > 0 {
+                out[0].push(took);
+                out[1].push(h.infill_ms);
+                out[2].push(h.decode_ms);
+                out[3].push(h.reencode_ms);
+            }
+            done += 1;
+        }
+    }
+    Ok(out)
+}
+
+/// The `paper` config with random weights, the normalisation of `like` and a hashed text
+/// embedding of the transformer's width.
+fn paper_model(like: &SymoflowModel) -> Result<SymoflowModel, BenchError> {
+    let config = ModelConfig::preset("paper")?;
+    let device = like.device.clone();
+    let vq = config.vq.init(&device)?;
+    let net =
+        config
+            .transformer
+            .init(config.vq.codebook_size, config.vq.latent_joints(), &device)?;
+    let text_encoder = format!("hash-{}", config.transformer.text_dim);
+    Ok(SymoflowModel {
+        norm: JointNorm::from_stats(&like.stats)?,
+        stats: like.stats.clone(),
+        config,
+        vq,
+        net,
+        text_encoder,
+        device,
+    })
+}
+
+/// `debug` or `release`: which build measured.
+pub fn build_profile() -> &'static str {
+    if cfg!(debug_assertions) {
+        "debug"
+    } else {
+        "release"
+    }
+}
+
+fn status_mb(key: &str) -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = text.lines().find(|l| l.starts_with(key))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// Runs every measurement.
+pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, BenchError> {
+    let cfg = &opts.config;
+    let robots = cfg
+        .robot
+        .robots_dir
+        .as_ref()
+        .map_or_else(paths::robots_dir, |d| cfg.resolve(d));
+    let files = RobotFiles::load(&robots, &cfg.robot.name)?;
+    let motion = partner_motion(cfg)?;
+    let plan = placed_frames(opts, &motion)?;
+    let latency = command_latency(opts, &files, &motion, plan.clone())?;
+    let jitter = tick_jitter(opts, &files, plan)?;
+
+    let threads = cfg
+        .model
+        .threads
+        .unwrap_or_else(paths::default_model_threads);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| BenchError::Other(format!("model thread pool: {e}")))?;
+    let (shipped, paper) = pool.install(|| -> Result<_, BenchError> {
+        let device = symoflow_model::backend::device_by_name(&cfg.model.backend)?;
+        let dir = cfg
+            .model
+            .dir
+            .as_ref()
+            .map_or_else(paths::model_dir, |d| cfg.resolve(d));
+        let model = SymoflowModel::load(&dir, &device)?;
+        let shipped = hops(&model, opts, &motion)?;
+        let paper = if opts.paper {
+            let p = paper_model(&model)?;
+            Some(hops(&p, opts, &motion)?[0].summary())
+        } else {
+            None
+        };
+        Ok((shipped, paper))
+    })?;
+    let [hop, infill, decode, reencode] = shipped;
+    let (lat, jit, hop_s) = (
+        latency.summary(),
+        jitter.tick_jitter_ms.summary(),
+        hop.summary(),
+    );
+    let peak = status_mb("VmHWM:");
+    let meets = |v: Option<f64>, goal: f64| v.map(|v| v <= goal);
+    Ok(PipelineBench {
+        robot: cfg.robot.name.clone(),
+        build: build_profile(),
+        model_threads: threads,
+        latency_frames: opts.latency_frames,
+        command_latency_ms: lat,
+        jitter_rate_hz: opts.jitter_rate_hz,
+        jitter_s: opts.jitter_s,
+        tick_jitter_ms: jit,
+        missed_ticks: jitter.missed_ticks,
+        ticks: jitter.ticks,
+        hop_shipped_ms: hop_s,
+        hop_shipped_infill_ms: infill.summary(),
+        hop_shipped_decode_ms: decode.summary(),
+        hop_shipped_reencode_ms: reencode.summary(),
+        hop_paper_ms: paper,
+        window_frames: cfg.model.window_frames,
+        hop_frames: cfg.model.hop_frames,
+        steps_per_hop: cfg.model.steps_per_hop,
+        rss_mb: status_mb("VmRSS:"),
+        peak_rss_mb: peak,
+        goals: Goals {
+            command_latency_p99_ms: (GOAL_LATENCY_P99_MS, meets(lat.p99, GOAL_LATENCY_P99_MS)),
+            tick_jitter_p99_ms: (GOAL_JITTER_P99_MS, meets(jit.p99, GOAL_JITTER_P99_MS)),
+            hop_paper_p50_ms: (
+                GOAL_HOP_PAPER_MS,
+                meets(paper.and_then(|p| p.p50), GOAL_HOP_PAPER_MS),
+            ),
+            hop_shipped_p50_ms: (GOAL_HOP_SHIPPED_MS, meets(hop_s.p50, GOAL_HOP_SHIPPED_MS)),
+            peak_rss_mb: (GOAL_RSS_MB, meets(peak, GOAL_RSS_MB)),
+        },
+    })
+}
