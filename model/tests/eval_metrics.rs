@@ -312,14 +312,7 @@ fn replications_are_deterministic_and_summarised() {
 }
 
 fn venv_python() -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf();
-    let venv = std::env::var_os("SYMOFLOW_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join(".venv"));
-    let py = venv.join("bin/python");
+    let py = symoflow_motion::testing::venv_python();
     assert!(
         py.exists(),
         "{} is missing: run scripts/setup-python.sh first (it creates the venv with numpy)",

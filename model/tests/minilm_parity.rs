@@ -20,10 +20,7 @@ fn repo_root() -> PathBuf {
 }
 
 fn venv_python() -> PathBuf {
-    let venv = std::env::var_os("SYMOFLOW_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo_root().join(".venv"));
-    let py = venv.join("bin/python");
+    let py = symoflow_motion::testing::venv_python();
     assert!(
         py.exists(),
         "{} is missing: run scripts/setup-python.sh first",

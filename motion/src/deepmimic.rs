@@ -139,6 +139,20 @@ fn mirror_z(v: DVec3, side: Side) -> DVec3 {
     DVec3::new(v.x, v.y, v.z * side.sign())
 }
 
+/// Where `scripts/fetch-mocap.sh` puts the real DeepMimic clips: `$SYMOFLOW_DEEPMIMIC_DIR`,
+/// else `${SYMOFLOW_CACHE:-$HOME/.cache/symoflow}/deepmimic`.
+pub fn default_clip_dir() -> std::path::PathBuf {
+    use std::path::PathBuf;
+    if let Some(d) = std::env::var_os("SYMOFLOW_DEEPMIMIC_DIR") {
+        return PathBuf::from(d);
+    }
+    let cache = std::env::var_os("SYMOFLOW_CACHE").map_or_else(
+        || PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache/symoflow"),
+        PathBuf::from,
+    );
+    cache.join("deepmimic")
+}
+
 /// Read a DeepMimic humanoid clip from a file.
 pub fn read_deepmimic_file(path: &Path) -> Result<Motion, ReadError> {
     let text = read_io(path, std::fs::read_to_string(path))?;

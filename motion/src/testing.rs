@@ -1,4 +1,7 @@
-//! Random valid motions for property tests here and in the crates that build on this one.
+//! Random valid motions for property tests here and in the crates that build on this one, and
+//! where the tests of every crate find the project's venv.
+
+use std::path::{Path, PathBuf};
 
 use glam::{Quat, Vec3};
 
@@ -58,4 +61,25 @@ pub fn random_motion_with(rng: &mut Rng, frames: usize, offsets: &[Vec3; NUM_JOI
     // At least one finite frame by construction, so this cannot fail.
     #[allow(clippy::expect_used)]
     Motion::new(30.0, out).expect("random motion is valid")
+}
+
+/// The repository root (the parent of this crate's folder).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+}
+
+/// The project venv's python: `$SYMOFLOW_VENV` (a relative path is taken from the repository
+/// root), default `.venv` (what `scripts/setup-python.sh` creates). Callers assert that it
+/// exists, with the set-up command in the message.
+pub fn venv_python() -> PathBuf {
+    let venv =
+        std::env::var_os("SYMOFLOW_VENV").map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
+    let venv = if venv.is_absolute() {
+        venv
+    } else {
+        repo_root().join(venv)
+    };
+    venv.join("bin").join("python")
 }

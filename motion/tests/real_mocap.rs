@@ -37,17 +37,7 @@ fn start_of(name: &str) -> Start {
 }
 
 fn clip_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("SYMOFLOW_DEEPMIMIC_DIR") {
-        return PathBuf::from(d);
-    }
-    let cache = match std::env::var_os("SYMOFLOW_CACHE") {
-        Some(c) => PathBuf::from(c),
-        None => match std::env::var_os("HOME") {
-            Some(h) => PathBuf::from(h).join(".cache/symoflow"),
-            None => panic!("neither SYMOFLOW_DEEPMIMIC_DIR, SYMOFLOW_CACHE nor HOME is set"),
-        },
-    };
-    cache.join("deepmimic")
+    symoflow_motion::deepmimic::default_clip_dir()
 }
 
 /// All 15 clips, or a failure that says how to get them.

@@ -23,14 +23,7 @@ fn repo_root() -> PathBuf {
 }
 
 fn venv_python() -> PathBuf {
-    let venv = std::env::var("SYMOFLOW_VENV").unwrap_or_else(|_| ".venv".to_string());
-    let venv = PathBuf::from(venv);
-    let venv = if venv.is_absolute() {
-        venv
-    } else {
-        repo_root().join(venv)
-    };
-    let python = venv.join("bin/python");
+    let python = symoflow_motion::testing::venv_python();
     assert!(
         python.exists(),
         "{} is missing: run scripts/setup-python.sh to create the Python venv (mujoco) that this \

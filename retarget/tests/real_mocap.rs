@@ -28,11 +28,7 @@ const CLIPS: [&str; 15] = [
 ];
 
 fn mocap_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("SYMOFLOW_DEEPMIMIC_DIR") {
-        return PathBuf::from(d);
-    }
-    let home = std::env::var_os("HOME").unwrap_or_default();
-    Path::new(&home).join(".cache/symoflow/deepmimic")
+    symoflow_motion::deepmimic::default_clip_dir()
 }
 
 fn preset_path(robot: &str) -> PathBuf {

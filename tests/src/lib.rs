@@ -45,18 +45,9 @@ pub fn repo_root() -> PathBuf {
         .unwrap_or_default()
 }
 
-/// The project venv's python (`$SYMOFLOW_VENV`, relative to the repo root, default `.venv`).
-/// Callers assert that it exists, with the set-up command in the message.
+/// The project venv's python (see [`symoflow_motion::testing::venv_python`]).
 pub fn venv_python() -> PathBuf {
-    let venv = std::env::var_os("SYMOFLOW_VENV")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(".venv"));
-    let venv = if venv.is_absolute() {
-        venv
-    } else {
-        repo_root().join(venv)
-    };
-    venv.join("bin").join("python")
+    symoflow_motion::testing::venv_python()
 }
 
 /// The stdout of a `symoflow` run that must have succeeded; else a panic that shows the status,

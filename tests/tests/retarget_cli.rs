@@ -250,11 +250,7 @@ fn self_contact_fraction_bound(robot: &str) -> f64 {
 #[test]
 fn deepmimic_upper_body_playback_on_the_fixed_base() {
     let python = venv_python();
-    let home = std::env::var_os("HOME").unwrap_or_default();
-    let clips_dir = std::env::var_os("SYMOFLOW_DEEPMIMIC_DIR").map_or_else(
-        || Path::new(&home).join(".cache/symoflow/deepmimic"),
-        PathBuf::from,
-    );
+    let clips_dir = symoflow_motion::deepmimic::default_clip_dir();
     let mut clips: Vec<PathBuf> = std::fs::read_dir(&clips_dir)
         .map(|rd| {
             rd.filter_map(|e| e.ok().map(|e| e.path()))

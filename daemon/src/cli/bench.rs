@@ -31,7 +31,8 @@ pub enum BenchCommand {
         /// Synthetic clips (seed 0, both persons of each).
         #[arg(long, default_value_t = 4)]
         synth_clips: usize,
-        /// DeepMimic clip folder [default: ~/.cache/symoflow/deepmimic]; skipped when absent.
+        /// DeepMimic clip folder [default: $SYMOFLOW_DEEPMIMIC_DIR, else
+        /// ${SYMOFLOW_CACHE:-~/.cache/symoflow}/deepmimic]; skipped when absent.
         #[arg(long)]
         deepmimic_dir: Option<PathBuf>,
         /// Robots folder [default: as for `symoflow retarget`].
@@ -262,9 +263,7 @@ fn clip_set(synth_clips: usize, deepmimic_dir: Option<PathBuf>) -> Result<Vec<(S
             clips.push((format!("synth/{}/person{}", c.id, p + 1), m));
         }
     }
-    let dir = deepmimic_dir.unwrap_or_else(|| {
-        Path::new(&std::env::var_os("HOME").unwrap_or_default()).join(".cache/symoflow/deepmimic")
-    });
+    let dir = deepmimic_dir.unwrap_or_else(deepmimic::default_clip_dir);
     if let Ok(rd) = std::fs::read_dir(&dir) {
         let mut files: Vec<PathBuf> = rd
             .filter_map(|e| e.ok().map(|e| e.path()))
