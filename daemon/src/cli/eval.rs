@@ -115,8 +115,9 @@ pub const ONLINE_HOP_FRAMES: usize = symoflow_model::online::HOP_FRAMES;
 pub struct ScoreArgs {
     #[arg(long, value_enum, required = true)]
     pub task: Option<Task>,
-    /// Model folder (vq.ckpt + flow.ckpt).
-    #[arg(long, required = true)]
+    /// Model folder (vq.ckpt + flow.ckpt) [default: $SYMOFLOW_MODEL_DIR, else the shipped
+    /// model/default, as for `symoflow generate`].
+    #[arg(long)]
     pub model: Option<PathBuf>,
     /// Dataset folder in the InterHuman layout.
     #[arg(long, required = true)]
@@ -551,11 +552,13 @@ fn markdown(r: &EvalReport) -> String {
 #[allow(clippy::print_stdout)] // the report on stdout is this command's result
 fn score_cmd(a: ScoreArgs) -> Result<()> {
     let started = Instant::now();
-    let (Some(task), Some(model_dir), Some(data), Some(out)) =
-        (a.task, a.model.clone(), a.data.clone(), a.out.clone())
-    else {
-        bail!("eval needs --task, --model, --data and --out (or the train-evaluator subcommand)");
+    let (Some(task), Some(data), Some(out)) = (a.task, a.data.clone(), a.out.clone()) else {
+        bail!("eval needs --task, --data and --out (or the train-evaluator subcommand)");
     };
+    let model_dir = a
+        .model
+        .clone()
+        .unwrap_or_else(symoflow_daemon::paths::model_dir);
     let split: Split = a
         .split
         .parse()
