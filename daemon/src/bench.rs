@@ -18,14 +18,13 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use symoflow_drivers::{Clock, ManualClock, SystemClock};
-use symoflow_model::flow::SamplerOptions;
 use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
 use symoflow_model::vqvae::JointNorm;
 use symoflow_model::{ModelConfig, ModelError};
 use symoflow_motion::Motion;
 use symoflow_motion::io::{MotionReadOptions, read_motion_file};
 
-use crate::config::{self, DaemonConfig, RobotMode};
+use crate::config::{self, DaemonConfig};
 use crate::control::{ControlCore, ControlStats};
 use crate::engine::{GeneratorSettings, ModelGenerator, ReactionGenerator};
 use crate::input::PartnerSource;
@@ -271,19 +270,7 @@ fn hops(
     motion: &Motion,
 ) -> Result<[Samples; 4], BenchError> {
     let m = &opts.config.model;
-    let settings = GeneratorSettings {
-        window_frames: m.window_frames,
-        hop_frames: m.hop_frames,
-        horizon_frames: m.horizon_frames,
-        options: SamplerOptions {
-            nfe: m.steps_per_hop,
-            cfg_scale: m.guidance,
-            temperature: m.temperature,
-            ..SamplerOptions::default()
-        },
-        seed: m.seed,
-        pin_root: opts.config.robot.mode == RobotMode::UpperBody,
-    };
+    let settings = GeneratorSettings::from_config(&opts.config);
     let encoder = text_encoder_by_name(&model.text_encoder, &model.device)?;
     let mut g = ModelGenerator::new(model, encoder, &m.prompt, &settings)?;
     let mut out: [Samples; 4] = Default::default();

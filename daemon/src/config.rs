@@ -263,7 +263,8 @@ pub struct ModelSection {
     /// Sampling temperature (0 = greedy; 0..=5).
     #[serde(default = "default_temperature")]
     pub temperature: f32,
-    /// `causal` (the partner up to now) or `anticipation`.
+    /// `causal` (the partner up to now, its last step held) or `anticipation` (its next steps
+    /// generated too).
     #[serde(default)]
     pub mode: EngineMode,
     /// Random seed of the sampler.
@@ -312,8 +313,8 @@ pub enum EngineMode {
     /// The partner up to now; its unknown future is its last known step held.
     #[default]
     Causal,
-    /// The model also generates the partner's next steps (not built yet: refused by
-    /// validation with a message that says so).
+    /// Each hop also generates the partner's next steps inside the window (twice the
+    /// sampling), and the robot reacts to that anticipated partner.
     Anticipation,
 }
 
@@ -795,14 +796,6 @@ impl DaemonConfig {
                 "one of flex, ndarray",
             ));
         }
-        if m.mode == EngineMode::Anticipation {
-            return Err(ConfigError::new(
-                "model.mode",
-                "\"anticipation\"",
-                "only `causal` is built so far (anticipation: generating the partner's next \
-                 tokens too is an open part of the daemon issue)",
-            ));
-        }
         Ok(())
     }
 
@@ -935,8 +928,10 @@ kind = "mock"
         assert!(e.contains("model.window_frames"), "{e}");
         let e = parse(&MINIMAL.replace("file = \"wave.npy\"", "")).unwrap_err();
         assert!(e.contains("partner.file"), "{e}");
-        let e = parse(&format!("{MINIMAL}\n[model]\nmode = \"anticipation\"\n")).unwrap_err();
-        assert!(e.contains("model.mode"), "{e}");
+        let e = parse(&format!("{MINIMAL}\n[model]\nmode = \"psychic\"\n")).unwrap_err();
+        assert!(e.contains("psychic") && e.contains("anticipation"), "{e}");
+        let c = parse(&format!("{MINIMAL}\n[model]\nmode = \"anticipation\"\n")).unwrap();
+        assert_eq!(c.model.mode, EngineMode::Anticipation);
         let mut text = MINIMAL.to_string();
         text.push_str("\n[partner.joint_map]\nhips = \"Hips\"\n");
         let e = parse(&text).unwrap_err();

@@ -12,10 +12,9 @@ use std::time::Duration;
 
 use serde::Serialize;
 use symoflow_drivers::Clock;
-use symoflow_model::flow::SamplerOptions;
 use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
 
-use crate::config::{DaemonConfig, RobotMode};
+use crate::config::DaemonConfig;
 use crate::control::{ControlCore, ControlState, ControlStats};
 use crate::engine::{
     EngineCommand, EngineCore, EngineFrame, EngineStats, GeneratorSettings, ModelGenerator,
@@ -324,19 +323,7 @@ fn engine_thread(
             threads,
             "model loaded"
         );
-        let settings = GeneratorSettings {
-            window_frames: cfg.model.window_frames,
-            hop_frames: cfg.model.hop_frames,
-            horizon_frames: cfg.model.horizon_frames,
-            options: SamplerOptions {
-                nfe: cfg.model.steps_per_hop,
-                cfg_scale: cfg.model.guidance,
-                temperature: cfg.model.temperature,
-                ..SamplerOptions::default()
-            },
-            seed: cfg.model.seed,
-            pin_root: cfg.robot.mode == RobotMode::UpperBody,
-        };
+        let settings = GeneratorSettings::from_config(cfg);
         let generator = ModelGenerator::new(&model, encoder, &cfg.model.prompt, &settings)
             .map_err(|e| e.to_string())?;
         let mut core = EngineCore::new(generator, clock, cfg.model.deadline_factor);

@@ -237,6 +237,29 @@ pub struct GeneratorSettings {
     pub seed: u64,
     /// Pin the reaction's root to the robot and re-encode the executed past (fixed base).
     pub pin_root: bool,
+    /// Generate the partner's next steps too ([`StreamingReaction::with_anticipation`]).
+    pub anticipation: bool,
+}
+
+impl GeneratorSettings {
+    /// The settings the config's `[model]` and `robot.mode` name.
+    pub fn from_config(cfg: &crate::config::DaemonConfig) -> Self {
+        let m = &cfg.model;
+        Self {
+            window_frames: m.window_frames,
+            hop_frames: m.hop_frames,
+            horizon_frames: m.horizon_frames,
+            options: SamplerOptions {
+                nfe: m.steps_per_hop,
+                cfg_scale: m.guidance,
+                temperature: m.temperature,
+                ..SamplerOptions::default()
+            },
+            seed: m.seed,
+            pin_root: cfg.robot.mode == crate::config::RobotMode::UpperBody,
+            anticipation: m.mode == crate::config::EngineMode::Anticipation,
+        }
+    }
 }
 
 /// The generator that runs SyMoFlow.
@@ -267,8 +290,9 @@ impl<'m> ModelGenerator<'m> {
             hop_frames: s.hop_frames,
         };
         s.options.validate()?;
-        let stream =
-            StreamingReaction::new(model, config, s.horizon_frames, None)?.with_catch_up(true);
+        let stream = StreamingReaction::new(model, config, s.horizon_frames, None)?
+            .with_catch_up(true)
+            .with_anticipation(s.anticipation);
         let mut g = Self {
             stream,
             encoder,

@@ -106,6 +106,9 @@ pub struct StreamingReaction<'m> {
     /// Decide from the newest partner frames when behind (the daemon); off: exactly one hop
     /// per call (the evaluation protocol).
     catch_up: bool,
+    /// Generate the partner's unknown future inside the window too (instead of holding its
+    /// last known step).
+    anticipation: bool,
 }
 
 /// What one hop of a [`StreamingReaction`] produced.
@@ -120,6 +123,9 @@ pub struct HopResult {
     pub tokens: Vec<u32>,
     /// The partner's newest step known to this hop (exclusive): `now`.
     pub now: usize,
+    /// The partner's tokens over `window` as the hop used them: known up to `now`, then held
+    /// (causal) or generated (anticipation).
+    pub partner_tokens: Vec<u32>,
 }
 
 impl<'m> StreamingReaction<'m> {
@@ -160,6 +166,7 @@ impl<'m> StreamingReaction<'m> {
             limit: limit_frames.map(|f| f / d),
             frame: None,
             catch_up: false,
+            anticipation: false,
         })
     }
 
@@ -167,6 +174,15 @@ impl<'m> StreamingReaction<'m> {
     /// the newest of them (committing the missed steps at once) instead of one hop per call.
     pub fn with_catch_up(mut self, on: bool) -> Self {
         self.catch_up = on;
+        self
+    }
+
+    /// Anticipation: each hop first generates the partner's tokens past now inside the window
+    /// (the interaction model with the roles swapped: the partner's known past clamped, the
+    /// robot's tokens as the source), then the robot's tokens against that partner. Twice the
+    /// sampling of causal mode, where the partner's last known step is held.
+    pub fn with_anticipation(mut self, on: bool) -> Self {
+        self.anticipation = on;
         self
     }
 
@@ -373,6 +389,10 @@ impl<'m> StreamingReaction<'m> {
                 own_win.push(self.own_token(t, k));
             }
         }
+        if self.anticipation && end > now {
+            partner_win =
+                self.anticipate(&partner_win, &own_win, start, now, text, options, rng)?;
+        }
         let filled = m.infill_reaction(&partner_win, &own_win, text, options, rng)?;
         for t in start..end {
             let w = t - start;
@@ -417,7 +437,52 @@ impl<'m> StreamingReaction<'m> {
             window: start..end,
             tokens,
             now,
+            partner_tokens: partner_win,
         })
+    }
+
+    /// The partner's window with its steps from `now` on generated: its known steps clamped,
+    /// the robot's window as the source (where the robot's tokens are not known yet, its last
+    /// committed step held, or before any, the partner's own).
+    #[allow(clippy::too_many_arguments)]
+    fn anticipate(
+        &self,
+        partner_win: &[u32],
+        own_win: &[OwnToken],
+        start: usize,
+        now: usize,
+        text: &[f32],
+        options: &SamplerOptions,
+        rng: &mut Rng,
+    ) -> Result<Vec<u32>, ModelError> {
+        let j = self.model.latent_joints();
+        let last_committed: Option<Vec<u32>> = (self.committed > self.own_base).then(|| {
+            let row = (self.committed - 1 - self.own_base) * j;
+            (0..j).map(|k| self.own[row + k]).collect()
+        });
+        let source: Vec<u32> = own_win
+            .iter()
+            .enumerate()
+            .map(|(i, o)| match *o {
+                OwnToken::Executed(t) | OwnToken::Estimated(t) => t,
+                OwnToken::Unknown => last_committed
+                    .as_ref()
+                    .map_or(partner_win[i], |row| row[i % j]),
+            })
+            .collect();
+        let partner_own: Vec<OwnToken> = partner_win
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| {
+                if start + i / j < now {
+                    OwnToken::Executed(t)
+                } else {
+                    OwnToken::Unknown
+                }
+            })
+            .collect();
+        self.model
+            .infill_reaction(&source, &partner_own, text, options, rng)
     }
 }
 

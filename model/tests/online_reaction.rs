@@ -161,3 +161,52 @@ fn a_window_encoded_from_a_shorter_history_has_the_same_tokens() {
         "the window's tokens with {context} steps of history before it"
     );
 }
+
+#[test]
+fn anticipation_generates_the_partners_future_and_keeps_its_past() {
+    use symoflow_model::online::StreamingReaction;
+    let model = model();
+    let partner = generate_clip(3, 0).clip.persons[0].clone();
+    let j = model.latent_joints();
+    let (text, opts, config) = setup(&model, 2);
+    let run = |anticipate: bool| {
+        let mut s = StreamingReaction::new(&model, config, 8, None)
+            .unwrap()
+            .with_anticipation(anticipate);
+        for f in &partner.frames()[..41] {
+            s.push_partner(*f);
+        }
+        let mut rng = Rng::new(9);
+        let mut last = None;
+        while s.ready() {
+            last = Some(s.hop(&text, &opts, &mut rng).unwrap());
+        }
+        last.unwrap()
+    };
+    let causal = run(false);
+    let ahead = run(true);
+    assert_eq!(causal.window, ahead.window);
+    assert_eq!(causal.now, ahead.now);
+    let known = (causal.now - causal.window.start) * j;
+    // The partner's known steps are the same tokens in both modes.
+    assert_eq!(
+        causal.partner_tokens[..known],
+        ahead.partner_tokens[..known]
+    );
+    // Causal holds the last known step; anticipation generates the steps after it.
+    let held = &causal.partner_tokens[known - j..known];
+    for row in causal.partner_tokens[known..].chunks(j) {
+        assert_eq!(row, held);
+    }
+    let generated = ahead.partner_tokens[known..]
+        .chunks(j)
+        .filter(|row| *row != held)
+        .count();
+    assert!(
+        generated > 0,
+        "anticipation held the partner like causal mode"
+    );
+    // Every generated token is a codebook entry.
+    let vocab = model.vq.codebook_size() as u32;
+    assert!(ahead.partner_tokens.iter().all(|&t| t < vocab));
+}
