@@ -171,6 +171,12 @@ pub struct PartnerSection {
     /// Rotation of the partner's frame about the robot's z axis, rad.
     #[serde(default)]
     pub yaw_rad: f64,
+    /// Re-anchor on the first frame: the partner's pelvis becomes the partner frame's origin
+    /// and its facing the frame's forward, so `position_m` / `yaw_rad` place the person (a
+    /// replayed recording's own origin and heading are arbitrary). Off: the source's
+    /// coordinates as they are (a mocap room calibrated to the robot).
+    #[serde(default)]
+    pub face_robot: bool,
     /// Longest plausible joint jump between two frames, m.
     #[serde(default = "default_max_jump")]
     pub max_jump_m: f64,

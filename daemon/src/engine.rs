@@ -310,6 +310,13 @@ impl<'m> ModelGenerator<'m> {
     }
 }
 
+impl<'m> ModelGenerator<'m> {
+    /// The streaming reaction underneath.
+    pub fn stream(&self) -> &StreamingReaction<'m> {
+        &self.stream
+    }
+}
+
 /// Translates `f` horizontally so its pelvis is on the model frame's vertical axis (x = z = 0).
 pub fn pin_to_origin(f: &Frame) -> Frame {
     let mut out = *f;

@@ -98,6 +98,7 @@ pub fn ingest_for(config: &DaemonConfig) -> Result<Ingest, crate::daemon::StartE
             ),
             yaw_rad: p.yaw_rad as f32,
         },
+        face_robot: p.face_robot,
         max_jump_m: p.max_jump_m as f32,
         bone_tolerance: p.bone_tolerance as f32,
         calibration_frames: p.calibration_frames,

@@ -229,6 +229,44 @@ fn the_partner_is_placed_in_the_robot_frame_then_the_model_frame() {
 }
 
 #[test]
+fn face_robot_places_the_partner_itself_facing_the_robot() {
+    // A recording whose partner stands at (3, ., -2) facing 1 rad off its +z.
+    let base = poses(5, 1)[0];
+    let turn = Quat::from_rotation_y(1.0);
+    let pose: Pose = base.map(|p| turn * (p - base[0]) + Vec3::new(3.0, base[0].y, -2.0));
+    let cfg = IngestConfig {
+        partner_to_robot: PartnerToRobot {
+            position_m: Vec3::new(1.2, 0.0, 0.0),
+            yaw_rad: std::f32::consts::PI,
+        },
+        face_robot: true,
+        ..config(1)
+    };
+    let mut ingest = Ingest::new(cfg).unwrap();
+    ingest.push(raw(0, Duration::ZERO, pose)).unwrap();
+    // A second frame 5 cm further along the recording's x keeps that offset (one anchor).
+    let moved: Pose = pose.map(|p| p + Vec3::new(0.05, 0.0, 0.0));
+    ingest.push(raw(1, at(1, 30.0), moved)).unwrap();
+    let out = ingest.drain();
+    let p0 = out[0].frame.positions;
+    // Model frame (Y up): robot +x is model +z. The pelvis is 1.2 m ahead of the robot.
+    assert!(
+        (p0[0].x).abs() < 1e-4 && (p0[0].z - 1.2).abs() < 1e-4,
+        "{:?}",
+        p0[0]
+    );
+    // Facing the robot: forward from the hips points back along -z (towards the origin).
+    let across = p0[skeleton::FACING_HIPS[0]] - p0[skeleton::FACING_HIPS[1]];
+    let forward = Vec3::Y.cross(across).normalize();
+    assert!(
+        forward.dot(Vec3::new(0.0, 0.0, -1.0)) > 0.999,
+        "{forward:?}"
+    );
+    let step = out[1].frame.positions[0] - p0[0];
+    assert!((step.length() - 0.05).abs() < 1e-3, "{step:?}");
+}
+
+#[test]
 fn every_drop_reason_is_counted_and_nothing_bad_is_passed_on() {
     let src = poses(6, 40);
     let mut ingest = Ingest::new(config(3)).unwrap();

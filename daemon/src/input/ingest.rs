@@ -95,6 +95,12 @@ pub struct IngestConfig {
     pub up_axis: UpAxis,
     /// Where the partner's frame is in the robot's.
     pub partner_to_robot: PartnerToRobot,
+    /// Re-anchor the stream on its first accepted frame: that frame's pelvis becomes the
+    /// partner frame's origin and its facing the partner frame's forward, so
+    /// `partner_to_robot` places the partner itself (e.g. 1.2 m ahead, yaw pi: facing the
+    /// robot) whatever the recording's own origin and heading. Off: the source's coordinates
+    /// are used as they are (a mocap room calibrated to the robot).
+    pub face_robot: bool,
     /// Longest plausible move of any joint between consecutive frames, m.
     pub max_jump_m: f32,
     /// Allowed relative deviation of a bone length from the calibration (0.25 = 25%).
@@ -109,6 +115,7 @@ impl Default for IngestConfig {
             joint_map: BTreeMap::new(),
             up_axis: UpAxis::Y,
             partner_to_robot: PartnerToRobot::default(),
+            face_robot: false,
             max_jump_m: DEFAULT_MAX_JUMP_M,
             bone_tolerance: DEFAULT_BONE_TOLERANCE,
             calibration_frames: DEFAULT_CALIBRATION_FRAMES,
@@ -406,12 +413,30 @@ pub struct Ingest {
     last: Option<Accepted>,
     /// Consecutive jumped frames that agree with each other.
     jump_run: Vec<[Vec3; NUM_JOINTS]>,
+    /// `face_robot`: the first accepted frame's anchor (rotation about Y, then translation),
+    /// applied to every frame in Y-up source axes.
+    anchor: Option<(Quat, Vec3)>,
     /// Bone lengths of consecutive frames that failed the bone check.
     bone_failures: Vec<[f32; NUM_JOINTS]>,
     resampler: Resampler,
     pending: VecDeque<IngestedFrame>,
     receive_times: VecDeque<Duration>,
     counters: IngestCounters,
+}
+
+/// The anchor that puts `frame`'s pelvis on the vertical axis and turns its facing (forward
+/// from the hips, Y up) to +z.
+fn facing_anchor(frame: &[Vec3; NUM_JOINTS]) -> (Quat, Vec3) {
+    let across = frame[skeleton::FACING_HIPS[0]] - frame[skeleton::FACING_HIPS[1]];
+    let forward = Vec3::Y.cross(across);
+    let heading = forward.x.atan2(forward.z);
+    let turn = if heading.is_finite() {
+        Quat::from_rotation_y(-heading)
+    } else {
+        Quat::IDENTITY
+    };
+    let pelvis = turn * frame[0];
+    (turn, Vec3::new(-pelvis.x, 0.0, -pelvis.z))
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -477,6 +502,7 @@ impl Ingest {
             offsets: skeleton::rest_offsets(),
             last: None,
             jump_run: Vec::new(),
+            anchor: None,
             bone_failures: Vec::new(),
             resampler: Resampler::default(),
             pending: VecDeque::new(),
@@ -654,14 +680,17 @@ impl Ingest {
             });
         }
         let up = self.config.up_axis;
-        let place = self.config.partner_to_robot;
-        let positions = source.map(|p| {
-            let yup = match up {
-                UpAxis::Y => p,
-                UpAxis::Z => zup_to_yup(p),
-            };
-            robot_to_model(place.to_robot(yup))
+        let yup = source.map(|p| match up {
+            UpAxis::Y => p,
+            UpAxis::Z => zup_to_yup(p),
         });
+        let (turn, shift) = if self.config.face_robot {
+            *self.anchor.get_or_insert_with(|| facing_anchor(&yup))
+        } else {
+            (Quat::IDENTITY, Vec3::ZERO)
+        };
+        let place = self.config.partner_to_robot;
+        let positions = yup.map(|p| robot_to_model(place.to_robot(turn * p + shift)));
         let mut step = false;
         if let Some(last) = &self.last {
             let (joint, distance_m) = largest_move(&last.positions, &positions);
