@@ -160,9 +160,22 @@ pub fn summary(s: &Status) -> String {
         "robot {} on {}: {:.1} s, {} control ticks at {} Hz ({} missed), final state {:?}\n",
         s.robot, s.driver, s.uptime_s, c.ticks, c.rate_hz, c.missed_ticks, c.state
     ));
+    let drops: Vec<String> = s
+        .input
+        .drops
+        .iter()
+        .filter(|(_, n)| **n > 0)
+        .map(|(k, n)| format!("{n} {k}"))
+        .collect();
     out.push_str(&format!(
-        "partner: {} frames received, {} ingested at 30 fps, dropped {:?}\n",
-        s.input.received, s.input.ingested, s.input.drops
+        "partner: {} frames received, {} ingested at 30 fps, dropped: {}\n",
+        s.input.received,
+        s.input.ingested,
+        if drops.is_empty() {
+            "none".to_string()
+        } else {
+            drops.join(", ")
+        }
     ));
     out.push_str(&format!(
         "engine: {} hops, {} plans, {} overruns, hop p50 {:.1} ms / p99 {:.1} ms; prompt {:?}\n",
