@@ -258,10 +258,10 @@ impl ControlCore {
                 *v = c;
             }
             let prev = self.last[i];
-            let s = (*v - prev).clamp(-safety.max_step_rad, safety.max_step_rad);
-            if prev + s != *v {
+            let step = *v - prev;
+            if step.abs() > safety.max_step_rad {
                 self.stats.step_limits += 1;
-                *v = prev + s;
+                *v = prev + step.clamp(-safety.max_step_rad, safety.max_step_rad);
             }
         }
         let sent = self

@@ -1,0 +1,151 @@
+//! The control loop under a fake clock on the mock OP3: it holds the measured pose before the
+//! first plan, ramps into it, crossfades between plans without a jump in the joint targets,
+//! holds the plan's last frame once a late hop lets it run out, and never sends a non-finite or
+//! out-of-range target.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use glam::Vec3;
+use symoflow_daemon::config::{DaemonConfig, SafetySection};
+use symoflow_daemon::control::{ControlCore, ControlState};
+use symoflow_daemon::plan::{Plan, PlanSlot};
+use symoflow_daemon::robot::RobotFiles;
+use symoflow_daemon::{hardware, paths};
+use symoflow_drivers::{Clock, ManualClock};
+use symoflow_motion::Frame;
+use symoflow_motion::testing::random_motion;
+
+const RATE_HZ: f64 = 100.0;
+
+fn setup() -> (ControlCore, PlanSlot, ManualClock, Vec<Frame>) {
+    let cfg = DaemonConfig::from_file(&paths::configs_dir().join("op3-mock.toml")).unwrap();
+    let files = RobotFiles::load(&paths::robots_dir(), "op3").unwrap();
+    let retargeter = files.retargeter(cfg.robot.mode).unwrap();
+    let clock = ManualClock::new();
+    let group = hardware::open_group(&cfg, &files, &retargeter, Arc::new(clock.clone())).unwrap();
+    let plans = PlanSlot::new();
+    let control = ControlCore::new(
+        group,
+        retargeter,
+        plans.clone(),
+        Arc::new(Mutex::new(SafetySection::default())),
+        RATE_HZ,
+        Duration::from_millis(200),
+        Duration::from_millis(500),
+    )
+    .unwrap();
+    // A person 1.2 m ahead of the robot (model frame: robot +x is +z), moving their arms.
+    let motion = random_motion(3, 90);
+    let p0 = motion.frames()[0].positions[0];
+    let frames = motion
+        .frames()
+        .iter()
+        .map(|f| {
+            let mut f = *f;
+            for p in &mut f.positions {
+                *p += Vec3::new(-p0.x, 0.0, 1.2 - p0.z);
+            }
+            f
+        })
+        .collect();
+    (control, plans, clock, frames)
+}
+
+fn plan(id: u64, start: Duration, frames: Vec<Frame>) -> Plan {
+    Plan {
+        id,
+        start,
+        period: Duration::from_secs_f64(1.0 / 30.0),
+        committed_frames: frames.len(),
+        frames,
+        published: start,
+    }
+}
+
+/// Ticks for `s` seconds; the largest per-joint change between two ticks.
+fn run_for(control: &mut ControlCore, clock: &ManualClock, s: f64) -> f64 {
+    let mut last = control.stats.commanded_rad.clone();
+    let mut max_step = 0.0f64;
+    for _ in 0..(s * RATE_HZ).round() as usize {
+        control.tick(clock.now()).unwrap();
+        let now = &control.stats.commanded_rad;
+        for (a, b) in now.iter().zip(&last) {
+            assert!(a.is_finite());
+            max_step = max_step.max((a - b).abs());
+        }
+        last = now.clone();
+        clock.advance(Duration::from_secs_f64(1.0 / RATE_HZ));
+    }
+    max_step
+}
+
+#[test]
+fn hold_ramp_crossfade_and_hold_again_without_a_jump() {
+    let (mut control, plans, clock, frames) = setup();
+    control.start().unwrap();
+    let rest = control.stats.commanded_rad.clone();
+    // No plan: the measured pose is held.
+    run_for(&mut control, &clock, 0.3);
+    assert_eq!(control.stats.state, ControlState::Holding);
+    assert_eq!(control.stats.commanded_rad, rest);
+
+    // The first plan: a 0.5 s ramp, then following. A jump would hit the last-resort limit
+    // of 0.05 rad a tick; neither the ramp nor the crossfade ever needs it.
+    plans.publish(plan(1, clock.now(), frames[..45].to_vec()));
+    let limited = control.stats.step_limits;
+    let ramp_step = run_for(&mut control, &clock, 0.5);
+    assert_eq!(
+        control.stats.step_limits, limited,
+        "ramp {ramp_step} rad a tick"
+    );
+    run_for(&mut control, &clock, 0.2);
+    assert_eq!(control.stats.state, ControlState::Following);
+
+    // A new plan from another part of the motion: crossfaded, no jump at the change.
+    plans.publish(plan(2, clock.now(), frames[45..].to_vec()));
+    let limited = control.stats.step_limits;
+    let change_step = run_for(&mut control, &clock, 0.3);
+    assert_eq!(
+        control.stats.step_limits, limited,
+        "plan change {change_step} rad a tick"
+    );
+    assert!(change_step > 0.0);
+    assert_eq!(control.stats.plans_taken, 2);
+
+    // No further plan (a late hop): past the plan's end the robot holds its last frame. The
+    // streaming retargeter's output filter settles onto it: the steps only shrink.
+    run_for(&mut control, &clock, 1.5);
+    assert_eq!(control.stats.state, ControlState::Starved);
+    assert!(control.stats.starved_ticks > 0);
+    let settling = run_for(&mut control, &clock, 0.5);
+    run_for(&mut control, &clock, 2.0);
+    let settled = run_for(&mut control, &clock, 0.5);
+    assert!(
+        settled < settling && settled < 2e-3,
+        "holding moved {settling} then {settled} rad a tick"
+    );
+    assert_eq!(control.stats.non_finite_targets, 0);
+}
+
+#[test]
+fn a_non_finite_plan_frame_holds_the_last_command() {
+    let (mut control, plans, clock, frames) = setup();
+    control.start().unwrap();
+    plans.publish(plan(1, clock.now(), frames[..30].to_vec()));
+    run_for(&mut control, &clock, 0.2);
+    let before = control.stats.commanded_rad.clone();
+    let mut bad = frames[30..60].to_vec();
+    for f in &mut bad {
+        f.positions[20].x = f32::NAN;
+    }
+    plans.publish(plan(2, clock.now(), bad));
+    run_for(&mut control, &clock, 0.2);
+    assert!(control.stats.retarget_errors + control.stats.non_finite_targets > 0);
+    // Nothing non-finite was sent (run_for asserts it), and the robot stayed near its pose.
+    for (a, b) in before.iter().zip(&control.stats.commanded_rad) {
+        assert!((a - b).abs() < 0.5);
+    }
+}
