@@ -10,7 +10,8 @@
 //!   window encoded, robot tokens sampled, window decoded, executed steps re-encoded) with the
 //!   shipped model and with the `paper` config (random weights, the shipped model's
 //!   normalisation, a hashed text embedding), in the model's own thread pool.
-//! - **Memory**: resident and peak resident set of the process (`/proc/self/status`).
+//! - **Memory**: the process's peak resident set (`/proc/self/status`) after the daemon's own
+//!   work (shipped model, control loop, ingest), and again after the `paper` model too.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -76,13 +77,20 @@ pub struct PipelineBench {
     pub hop_shipped_infill_ms: Summary,
     pub hop_shipped_decode_ms: Summary,
     pub hop_shipped_reencode_ms: Summary,
-    /// The hop at the `paper` config (random weights), ms.
+    /// The hop at the `paper` config (random weights), ms, and its parts.
     pub hop_paper_ms: Option<Summary>,
+    pub hop_paper_infill_ms: Option<Summary>,
+    pub hop_paper_decode_ms: Option<Summary>,
+    pub hop_paper_reencode_ms: Option<Summary>,
     pub window_frames: usize,
     pub hop_frames: usize,
     pub steps_per_hop: usize,
-    pub rss_mb: Option<f64>,
+    /// Peak resident set after everything the daemon itself does (the shipped model loaded
+    /// and run, the control loop, the ingest), MB.
     pub peak_rss_mb: Option<f64>,
+    /// Peak resident set once the `paper` model was loaded and run as well (the bench holds
+    /// both), MB.
+    pub peak_rss_with_paper_mb: Option<f64>,
     pub goals: Goals,
 }
 
@@ -328,7 +336,8 @@ pub fn build_profile() -> &'static str {
     }
 }
 
-fn status_mb(key: &str) -> Option<f64> {
+/// A `/proc/self/status` figure in MB (`VmRSS:`, `VmHWM:`); None where there is no procfs.
+pub fn status_mb(key: &str) -> Option<f64> {
     let text = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = text.lines().find(|l| l.starts_with(key))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
@@ -357,7 +366,7 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
         .num_threads(threads)
         .build()
         .map_err(|e| BenchError::Other(format!("model thread pool: {e}")))?;
-    let (shipped, paper) = pool.install(|| -> Result<_, BenchError> {
+    let (shipped, peak, paper) = pool.install(|| -> Result<_, BenchError> {
         let device = symoflow_model::backend::device_by_name(&cfg.model.backend)?;
         let dir = cfg
             .model
@@ -366,13 +375,14 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
             .map_or_else(paths::model_dir, |d| cfg.resolve(d));
         let model = SymoflowModel::load(&dir, &device)?;
         let shipped = hops(&model, opts, &motion)?;
+        let peak = status_mb("VmHWM:");
         let paper = if opts.paper {
             let p = paper_model(&model)?;
-            Some(hops(&p, opts, &motion)?[0].summary())
+            Some(hops(&p, opts, &motion)?)
         } else {
             None
         };
-        Ok((shipped, paper))
+        Ok((shipped, peak, paper))
     })?;
     let [hop, infill, decode, reencode] = shipped;
     let (lat, jit, hop_s) = (
@@ -380,7 +390,8 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
         jitter.tick_jitter_ms.summary(),
         hop.summary(),
     );
-    let peak = status_mb("VmHWM:");
+    let part = |i: usize| paper.as_ref().map(|p| p[i].summary());
+    let paper_p50 = part(0).and_then(|p| p.p50);
     let meets = |v: Option<f64>, goal: f64| v.map(|v| v <= goal);
     Ok(PipelineBench {
         robot: cfg.robot.name.clone(),
@@ -397,19 +408,19 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
         hop_shipped_infill_ms: infill.summary(),
         hop_shipped_decode_ms: decode.summary(),
         hop_shipped_reencode_ms: reencode.summary(),
-        hop_paper_ms: paper,
+        hop_paper_ms: part(0),
+        hop_paper_infill_ms: part(1),
+        hop_paper_decode_ms: part(2),
+        hop_paper_reencode_ms: part(3),
         window_frames: cfg.model.window_frames,
         hop_frames: cfg.model.hop_frames,
         steps_per_hop: cfg.model.steps_per_hop,
-        rss_mb: status_mb("VmRSS:"),
         peak_rss_mb: peak,
+        peak_rss_with_paper_mb: paper.as_ref().and_then(|_| status_mb("VmHWM:")),
         goals: Goals {
             command_latency_p99_ms: (GOAL_LATENCY_P99_MS, meets(lat.p99, GOAL_LATENCY_P99_MS)),
             tick_jitter_p99_ms: (GOAL_JITTER_P99_MS, meets(jit.p99, GOAL_JITTER_P99_MS)),
-            hop_paper_p50_ms: (
-                GOAL_HOP_PAPER_MS,
-                meets(paper.and_then(|p| p.p50), GOAL_HOP_PAPER_MS),
-            ),
+            hop_paper_p50_ms: (GOAL_HOP_PAPER_MS, meets(paper_p50, GOAL_HOP_PAPER_MS)),
             hop_shipped_p50_ms: (GOAL_HOP_SHIPPED_MS, meets(hop_s.p50, GOAL_HOP_SHIPPED_MS)),
             peak_rss_mb: (GOAL_RSS_MB, meets(peak, GOAL_RSS_MB)),
         },

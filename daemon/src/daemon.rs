@@ -104,6 +104,9 @@ pub struct Status {
     pub control: ControlStats,
     pub reloads: u64,
     pub reload_errors: u64,
+    /// Resident and peak resident set of the process, MB (None without procfs).
+    pub rss_mb: Option<f64>,
+    pub peak_rss_mb: Option<f64>,
     pub exit: Option<ExitReason>,
 }
 
@@ -400,6 +403,8 @@ fn build_status(shared: &Shared, robot: &str, driver: &str, uptime: Duration) ->
         control,
         reloads,
         reload_errors,
+        rss_mb: crate::bench::status_mb("VmRSS:"),
+        peak_rss_mb: crate::bench::status_mb("VmHWM:"),
         exit: *shared.exit.lock().unwrap_or_else(|p| p.into_inner()),
     }
 }

@@ -109,6 +109,7 @@ fn the_pipeline_bench_measures_every_figure() {
     assert_eq!(b.hop_shipped_ms.count, 2);
     assert!(b.hop_paper_ms.is_none());
     assert!(b.peak_rss_mb.unwrap() > 10.0);
+    assert!(b.peak_rss_with_paper_mb.is_none());
     let json = serde_json::to_value(&b).unwrap();
     assert!(json["goals"]["command_latency_p99_ms"][0].as_f64() == Some(2.0));
 }

@@ -207,6 +207,14 @@ impl<'m> StreamingReaction<'m> {
         self.own_base
     }
 
+    /// The committed robot tokens still held, from step [`Self::held_from`] to
+    /// [`Self::committed_steps`] (`steps x latent_joints`): what the next window clamps.
+    pub fn held_committed_tokens(&self) -> Vec<u32> {
+        let j = self.model.latent_joints();
+        let n = self.committed.saturating_sub(self.own_base) * j;
+        self.own.iter().take(n).copied().collect()
+    }
+
     /// Partner frames held (at most the model's window limit + 1).
     pub fn partner_history_len(&self) -> usize {
         self.partner.len()
@@ -528,6 +536,13 @@ impl<'m> OnlineReaction<'m> {
     /// The partner frames the next hop needs (see [`StreamingReaction::next_partner_frames`]).
     pub fn next_partner_frames(&self) -> usize {
         self.inner.next_partner_frames()
+    }
+
+    /// Generate the partner's unknown future inside each window too
+    /// ([`StreamingReaction::with_anticipation`]).
+    pub fn with_anticipation(mut self, on: bool) -> Self {
+        self.inner = self.inner.with_anticipation(on);
+        self
     }
 
     /// The streaming reaction underneath.

@@ -65,6 +65,10 @@ pub enum BenchCommand {
         /// Skip the `paper` config's hop.
         #[arg(long)]
         no_paper: bool,
+        /// Threads of the model's pool [default: the config's model.threads, else all cores
+        /// but one].
+        #[arg(long)]
+        model_threads: Option<usize>,
     },
     /// The model's speed on this CPU: the Inter-M forward of one two-person window with the CFG
     /// pair batched (ms, GFLOP/s), a whole reaction generation, one sliding-window hop, and the
@@ -172,10 +176,15 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             jitter_s,
             hops,
             no_paper,
+            model_threads,
         } => {
             let path = config
                 .unwrap_or_else(|| symoflow_daemon::paths::configs_dir().join("g1-mock.toml"));
-            let config = symoflow_daemon::DaemonConfig::from_file(&path)?;
+            let mut config = symoflow_daemon::DaemonConfig::from_file(&path)?;
+            if model_threads.is_some() {
+                config.model.threads = model_threads;
+                config.validate()?;
+            }
             if !(symoflow_daemon::config::CONTROL_RATE_RANGE_HZ.0
                 ..=symoflow_daemon::config::CONTROL_RATE_RANGE_HZ.1)
                 .contains(&jitter_rate_hz)

@@ -145,6 +145,11 @@ pub struct ScoreArgs {
     /// hop, at most the model's limit). A shorter window is a cheaper forward with less context.
     #[arg(long, default_value_t = ONLINE_WINDOW_FRAMES)]
     pub window_frames: usize,
+    /// online-reaction: the daemon's anticipation mode (each hop first generates the
+    /// partner's unknown future inside the window, then person 2 against it) instead of
+    /// holding the partner's last known step.
+    #[arg(long)]
+    pub anticipation: bool,
     /// Replications (each regenerates the set unless --generate-once).
     #[arg(long, default_value_t = 20)]
     pub replications: usize,
@@ -375,6 +380,8 @@ struct Generator<'a> {
     options: SamplerOptions,
     /// The online reaction's window, in frames.
     window_frames: usize,
+    /// The online reaction generates the partner's future too.
+    anticipation: bool,
     /// Per item, the model's text embedding of its caption.
     texts: Vec<Vec<f32>>,
 }
@@ -430,7 +437,8 @@ impl Generator<'_> {
             window_frames: self.window_frames,
             hop_frames: ONLINE_HOP_FRAMES,
         };
-        let mut reaction = OnlineReaction::new(m, config, Some(item.frames))?;
+        let mut reaction =
+            OnlineReaction::new(m, config, Some(item.frames))?.with_anticipation(self.anticipation);
         while !reaction.finished() {
             // The partner's frames up to now, nothing later.
             let now = reaction.next_partner_frames();
@@ -484,6 +492,8 @@ struct EvalReport {
     warm_start: f32,
     /// The online reaction's sliding window, in frames.
     window_frames: usize,
+    /// The online reaction's anticipation mode.
+    anticipation: bool,
     protocol: Protocol,
     mm_texts: usize,
     mm_generations: usize,
@@ -616,6 +626,9 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     if a.window_frames != ONLINE_WINDOW_FRAMES && task != Task::OnlineReaction {
         bail!("--window-frames applies to --task online-reaction only");
     }
+    if a.anticipation && task != Task::OnlineReaction {
+        bail!("--anticipation applies to --task online-reaction only");
+    }
     OnlineReactionConfig {
         window_frames: a.window_frames,
         hop_frames: ONLINE_HOP_FRAMES,
@@ -627,6 +640,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         task,
         options,
         window_frames: a.window_frames,
+        anticipation: a.anticipation,
         texts: model_encoder
             .embed(&captions)
             .context("embedding the captions with the model's text encoder")?,
@@ -781,10 +795,15 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
              {} frames with a hop of {ONLINE_HOP_FRAMES} frames; at each \
              hop the partner is known only up to now (its tokens encoded from those frames \
              alone) and person 2's already committed tokens are clamped (infill). \
-             Simplifications: the partner's unknown future inside the window is filled by \
-             repeating its last known token step; the first decision also commits the first \
-             hop; clips are capped at the model's limit like the offline tasks.{}",
+             Simplifications: the partner's unknown future inside the window is {}; the first \
+             decision also commits the first hop; clips are capped at the model's limit like \
+             the offline tasks.{}",
             a.window_frames,
+            if a.anticipation {
+                "generated first (anticipation: the roles swapped, its known past clamped)"
+            } else {
+                "filled by repeating its last known token step"
+            },
             if options.t_start > 0.0 {
                 format!(
                     " Warm start: each hop's sampler starts at t = {} from the mixture path \
@@ -832,6 +851,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         cfg_scale: options.cfg_scale,
         warm_start: options.t_start,
         window_frames: a.window_frames,
+        anticipation: a.anticipation,
         protocol,
         mm_texts,
         mm_generations: a.mm_generations,

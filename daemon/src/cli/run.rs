@@ -157,8 +157,15 @@ pub fn summary(s: &Status) -> String {
     let lat = c.command_latency_ms.summary();
     let jit = c.tick_jitter_ms.summary();
     out.push_str(&format!(
-        "robot {} on {}: {:.1} s, {} control ticks at {} Hz ({} missed), final state {:?}\n",
-        s.robot, s.driver, s.uptime_s, c.ticks, c.rate_hz, c.missed_ticks, c.state
+        "robot {} on {}: {:.1} s, {} control ticks at {} Hz ({} missed), final state {:?}, peak memory {:.0} MB\n",
+        s.robot,
+        s.driver,
+        s.uptime_s,
+        c.ticks,
+        c.rate_hz,
+        c.missed_ticks,
+        c.state,
+        s.peak_rss_mb.unwrap_or(f64::NAN)
     ));
     let drops: Vec<String> = s
         .input
