@@ -72,16 +72,10 @@ pub struct PipelineBench {
     pub tick_jitter_ms: Summary,
     pub missed_ticks: u64,
     pub ticks: u64,
-    /// The hop at the shipped model, ms, and its parts.
-    pub hop_shipped_ms: Summary,
-    pub hop_shipped_infill_ms: Summary,
-    pub hop_shipped_decode_ms: Summary,
-    pub hop_shipped_reencode_ms: Summary,
-    /// The hop at the `paper` config (random weights), ms, and its parts.
-    pub hop_paper_ms: Option<Summary>,
-    pub hop_paper_infill_ms: Option<Summary>,
-    pub hop_paper_decode_ms: Option<Summary>,
-    pub hop_paper_reencode_ms: Option<Summary>,
+    /// The hop at the shipped model.
+    pub hop_shipped: HopFigures,
+    /// The hop at the `paper` config (random weights).
+    pub hop_paper: Option<HopFigures>,
     pub window_frames: usize,
     pub hop_frames: usize,
     pub steps_per_hop: usize,
@@ -92,6 +86,26 @@ pub struct PipelineBench {
     /// both), MB.
     pub peak_rss_with_paper_mb: Option<f64>,
     pub goals: Goals,
+}
+
+/// A hop and its parts ([`crate::engine::GeneratedHop`]), ms.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct HopFigures {
+    pub whole_ms: Summary,
+    pub infill_ms: Summary,
+    pub decode_ms: Summary,
+    pub reencode_ms: Summary,
+}
+
+impl HopFigures {
+    fn of(samples: &[Samples; 4]) -> Self {
+        Self {
+            whole_ms: samples[0].summary(),
+            infill_ms: samples[1].summary(),
+            decode_ms: samples[2].summary(),
+            reencode_ms: samples[3].summary(),
+        }
+    }
 }
 
 /// Each goal and whether it was met.
@@ -384,14 +398,9 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
         };
         Ok((shipped, peak, paper))
     })?;
-    let [hop, infill, decode, reencode] = shipped;
-    let (lat, jit, hop_s) = (
-        latency.summary(),
-        jitter.tick_jitter_ms.summary(),
-        hop.summary(),
-    );
-    let part = |i: usize| paper.as_ref().map(|p| p[i].summary());
-    let paper_p50 = part(0).and_then(|p| p.p50);
+    let (lat, jit) = (latency.summary(), jitter.tick_jitter_ms.summary());
+    let hop_shipped = HopFigures::of(&shipped);
+    let hop_paper = paper.as_ref().map(HopFigures::of);
     let meets = |v: Option<f64>, goal: f64| v.map(|v| v <= goal);
     Ok(PipelineBench {
         robot: cfg.robot.name.clone(),
@@ -404,14 +413,8 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
         tick_jitter_ms: jit,
         missed_ticks: jitter.missed_ticks,
         ticks: jitter.ticks,
-        hop_shipped_ms: hop_s,
-        hop_shipped_infill_ms: infill.summary(),
-        hop_shipped_decode_ms: decode.summary(),
-        hop_shipped_reencode_ms: reencode.summary(),
-        hop_paper_ms: part(0),
-        hop_paper_infill_ms: part(1),
-        hop_paper_decode_ms: part(2),
-        hop_paper_reencode_ms: part(3),
+        hop_shipped,
+        hop_paper,
         window_frames: cfg.model.window_frames,
         hop_frames: cfg.model.hop_frames,
         steps_per_hop: cfg.model.steps_per_hop,
@@ -420,8 +423,14 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
         goals: Goals {
             command_latency_p99_ms: (GOAL_LATENCY_P99_MS, meets(lat.p99, GOAL_LATENCY_P99_MS)),
             tick_jitter_p99_ms: (GOAL_JITTER_P99_MS, meets(jit.p99, GOAL_JITTER_P99_MS)),
-            hop_paper_p50_ms: (GOAL_HOP_PAPER_MS, meets(paper_p50, GOAL_HOP_PAPER_MS)),
-            hop_shipped_p50_ms: (GOAL_HOP_SHIPPED_MS, meets(hop_s.p50, GOAL_HOP_SHIPPED_MS)),
+            hop_paper_p50_ms: (
+                GOAL_HOP_PAPER_MS,
+                meets(hop_paper.and_then(|h| h.whole_ms.p50), GOAL_HOP_PAPER_MS),
+            ),
+            hop_shipped_p50_ms: (
+                GOAL_HOP_SHIPPED_MS,
+                meets(hop_shipped.whole_ms.p50, GOAL_HOP_SHIPPED_MS),
+            ),
             peak_rss_mb: (GOAL_RSS_MB, meets(peak, GOAL_RSS_MB)),
         },
     })

@@ -106,8 +106,9 @@ fn the_pipeline_bench_measures_every_figure() {
     assert!(b.command_latency_ms.p99.unwrap() > 0.0);
     // 0.5 s at 200 Hz, give or take the ticks a busy machine misses.
     assert!(b.ticks + b.missed_ticks >= 80, "{b:?}");
-    assert_eq!(b.hop_shipped_ms.count, 2);
-    assert!(b.hop_paper_ms.is_none());
+    assert_eq!(b.hop_shipped.whole_ms.count, 2);
+    assert_eq!(b.hop_shipped.infill_ms.count, 2);
+    assert!(b.hop_paper.is_none());
     assert!(b.peak_rss_mb.unwrap() > 10.0);
     assert!(b.peak_rss_with_paper_mb.is_none());
     let json = serde_json::to_value(&b).unwrap();
