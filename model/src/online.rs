@@ -1,6 +1,11 @@
 //! The online (causal) reaction: the robot's tokens generated hop by hop in a sliding window
 //! while the partner is known only up to now — the daemon's reaction engine and
-//! `symoflow eval --task online-reaction` run this one implementation.
+//! `symoflow eval --task online-reaction` run this one implementation, [`StreamingReaction`]:
+//! the engine in `daemon/src/engine.rs`, the evaluation through
+//! [`crate::eval::protocol::online_reaction_tokens`], which feeds it the partner's frames one
+//! at a time, hops whenever it is ready and keeps each hop's committed steps, with the
+//! daemon's window, hop, horizon and mode (`eval --daemon-config`). [`OnlineReaction`] is the
+//! same stream fed a growing prefix, without horizon.
 //!
 //! Each hop: the window is the last `window` latent steps ending at `now + hop` (or the first
 //! `window`); the robot's tokens already committed are clamped (`OwnToken::Executed`), the

@@ -157,6 +157,8 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
             _ => vec![],
         };
         let v = score(task, &base, &extra);
+        assert_eq!(v["horizon_frames"].as_u64(), Some(0), "{v}");
+        assert!(v["daemon_config"].is_null(), "{v}");
         assert_eq!(v["task"], task);
         let warm = if task == "online-reaction" { 0.5 } else { 0.0 };
         assert_eq!(v["warm_start"].as_f64(), Some(warm), "{v}");
@@ -195,6 +197,55 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
         );
         assert!(md.contains(" ± "), "{md}");
     }
+    // The daemon's engine settings: g1-mock.toml names none, so the daemon's defaults (window
+    // 32, hop 8, horizon 8, 2 steps a hop, guidance 2, causal) are what is scored.
+    let daemon_config = symoflow_tests::repo_root().join("daemon/configs/g1-mock.toml");
+    let base = reports.join("online-daemon");
+    // Not through `score`: it passes --nfe, which the daemon config replaces.
+    let v: serde_json::Value = {
+        let stdout = ok(&symoflow(&[
+            "eval",
+            "--task",
+            "online-reaction",
+            "--model",
+            s(&model),
+            "--data",
+            s(&data),
+            "--daemon-config",
+            s(&daemon_config),
+            "--replications",
+            "2",
+            "--batch",
+            &batch,
+            "--diversity-pairs",
+            "2",
+            "--mm-texts",
+            "0",
+            "--out",
+            s(&base),
+            "--quiet",
+        ]));
+        serde_json::from_str(&stdout).unwrap()
+    };
+    for (k, want) in [
+        ("window_frames", 32),
+        ("hop_frames", 8),
+        ("horizon_frames", 8),
+        ("nfe", 2),
+    ] {
+        assert_eq!(v[k].as_u64(), Some(want), "{k}: {v}");
+    }
+    assert_eq!(v["cfg_scale"].as_f64(), Some(2.0), "{v}");
+    assert_eq!(v["anticipation"], false, "{v}");
+    assert!(
+        v["daemon_config"]
+            .as_str()
+            .unwrap()
+            .ends_with("g1-mock.toml"),
+        "{v}"
+    );
+    assert!(mean(&v["rows"][1]["metrics"]["fid"]).is_finite(), "{v}");
+
     // The export: an npz with the four InterGen members.
     let zip = zip::ZipArchive::new(std::fs::File::open(&npz).unwrap()).unwrap();
     let mut names: Vec<&str> = zip.file_names().collect();
@@ -223,6 +274,13 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
     warm_args[n - 3..].copy_from_slice(&["--window-frames", "30", "--quiet"]);
     let err = failed(&symoflow(&warm_args));
     assert!(err.contains("--window-frames 30"), "{err}");
+    // So does a horizon that is not whole latent steps.
+    warm_args[n - 3..].copy_from_slice(&["--horizon-frames", "6", "--quiet"]);
+    let err = failed(&symoflow(&warm_args));
+    assert!(
+        err.contains("--horizon-frames 6") && err.contains("horizon_frames"),
+        "{err}"
+    );
     args.extend(["--out", s(&bad), "--batch", "96", "--quiet"]);
     let err = failed(&symoflow(&args));
     assert!(
@@ -252,4 +310,52 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
         "{err}"
     );
     assert!(!bad.with_extension("json").exists());
+}
+
+#[test]
+fn daemon_config_applies_to_the_online_reaction_only_and_replaces_its_flags() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = symoflow_tests::repo_root().join("daemon/configs/g1-mock.toml");
+    let out = tmp.path().join("report");
+    let base = [
+        "eval",
+        "--data",
+        s(tmp.path()),
+        "--out",
+        s(&out),
+        "--daemon-config",
+        s(&config),
+        "--quiet",
+    ];
+    // Refused before any model or data is read.
+    let mut args = base.to_vec();
+    args.extend(["--task", "interaction"]);
+    let err = failed(&symoflow(&args));
+    assert!(
+        err.contains("--daemon-config applies to --task online-reaction only"),
+        "{err}"
+    );
+    // A flag the config provides conflicts with it.
+    let mut args = base.to_vec();
+    args.extend(["--task", "online-reaction", "--nfe", "4"]);
+    let err = failed(&symoflow(&args));
+    assert!(
+        err.contains("--daemon-config") && err.contains("--nfe"),
+        "{err}"
+    );
+    // An invalid config names the file's key.
+    let bad = tmp.path().join("bad.toml");
+    let text = std::fs::read_to_string(&config)
+        .unwrap()
+        .replace("[model]\n", "[model]\nhop_frames = 6\n");
+    std::fs::write(&bad, text).unwrap();
+    let mut args = base.to_vec();
+    args[6] = s(&bad);
+    args.extend(["--task", "online-reaction"]);
+    let err = failed(&symoflow(&args));
+    assert!(
+        err.contains("--daemon-config") && err.contains("model.hop_frames"),
+        "{err}"
+    );
+    assert!(!out.with_extension("json").exists());
 }

@@ -1,7 +1,8 @@
 //! `symoflow eval`: train the InterCLIP-design evaluator (`eval train-evaluator`), and score a
-//! trained model with the InterGen protocol (`eval --task interaction|reaction`): a
-//! ground-truth row, then the model's row, as JSON and as a Markdown table like the paper's
-//! Tables 1-2, and optionally the generated set as an InterGen `.npz`.
+//! trained model with the InterGen protocol (`eval --task interaction|reaction|online-reaction`):
+//! a ground-truth row, then the model's row, as JSON and as a Markdown table like the paper's
+//! Tables 1-2, and optionally the generated set as an InterGen `.npz`. The protocol itself is
+//! `symoflow_model::eval::protocol`; this file parses and checks the flags and writes the report.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -10,28 +11,24 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
-use symoflow_model::eval::metrics::{Interval, MetricValues, R_PRECISION_BATCH, evaluate_fixed};
+use symoflow_daemon::config::DaemonConfig;
+use symoflow_daemon::engine::GeneratorSettings;
+use symoflow_model::error::ModelError;
+use symoflow_model::eval::metrics::{Interval, R_PRECISION_BATCH};
 use symoflow_model::eval::{
-    EVALUATOR_FILE, EvaluatorConfig, EvaluatorStep, EvaluatorTrainOptions, ExportSample,
-    GroundTruthQuality, MetricSummary, MotionPair, Protocol, ReplicationInput, score_replication,
-    train_evaluator, write_intergen_npz,
+    EVALUATOR_FILE, EvalError, EvalGenerator, EvalTask, EvaluatorConfig, EvaluatorStep,
+    EvaluatorTrainOptions, ExportSample, GroundTruthQuality, MetricSummary, OnlineSettings,
+    Protocol, ProtocolOptions, load_items, run_protocol, train_evaluator, write_intergen_npz,
 };
 use symoflow_model::eval::{Evaluator, evaluator::SHIPPED_STEPS};
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::online::{OnlineReaction, OnlineReactionConfig};
-use symoflow_model::pipeline::{GeneratedPair, MINILM_NAME, SymoflowModel, text_encoder_by_name};
+use symoflow_model::pipeline::{MINILM_NAME, SymoflowModel, text_encoder_by_name};
 use symoflow_model::text::TextEncoder;
-use symoflow_motion::InteractionClip;
-use symoflow_motion::features::{Feature262, encode_pair};
 use symoflow_motion::interhuman::{InterHumanDir, Split};
-use symoflow_motion::rng::Rng;
 
 /// Environment variable naming the default evaluator folder.
 pub const EVALUATOR_DIR_ENV: &str = "SYMOFLOW_EVALUATOR_DIR";
 
-/// One generated set reused across replications (`--generate-once`): motion embeddings and,
-/// when MultiModality is scored, the groups of generations per text.
-type FixedSet = (Vec<Vec<f32>>, Option<Vec<Vec<Vec<f32>>>>);
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct EvalArgs {
@@ -85,8 +82,8 @@ pub struct TrainEvaluatorArgs {
     pub quiet: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "kebab-case")]
+/// The `--task` flag: [`EvalTask`] with its help text.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Task {
     /// Both persons from the clip's first caption.
     Interaction,
@@ -97,17 +94,17 @@ pub enum Task {
     OnlineReaction,
 }
 
-impl Task {
-    fn name(self) -> &'static str {
-        match self {
-            Task::Interaction => "interaction",
-            Task::Reaction => "reaction",
-            Task::OnlineReaction => "online-reaction",
+impl From<Task> for EvalTask {
+    fn from(t: Task) -> Self {
+        match t {
+            Task::Interaction => EvalTask::Interaction,
+            Task::Reaction => EvalTask::Reaction,
+            Task::OnlineReaction => EvalTask::OnlineReaction,
         }
     }
 }
 
-/// The online reaction's sliding window and hop, in frames.
+/// The online reaction's default sliding window and hop, in frames.
 pub const ONLINE_WINDOW_FRAMES: usize = symoflow_model::online::WINDOW_FRAMES;
 pub const ONLINE_HOP_FRAMES: usize = symoflow_model::online::HOP_FRAMES;
 
@@ -145,11 +142,26 @@ pub struct ScoreArgs {
     /// hop, at most the model's limit). A shorter window is a cheaper forward with less context.
     #[arg(long, default_value_t = ONLINE_WINDOW_FRAMES)]
     pub window_frames: usize,
+    /// online-reaction: frames of estimates each hop generates past its committed ones, as the
+    /// daemon's `model.horizon_frames` (a multiple of 4; hop + horizon within the window). The
+    /// committed steps are what is scored; the next window starts from the estimates.
+    #[arg(long, default_value_t = 0)]
+    pub horizon_frames: usize,
     /// online-reaction: the daemon's anticipation mode (each hop first generates the
     /// partner's unknown future inside the window, then person 2 against it) instead of
     /// holding the partner's last known step.
     #[arg(long)]
     pub anticipation: bool,
+    /// online-reaction: score the engine settings of this daemon config: `[model]`
+    /// window_frames, hop_frames, horizon_frames, steps_per_hop (as --nfe), guidance (as
+    /// --cfg), temperature and mode (anticipation or causal), no warm start. Conflicts with
+    /// --nfe, --cfg, --warm-start, --window-frames, --horizon-frames and --anticipation.
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with_all = ["nfe", "cfg", "warm_start", "window_frames", "horizon_frames", "anticipation"]
+    )]
+    pub daemon_config: Option<PathBuf>,
     /// Replications (each regenerates the set unless --generate-once).
     #[arg(long, default_value_t = 20)]
     pub replications: usize,
@@ -321,153 +333,6 @@ fn train_evaluator_cmd(a: TrainEvaluatorArgs) -> Result<()> {
     Ok(())
 }
 
-/// One clip of the split, ready to generate from and to score.
-struct Item {
-    clip: InteractionClip,
-    caption: String,
-    /// Frames generated (and of ground truth scored): the clip's feature frames rounded down
-    /// to a multiple of 4, at most the model's limit.
-    frames: usize,
-    gt: [Vec<Feature262>; 2],
-}
-
-fn load_items(data: &Path, split: Split, max_frames: usize) -> Result<Vec<Item>> {
-    let dir = InterHumanDir::new(data);
-    let ids = dir
-        .split_ids(split)
-        .with_context(|| format!("reading the {} split of {}", split.name(), data.display()))?;
-    if ids.is_empty() {
-        bail!(
-            "{}: the {} split lists no clips",
-            data.display(),
-            split.name()
-        );
-    }
-    let mut items = Vec::with_capacity(ids.len());
-    for id in &ids {
-        let clip = dir.read_clip(id)?;
-        let caption = clip
-            .captions
-            .first()
-            .cloned()
-            .with_context(|| format!("clip '{id}' in {} has no caption", data.display()))?;
-        let pf = encode_pair(&clip).with_context(|| format!("encoding clip '{id}'"))?;
-        let frames = (pf.person1.len() / 4 * 4).min(max_frames / 4 * 4);
-        if frames == 0 {
-            bail!(
-                "clip '{id}' in {} has {} frames; generating needs at least 5",
-                data.display(),
-                clip.persons[0].frames().len()
-            );
-        }
-        let mut p1 = pf.person1;
-        let mut p2 = pf.person2;
-        p1.truncate(frames);
-        p2.truncate(frames);
-        items.push(Item {
-            clip,
-            caption,
-            frames,
-            gt: [p1, p2],
-        });
-    }
-    Ok(items)
-}
-
-struct Generator<'a> {
-    model: &'a SymoflowModel,
-    task: Task,
-    options: SamplerOptions,
-    /// The online reaction's window, in frames.
-    window_frames: usize,
-    /// The online reaction generates the partner's future too.
-    anticipation: bool,
-    /// Per item, the model's text embedding of its caption.
-    texts: Vec<Vec<f32>>,
-}
-
-impl Generator<'_> {
-    fn generate(
-        &self,
-        item: &Item,
-        index: usize,
-        samples: usize,
-        seed: u64,
-    ) -> Result<Vec<[Vec<Feature262>; 2]>> {
-        let text = &self.texts[index];
-        let r = match self.task {
-            Task::Interaction => {
-                self.model
-                    .generate_interaction(text, item.frames, samples, &self.options, seed)
-            }
-            Task::Reaction => self.model.generate_reaction(
-                &item.clip.persons[0],
-                text,
-                item.frames,
-                samples,
-                &self.options,
-                seed,
-            ),
-            Task::OnlineReaction => {
-                return (0..samples)
-                    .map(|k| {
-                        let mut rng = Rng::derive(seed, k as u64);
-                        self.online_reaction(item, text, &mut rng)
-                    })
-                    .collect::<Result<Vec<_>>>()
-                    .with_context(|| format!("online reaction to clip '{}'", item.clip.id));
-            }
-        };
-        let pairs: Vec<GeneratedPair> =
-            r.with_context(|| format!("generating for clip '{}'", item.clip.id))?;
-        Ok(pairs.into_iter().map(|p| p.features).collect())
-    }
-
-    /// Person 2 generated hop by hop as the daemon does ([`OnlineReaction`]): at each hop the
-    /// partner is known only up to now.
-    fn online_reaction(
-        &self,
-        item: &Item,
-        text: &[f32],
-        rng: &mut Rng,
-    ) -> Result<[Vec<Feature262>; 2]> {
-        let m = self.model;
-        let partner = &item.clip.persons[0];
-        let config = OnlineReactionConfig {
-            window_frames: self.window_frames,
-            hop_frames: ONLINE_HOP_FRAMES,
-        };
-        let mut reaction =
-            OnlineReaction::new(m, config, Some(item.frames))?.with_anticipation(self.anticipation);
-        while !reaction.finished() {
-            // The partner's frames up to now, nothing later.
-            let now = reaction.next_partner_frames();
-            let prefix =
-                symoflow_motion::Motion::new(partner.fps(), partner.frames()[..now].to_vec())?;
-            reaction.hop(&prefix, text, &self.options, rng)?;
-        }
-        let own = reaction.committed_tokens().to_vec();
-        // Person 1 as the VQ-VAE reconstructs the whole partner, as in the offline reaction.
-        let (partner_all, _) = m.partner_tokens(partner, item.frames)?;
-        let f1 = m.denormalise(&m.decode_tokens(&partner_all)?);
-        let f2 = m.denormalise(&m.decode_tokens(&own)?);
-        Ok([f1, f2])
-    }
-}
-
-fn embed_pairs(evaluator: &Evaluator, pairs: &[[Vec<Feature262>; 2]]) -> Result<Vec<Vec<f32>>> {
-    let refs: Vec<MotionPair<'_>> = pairs
-        .iter()
-        .map(|p| MotionPair {
-            person1: &p[0],
-            person2: &p[1],
-        })
-        .collect();
-    evaluator
-        .embed_motions(&refs)
-        .context("embedding motions with the evaluator")
-}
-
 #[derive(Debug, Serialize)]
 struct Row {
     name: String,
@@ -476,7 +341,7 @@ struct Row {
 
 #[derive(Debug, Serialize)]
 struct EvalReport {
-    task: Task,
+    task: EvalTask,
     model: PathBuf,
     data: PathBuf,
     split: String,
@@ -488,12 +353,19 @@ struct EvalReport {
     frames_max: usize,
     nfe: usize,
     cfg_scale: f32,
+    temperature: f32,
     /// The online reaction's warm start (`SamplerOptions::t_start`; 0 = off).
     warm_start: f32,
     /// The online reaction's sliding window, in frames.
     window_frames: usize,
+    /// The online reaction's hop, in frames.
+    hop_frames: usize,
+    /// The online reaction's estimates past each hop, in frames.
+    horizon_frames: usize,
     /// The online reaction's anticipation mode.
     anticipation: bool,
+    /// The daemon config the online reaction's settings came from (`--daemon-config`).
+    daemon_config: Option<PathBuf>,
     protocol: Protocol,
     mm_texts: usize,
     mm_generations: usize,
@@ -559,12 +431,68 @@ fn markdown(r: &EvalReport) -> String {
     s
 }
 
+/// The flags that apply to `--task online-reaction` only, refused for the other tasks.
+fn check_online_only_flags(a: &ScoreArgs, task: EvalTask) -> Result<()> {
+    if task == EvalTask::OnlineReaction {
+        return Ok(());
+    }
+    let given = [
+        ("--warm-start", a.warm_start != 0.0),
+        ("--window-frames", a.window_frames != ONLINE_WINDOW_FRAMES),
+        ("--horizon-frames", a.horizon_frames != 0),
+        ("--anticipation", a.anticipation),
+        ("--daemon-config", a.daemon_config.is_some()),
+    ];
+    if let Some((flag, _)) = given.iter().find(|(_, on)| *on) {
+        bail!("{flag} applies to --task online-reaction only");
+    }
+    Ok(())
+}
+
+/// The online reaction's settings and, with `--daemon-config`, the daemon's sampler options
+/// (the engine's own mapping of its `[model]` section, `GeneratorSettings::from_config`).
+fn online_settings(a: &ScoreArgs) -> Result<(OnlineSettings, Option<SamplerOptions>)> {
+    let Some(path) = &a.daemon_config else {
+        let online = OnlineSettings {
+            window_frames: a.window_frames,
+            hop_frames: ONLINE_HOP_FRAMES,
+            horizon_frames: a.horizon_frames,
+            anticipation: a.anticipation,
+        };
+        return Ok((online, None));
+    };
+    let cfg = DaemonConfig::from_file(path).context("--daemon-config")?;
+    let g = GeneratorSettings::from_config(&cfg);
+    let online = OnlineSettings {
+        window_frames: g.window_frames,
+        hop_frames: g.hop_frames,
+        horizon_frames: g.horizon_frames,
+        anticipation: g.anticipation,
+    };
+    Ok((online, Some(g.options)))
+}
+
+/// `e` from [`OnlineSettings::validate`] with the flag (or file) its value came from.
+fn online_settings_error(a: &ScoreArgs, e: ModelError) -> anyhow::Error {
+    let flag = match (&a.daemon_config, &e) {
+        (Some(p), _) => format!("--daemon-config {} ([model] section)", p.display()),
+        (None, ModelError::InvalidConfig { field, .. }) if *field == "horizon_frames" => {
+            format!("--horizon-frames {}", a.horizon_frames)
+        }
+        (None, _) => format!("--window-frames {}", a.window_frames),
+    };
+    anyhow::Error::new(e).context(flag)
+}
+
 #[allow(clippy::print_stdout)] // the report on stdout is this command's result
 fn score_cmd(a: ScoreArgs) -> Result<()> {
     let started = Instant::now();
     let (Some(task), Some(data), Some(out)) = (a.task, a.data.clone(), a.out.clone()) else {
         bail!("eval needs --task, --data and --out (or the train-evaluator subcommand)");
     };
+    let task = EvalTask::from(task);
+    check_online_only_flags(&a, task)?;
+    let (online, daemon_options) = online_settings(&a)?;
     let model_dir = a
         .model
         .clone()
@@ -592,6 +520,22 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     let device = symoflow_model::backend::device_by_name(&a.backend)?;
     let model = SymoflowModel::load(&model_dir, &device)
         .with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let options = match daemon_options {
+        Some(o) => o,
+        None => {
+            let mut o: SamplerOptions = model.config.flow.sampler_options()?;
+            o.nfe = a.nfe.unwrap_or(o.nfe);
+            o.cfg_scale = a.cfg.unwrap_or(o.cfg_scale);
+            o.t_start = a.warm_start;
+            o
+        }
+    };
+    options.validate()?;
+    if task == EvalTask::OnlineReaction {
+        online
+            .validate(&model)
+            .map_err(|e| online_settings_error(&a, e))?;
+    }
     let evaluator = Evaluator::load(&eval_ckpt, &device)
         .with_context(|| format!("loading the evaluator {}", eval_ckpt.display()))?;
     let model_encoder = text_encoder_by_name(&model.text_encoder, &device).with_context(|| {
@@ -614,43 +558,6 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
 
     let items = load_items(&data, split, model.max_frames())?;
     let n = items.len();
-    let captions: Vec<&str> = items.iter().map(|i| i.caption.as_str()).collect();
-    let mut options: SamplerOptions = model.config.flow.sampler_options()?;
-    options.nfe = a.nfe.unwrap_or(options.nfe);
-    options.cfg_scale = a.cfg.unwrap_or(options.cfg_scale);
-    if a.warm_start != 0.0 && task != Task::OnlineReaction {
-        bail!("--warm-start applies to --task online-reaction only");
-    }
-    options.t_start = a.warm_start;
-    options.validate()?;
-    if a.window_frames != ONLINE_WINDOW_FRAMES && task != Task::OnlineReaction {
-        bail!("--window-frames applies to --task online-reaction only");
-    }
-    if a.anticipation && task != Task::OnlineReaction {
-        bail!("--anticipation applies to --task online-reaction only");
-    }
-    OnlineReactionConfig {
-        window_frames: a.window_frames,
-        hop_frames: ONLINE_HOP_FRAMES,
-    }
-    .validate(model.max_frames())
-    .with_context(|| format!("--window-frames {}", a.window_frames))?;
-    let generator = Generator {
-        model: &model,
-        task,
-        options,
-        window_frames: a.window_frames,
-        anticipation: a.anticipation,
-        texts: model_encoder
-            .embed(&captions)
-            .context("embedding the captions with the model's text encoder")?,
-    };
-    let text_emb = evaluator
-        .embed_texts(eval_encoder.as_ref(), &captions)
-        .context("embedding the captions with the evaluator")?;
-    let gt_pairs: Vec<[Vec<Feature262>; 2]> = items.iter().map(|i| i.gt.clone()).collect();
-    let gt_emb = embed_pairs(&evaluator, &gt_pairs)?;
-
     let protocol = Protocol {
         batch: a.batch,
         diversity_pairs: a.diversity_pairs,
@@ -678,82 +585,52 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             a.batch
         );
     }
-    let gt_summary = evaluate_fixed(
-        &ReplicationInput {
-            reference: &gt_emb,
-            texts: &text_emb,
-            motions: &gt_emb,
-            multimodality: None,
-        },
-        &protocol,
+    let run = ProtocolOptions {
+        protocol,
+        mm_texts: a.mm_texts,
+        mm_generations: a.mm_generations,
+        generate_once: a.generate_once,
+    };
+    let generator = EvalGenerator::new(
+        &model,
+        &items,
+        task,
+        options,
+        online,
+        model_encoder.as_ref(),
+    )?;
+    let pb = bar(run.generations(n), "generate", a.quiet);
+    let outcome = run_protocol(
+        &generator,
+        &evaluator,
+        eval_encoder.as_ref(),
+        &run,
+        &mut |done| pb.set_position(done as u64),
     )
-    .with_context(|| format!("scoring the ground-truth row ({hint})"))?;
-
-    let mm_texts = a.mm_texts.min(n);
-    let sets = if a.generate_once { 1 } else { a.replications };
-    let per_set = n + mm_texts * a.mm_generations;
-    let pb = bar(sets * per_set, "generate", a.quiet);
-    let mut values: Vec<MetricValues> = Vec::with_capacity(a.replications);
-    let mut first_set: Option<Vec<[Vec<Feature262>; 2]>> = None;
-    let mut fixed: Option<FixedSet> = None;
-    for rep in 0..a.replications {
-        if fixed.is_none() || !a.generate_once {
-            let mut rng = Rng::derive(a.seed ^ 0x5eed_e7a1, rep as u64);
-            let mut set = Vec::with_capacity(n);
-            for (i, item) in items.iter().enumerate() {
-                let mut g = generator.generate(item, i, 1, rng.next_u64())?;
-                set.push(g.pop().context("the model returned no sample")?);
-                pb.inc(1);
-            }
-            let emb = embed_pairs(&evaluator, &set)?;
-            let mm = if mm_texts > 0 {
-                let order = symoflow_model::eval::metrics::choose_distinct(n, mm_texts, &mut rng);
-                let mut groups = Vec::with_capacity(mm_texts);
-                for &i in &order {
-                    let gen_pairs: Vec<[Vec<Feature262>; 2]> =
-                        generator.generate(&items[i], i, a.mm_generations, rng.next_u64())?;
-                    groups.push(embed_pairs(&evaluator, &gen_pairs)?);
-                    pb.inc(a.mm_generations as u64);
-                }
-                Some(groups)
-            } else {
-                None
+    .map_err(|e| match e {
+        EvalError::Scoring { replication, .. } => {
+            let hint = match replication {
+                None => hint.clone(),
+                Some(_) => format!(
+                    "{hint}; --mm-pairs {} at most --mm-generations {}",
+                    a.mm_pairs, a.mm_generations
+                ),
             };
-            if first_set.is_none() {
-                first_set = Some(set);
-            }
-            fixed = Some((emb, mm));
+            anyhow::Error::new(e).context(hint)
         }
-        let (emb, mm) = fixed.as_ref().context("no generated set")?;
-        let v = score_replication(
-            &ReplicationInput {
-                reference: &gt_emb,
-                texts: &text_emb,
-                motions: emb,
-                multimodality: mm.as_deref(),
-            },
-            &protocol,
-            rep,
-        )
-        .with_context(|| {
-            format!(
-                "scoring the model's row, replication {rep} ({hint}; --mm-pairs {} at most \
-                 --mm-generations {})",
-                a.mm_pairs, a.mm_generations
-            )
-        })?;
-        values.push(v);
-    }
+        e => e.into(),
+    })?;
     pb.finish_and_clear();
-    let model_summary = MetricSummary::of(&values).context("summarising the replications")?;
+    let mm_texts = outcome.mm_texts;
 
-    let export = match (&a.export, first_set) {
-        (Some(path), Some(set)) => {
+    let export = match &a.export {
+        Some(path) => {
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)
                     .with_context(|| format!("creating {}", dir.display()))?;
             }
-            let samples: Vec<ExportSample> = set
+            let samples: Vec<ExportSample> = outcome
+                .first_set
                 .into_iter()
                 .zip(&items)
                 .map(|([p1, p2], item)| ExportSample {
@@ -766,7 +643,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
                 .with_context(|| format!("exporting the generated set to {}", path.display()))?;
             Some(path.clone())
         }
-        _ => None,
+        None => None,
     };
 
     let mut notes = vec![
@@ -782,24 +659,28 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         "The ground-truth row scores ground truth against itself; its MModality is not defined."
             .to_string(),
     ];
-    if task == Task::Reaction {
+    if task == EvalTask::Reaction {
         notes.push(
             "Reaction: person 2 generated given person 1's whole ground-truth motion (offline); \
              person 1 is scored as the VQ-VAE reconstructs it."
                 .to_string(),
         );
     }
-    if task == Task::OnlineReaction {
+    if task == EvalTask::OnlineReaction {
         notes.push(format!(
-            "Online reaction: person 2 generated causally in a sliding window of \
-             {} frames with a hop of {ONLINE_HOP_FRAMES} frames; at each \
-             hop the partner is known only up to now (its tokens encoded from those frames \
-             alone) and person 2's already committed tokens are clamped (infill). \
-             Simplifications: the partner's unknown future inside the window is {}; the first \
-             decision also commits the first hop; clips are capped at the model's limit like \
-             the offline tasks.{}",
-            a.window_frames,
-            if a.anticipation {
+            "Online reaction: person 2 generated causally by the daemon's engine code \
+             (StreamingReaction: the partner's frames pushed as they become known, a hop \
+             whenever enough have arrived) in a sliding window of {} frames with a hop of {} \
+             frames and {} frames of estimates past each hop; at each hop the partner is known \
+             only up to now (its tokens encoded from those frames alone) and person 2's already \
+             committed tokens are clamped (infill). Person 2 is scored as the robot executes \
+             it: each hop's committed steps, decoded at the end. Simplifications: the \
+             partner's unknown future inside the window is {}; the first decision also commits \
+             the first hop; clips are capped at the model's limit like the offline tasks.{}",
+            online.window_frames,
+            online.hop_frames,
+            online.horizon_frames,
+            if online.anticipation {
                 "generated first (anticipation: the roles swapped, its known past clamped)"
             } else {
                 "filled by repeating its last known token step"
@@ -814,6 +695,16 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             } else {
                 String::new()
             }
+        ));
+    }
+    if let Some(path) = &a.daemon_config {
+        notes.push(format!(
+            "Engine settings from the daemon config {} ([model]: window_frames, hop_frames, \
+             horizon_frames, steps_per_hop as NFE, guidance as CFG, temperature, mode; the \
+             daemon's linear scheduler). A fixed-base robot's pinning of the executed past \
+             (robot.mode = \"upper_body\": committed steps re-encoded from frames held on the \
+             robot's base) is not applied: the reaction is scored as generated.",
+            path.display()
         ));
     }
     if a.generate_once {
@@ -849,21 +740,25 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         frames_max: frames.iter().copied().max().unwrap_or(0),
         nfe: options.nfe,
         cfg_scale: options.cfg_scale,
+        temperature: options.temperature,
         warm_start: options.t_start,
-        window_frames: a.window_frames,
-        anticipation: a.anticipation,
-        protocol,
+        window_frames: online.window_frames,
+        hop_frames: online.hop_frames,
+        horizon_frames: online.horizon_frames,
+        anticipation: online.anticipation,
+        daemon_config: a.daemon_config.clone(),
+        protocol: run.protocol,
         mm_texts,
         mm_generations: a.mm_generations,
         generate_once: a.generate_once,
         rows: vec![
             Row {
                 name: "Ground truth".into(),
-                metrics: gt_summary,
+                metrics: outcome.ground_truth,
             },
             Row {
                 name: format!("SyMoFlow ({name})"),
-                metrics: model_summary,
+                metrics: outcome.model,
             },
         ],
         export,

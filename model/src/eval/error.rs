@@ -1,5 +1,7 @@
 //! Errors of the evaluation module: bad embeddings or options are a typed error naming what is
-//! wrong, never a panic.
+//! wrong, never a panic. The protocol's context variants ([`EvalError::Clip`],
+//! [`EvalError::Scoring`], [`EvalError::Stage`]) say where it failed and keep the cause as
+//! their `source` (an error chain printed with `{:#}` shows both), not in their own message.
 
 use std::path::PathBuf;
 
@@ -47,6 +49,32 @@ pub enum EvalError {
 
     #[error("{}: {reason}", path.display())]
     Export { path: PathBuf, reason: String },
+
+    /// Reading, encoding or generating for one clip failed (the clip's id named).
+    #[error("{action} clip '{clip}'")]
+    Clip {
+        action: &'static str,
+        clip: String,
+        #[source]
+        source: Box<EvalError>,
+    },
+
+    /// Scoring one row of the table failed.
+    #[error("scoring the {row} row{}", replication.map_or_else(String::new, |r| format!(", replication {r}")))]
+    Scoring {
+        row: &'static str,
+        replication: Option<usize>,
+        #[source]
+        source: Box<EvalError>,
+    },
+
+    /// Another stage of the protocol failed (what it was doing named).
+    #[error("{what}")]
+    Stage {
+        what: String,
+        #[source]
+        source: Box<EvalError>,
+    },
 
     #[error(transparent)]
     Model(#[from] ModelError),

@@ -10,6 +10,10 @@
 //!   and Diversity on embeddings scaled by 6 (the module doc says exactly where), InterGen's
 //!   MultiModality (not InterMask's 3x), intervals `mean +- 1.96 std / sqrt(n)` over 20
 //!   replications, all deterministic per seed.
+//! - [`protocol`]: the protocol as one call: a split's clips ([`load_items`]), a task's
+//!   generated sets ([`EvalGenerator`]; the online reaction runs the daemon's
+//!   `StreamingReaction` with its [`OnlineSettings`]), and the ground-truth and model rows over
+//!   the replications ([`run_protocol`]). `symoflow eval` is a shell over it.
 //! - [`export`]: a generated set in the InterGen contract (`.npz` with `m1`, `m2`
 //!   `(N, T, 262)`, `lens`, `texts`), for scoring with the official evaluator elsewhere.
 //!
@@ -22,6 +26,7 @@ mod error;
 pub mod evaluator;
 pub mod export;
 pub mod metrics;
+pub mod protocol;
 
 pub use error::EvalError;
 pub use evaluator::{
@@ -33,4 +38,8 @@ pub use export::{ExportSample, ExportSummary, write_intergen_npz};
 pub use metrics::{
     Interval, MatchingScores, MetricSummary, MetricValues, Protocol, ReplicationInput, Retrieval,
     diversity, fid, matching_scores, multimodality, score_replication,
+};
+pub use protocol::{
+    EvalGenerator, EvalItem, EvalTask, OnlineSettings, ProtocolOptions, ProtocolOutcome,
+    load_items, online_reaction_tokens, run_protocol,
 };
