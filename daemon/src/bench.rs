@@ -21,7 +21,7 @@ use serde::Serialize;
 use symoflow_drivers::{Clock, ManualClock, SystemClock};
 use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
 use symoflow_model::vqvae::JointNorm;
-use symoflow_model::{ModelConfig, ModelError};
+use symoflow_model::{ModelConfig, ModelError, VqVaeConfig};
 use symoflow_motion::Motion;
 use symoflow_motion::io::{MotionReadOptions, read_motion_file};
 
@@ -93,17 +93,20 @@ pub struct PipelineBench {
 pub struct HopFigures {
     pub whole_ms: Summary,
     pub infill_ms: Summary,
+    /// The infill's part that encodes the partner's stretch.
+    pub encode_ms: Summary,
     pub decode_ms: Summary,
     pub reencode_ms: Summary,
 }
 
 impl HopFigures {
-    fn of(samples: &[Samples; 4]) -> Self {
+    fn of(samples: &[Samples; 5]) -> Self {
         Self {
             whole_ms: samples[0].summary(),
             infill_ms: samples[1].summary(),
             decode_ms: samples[2].summary(),
             reencode_ms: samples[3].summary(),
+            encode_ms: samples[4].summary(),
         }
     }
 }
@@ -285,33 +288,41 @@ fn tick_jitter(
     Ok(stats.into_inner().unwrap_or_else(|p| p.into_inner()))
 }
 
-/// Hop times (whole, infill, decode, re-encode) of `model` over the partner motion.
+/// Hop times (whole, infill, decode, re-encode, the infill's encode) of `model` over the
+/// partner motion.
 fn hops(
     model: &SymoflowModel,
     opts: &PipelineBenchOptions,
     motion: &Motion,
-) -> Result<[Samples; 4], BenchError> {
+) -> Result<[Samples; 5], BenchError> {
     let m = &opts.config.model;
     let settings = GeneratorSettings::from_config(&opts.config);
     let encoder = text_encoder_by_name(&model.text_encoder, &model.device)?;
     let mut g = ModelGenerator::new(model, encoder, &m.prompt, &settings)?;
-    let mut out: [Samples; 4] = Default::default();
+    let mut out: [Samples; 5] = Default::default();
+    // Untimed hops first, until a hop's work stops growing: the window full and the partner's
+    // encoded stretch at its length (the encoder's reach before the window). From then on a
+    // hop costs what it costs after an hour.
+    let d = VqVaeConfig::TIME_DOWNSAMPLE;
+    let steady_frames =
+        m.window_frames + model.config.vq.encoder_reach_frames().div_ceil(d) * d + m.hop_frames;
+    let warm_up = steady_frames.div_ceil(m.hop_frames) + 1;
     let mut done = 0;
     let frames = motion.frames();
     let mut i = 0;
-    while done <= opts.hops {
+    while done < opts.hops + warm_up {
         g.push_partner(frames[i % frames.len()]);
         i += 1;
         if g.ready() {
             let t0 = Instant::now();
             let h = g.hop()?;
             let took = t0.elapsed().as_secs_f64() * 1e3;
-            // The first hop warms the caches and the allocator up.
-            if done > 0 {
+            if done >= warm_up {
                 out[0].push(took);
                 out[1].push(h.infill_ms);
                 out[2].push(h.decode_ms);
                 out[3].push(h.reencode_ms);
+                out[4].push(h.encode_ms);
             }
             done += 1;
         }

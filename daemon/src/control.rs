@@ -74,6 +74,9 @@ pub struct ControlStats {
     pub non_finite_targets: u64,
     pub retarget_errors: u64,
     pub driver_errors: u64,
+    /// Gain overrides (a reload's `driver.kp` / `driver.kd`) applied and refused.
+    pub gain_updates: u64,
+    pub gain_updates_refused: u64,
     pub last_error: Option<String>,
     /// Joint names in command order.
     pub joints: Vec<String>,
@@ -85,6 +88,10 @@ pub struct ControlStats {
     pub max_rad: Vec<f64>,
     pub travel_rad: Vec<f64>,
 }
+
+/// A gain override (`driver.kp`, `driver.kd`; `None`: the robot file's) handed to the control
+/// loop by a reload; the loop applies it before its next command.
+pub type GainSlot = Arc<Mutex<Option<(Option<f64>, Option<f64>)>>>;
 
 /// The loop's logic: one call per tick, testable under a fake clock.
 pub struct ControlCore {
@@ -101,6 +108,7 @@ pub struct ControlCore {
     last: Vec<f64>,
     ramp_from: Option<(Vec<f64>, Duration)>,
     last_retarget: Option<Duration>,
+    gain_updates: Option<GainSlot>,
     pub stats: ControlStats,
 }
 
@@ -162,8 +170,37 @@ impl ControlCore {
             last: Vec::new(),
             ramp_from: None,
             last_retarget: None,
+            gain_updates: None,
             stats,
         })
+    }
+
+    /// Takes gain overrides from `slot` (the daemon's reload puts them there).
+    pub fn with_gain_updates(mut self, slot: GainSlot) -> Self {
+        self.gain_updates = Some(slot);
+        self
+    }
+
+    /// A pending gain override, applied to the group (never blocks the tick: a slot being
+    /// written is looked at again next tick).
+    fn apply_gain_update(&mut self) {
+        let Some(slot) = &self.gain_updates else {
+            return;
+        };
+        let Some((kp, kd)) = slot.try_lock().ok().and_then(|mut g| g.take()) else {
+            return;
+        };
+        match self.group.set_gain_override(kp, kd) {
+            Ok(()) => {
+                self.stats.gain_updates += 1;
+                tracing::info!(?kp, ?kd, "gains applied from the next command on");
+            }
+            Err(e) => {
+                self.stats.gain_updates_refused += 1;
+                self.stats.last_error = Some(format!("gains: {e}"));
+                tracing::error!(error = %e, "gain override refused: the running gains stay");
+            }
+        }
     }
 
     /// Tick period.
@@ -217,6 +254,7 @@ impl ControlCore {
 
     /// One tick at `now`.
     pub fn tick(&mut self, now: Duration) -> Result<(), DriverError> {
+        self.apply_gain_update();
         let target = self.plan_target(now);
         let mut target = match target {
             Some(t) => {

@@ -14,7 +14,7 @@ use serde::Serialize;
 use symoflow_drivers::Clock;
 use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
 
-use crate::config::DaemonConfig;
+use crate::config::{DaemonConfig, DriverSection};
 use crate::control::{ControlCore, ControlState, ControlStats};
 use crate::engine::{
     EngineCommand, EngineCore, EngineFrame, EngineStats, GeneratorSettings, ModelGenerator,
@@ -137,6 +137,7 @@ pub struct DaemonHandle {
     stop: Arc<AtomicBool>,
     shared: Arc<Shared>,
     safety: Arc<Mutex<crate::config::SafetySection>>,
+    gains: crate::control::GainSlot,
     commands: Mutex<mpsc::Sender<EngineCommand>>,
     threads: Mutex<Vec<(String, JoinHandle<()>)>>,
 }
@@ -165,6 +166,7 @@ impl Daemon {
         let shared = Arc::new(Shared::default());
         let plans = PlanSlot::new();
         let safety = Arc::new(Mutex::new(config.safety.clone()));
+        let gains: crate::control::GainSlot = Arc::new(Mutex::new(None));
         let (frame_tx, frame_rx) = mpsc::sync_channel::<EngineFrame>(ENGINE_QUEUE_FRAMES);
         let (cmd_tx, cmd_rx) = mpsc::channel::<EngineCommand>();
         let mut threads = Vec::new();
@@ -178,7 +180,8 @@ impl Daemon {
             config.control.rate_hz,
             Duration::from_secs_f64(config.control.crossfade_ms / 1e3),
             Duration::from_secs_f64(config.control.soft_start_s),
-        )?;
+        )?
+        .with_gain_updates(gains.clone());
         control.start()?;
         {
             let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
@@ -283,6 +286,7 @@ impl Daemon {
             stop,
             shared,
             safety,
+            gains,
             commands: Mutex::new(cmd_tx),
             threads: Mutex::new(threads),
         })
@@ -490,8 +494,9 @@ impl DaemonHandle {
         )
     }
 
-    /// Applies a new config's live keys (prompt, safety limits); reports the keys that need a
-    /// restart. A config that fails validation changes nothing.
+    /// Applies a new config's live keys (prompt, safety limits, the CAN motors' `driver.kp` /
+    /// `driver.kd`, which the control loop applies before its next command); reports the keys
+    /// that need a restart. A config that fails validation changes nothing.
     pub fn reload(&self, new: DaemonConfig) -> Result<ReloadOutcome, crate::config::ConfigError> {
         let mut counts = self
             .shared
@@ -516,6 +521,20 @@ impl DaemonHandle {
             *self.safety.lock().unwrap_or_else(|p| p.into_inner()) = new.safety.clone();
             cfg.safety = new.safety.clone();
             applied.push("safety");
+        }
+        if let (
+            DriverSection::Can { kp, kd, .. },
+            DriverSection::Can {
+                kp: new_kp,
+                kd: new_kd,
+                ..
+            },
+        ) = (&mut cfg.driver, &new.driver)
+            && (kp != new_kp || kd != new_kd)
+        {
+            *self.gains.lock().unwrap_or_else(|p| p.into_inner()) = Some((*new_kp, *new_kd));
+            (*kp, *kd) = (*new_kp, *new_kd);
+            applied.push("driver.kp / driver.kd");
         }
         for k in &need_restart {
             tracing::warn!(key = k, "changed in the file, needs a restart: not applied");

@@ -17,7 +17,6 @@
 //! overrun; the control loop keeps playing the previous plan to its end and then holds its
 //! last frame. With catch-up on, the next hop decides from the newest partner frames.
 
-use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
@@ -27,12 +26,13 @@ use serde::Serialize;
 use symoflow_drivers::Clock;
 use symoflow_model::VqVaeConfig;
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::online::{OnlineReactionConfig, StreamingReaction};
+use symoflow_model::online::{
+    OnlineEngine, OnlineReactionConfig, RootPin, StreamingReaction, pin_root,
+};
 use symoflow_model::pipeline::{MODEL_FPS, SymoflowModel};
 use symoflow_model::text::TextEncoder;
-use symoflow_motion::features::decode_motion;
+use symoflow_motion::Frame;
 use symoflow_motion::rng::Rng;
-use symoflow_motion::{Frame, Motion, NUM_JOINTS};
 
 use crate::plan::{Plan, PlanSlot};
 use crate::stats::Samples;
@@ -68,8 +68,9 @@ pub struct GeneratedHop {
     pub committed_frames: usize,
     /// Wall-clock ms of the hop's parts: the infill (the partner's window encoded + the
     /// robot's tokens sampled), decoding the window to frames, and re-encoding the executed
-    /// steps (fixed base only).
+    /// steps (fixed base only). `encode_ms` is the infill's partner encoding.
     pub infill_ms: f64,
+    pub encode_ms: f64,
     pub decode_ms: f64,
     pub reencode_ms: f64,
 }
@@ -103,6 +104,8 @@ pub struct EngineStats {
     pub hop_ms: Samples,
     /// The hop's parts (see [`GeneratedHop`]), ms.
     pub infill_ms: Samples,
+    /// The infill's part that encodes the partner's stretch.
+    pub encode_ms: Samples,
     pub decode_ms: Samples,
     pub reencode_ms: Samples,
     /// Threads of the model's pool.
@@ -187,6 +190,7 @@ impl<G: ReactionGenerator> EngineCore<G> {
         match result {
             Ok(h) => {
                 self.stats.infill_ms.push(h.infill_ms);
+                self.stats.encode_ms.push(h.encode_ms);
                 self.stats.decode_ms.push(h.decode_ms);
                 self.stats.reencode_ms.push(h.reencode_ms);
                 let epoch = self.epoch.unwrap_or(t0);
@@ -262,20 +266,16 @@ impl GeneratorSettings {
     }
 }
 
-/// The generator that runs SyMoFlow.
+/// The generator that runs SyMoFlow: the model library's [`OnlineEngine`] (the same code
+/// `symoflow eval --task online-reaction` scores), fed by the engine thread.
 #[derive(Debug)]
 pub struct ModelGenerator<'m> {
-    stream: StreamingReaction<'m>,
+    online: OnlineEngine<'m>,
     encoder: Box<dyn TextEncoder>,
     text: Vec<f32>,
     options: SamplerOptions,
     rng: Rng,
     hop_frames: usize,
-    pin_root: bool,
-    /// Pinned frames of the committed steps, from absolute frame `executed_base` on.
-    executed: VecDeque<Frame>,
-    executed_base: usize,
-    window_frames: usize,
 }
 
 impl<'m> ModelGenerator<'m> {
@@ -293,17 +293,19 @@ impl<'m> ModelGenerator<'m> {
         let stream = StreamingReaction::new(model, config, s.horizon_frames, None)?
             .with_catch_up(true)
             .with_anticipation(s.anticipation);
+        // The robot stands at the origin of its frame, where the partner is placed from.
+        let pin = if s.pin_root {
+            RootPin::At { x: 0.0, z: 0.0 }
+        } else {
+            RootPin::Free
+        };
         let mut g = Self {
-            stream,
+            online: OnlineEngine::new(stream, pin),
             encoder,
             text: Vec::new(),
             options: s.options,
             rng: Rng::new(s.seed),
             hop_frames: s.hop_frames,
-            pin_root: s.pin_root,
-            executed: VecDeque::new(),
-            executed_base: 0,
-            window_frames: s.window_frames,
         };
         g.set_prompt(prompt)?;
         Ok(g)
@@ -313,28 +315,22 @@ impl<'m> ModelGenerator<'m> {
 impl<'m> ModelGenerator<'m> {
     /// The streaming reaction underneath.
     pub fn stream(&self) -> &StreamingReaction<'m> {
-        &self.stream
+        self.online.stream()
     }
 }
 
 /// Translates `f` horizontally so its pelvis is on the model frame's vertical axis (x = z = 0).
 pub fn pin_to_origin(f: &Frame) -> Frame {
-    let mut out = *f;
-    let (dx, dz) = (f.positions[0].x, f.positions[0].z);
-    for p in out.positions.iter_mut().take(NUM_JOINTS) {
-        p.x -= dx;
-        p.z -= dz;
-    }
-    out
+    pin_root(f, 0.0, 0.0)
 }
 
 impl ReactionGenerator for ModelGenerator<'_> {
     fn push_partner(&mut self, frame: Frame) {
-        self.stream.push_partner(frame);
+        self.online.push_partner(frame);
     }
 
     fn ready(&self) -> bool {
-        self.stream.ready()
+        self.online.ready()
     }
 
     fn hop_frames(&self) -> usize {
@@ -343,86 +339,29 @@ impl ReactionGenerator for ModelGenerator<'_> {
 
     fn set_prompt(&mut self, prompt: &str) -> Result<(), EngineError> {
         let mut e = self.encoder.embed(&[prompt])?;
-        let text = e
+        self.text = e
             .pop()
             .ok_or_else(|| EngineError::Other("the text encoder returned nothing".into()))?;
-        self.text = text;
         Ok(())
     }
 
     fn hop(&mut self) -> Result<GeneratedHop, EngineError> {
         let d = VqVaeConfig::TIME_DOWNSAMPLE;
-        let t0 = Instant::now();
-        let r = self.stream.hop(&self.text, &self.options, &mut self.rng)?;
-        let t1 = Instant::now();
-        let m = self.stream.model();
-        let frame = self
-            .stream
-            .canonical_frame()
-            .ok_or_else(|| EngineError::Other("no canonical frame after a hop".into()))?;
-        let feats = m.denormalise(&m.decode_tokens(&r.tokens)?);
-        let decoded = decode_motion(&feats, &frame, MODEL_FPS)?;
-        let mut frames: Vec<Frame> = decoded.frames().to_vec();
-        if self.pin_root {
-            for f in &mut frames {
-                *f = pin_to_origin(f);
-            }
-        }
-        let w0 = r.window.start * d;
-        // The committed steps as performed: appended to the executed past, re-encoded, and
-        // put back into the window in place of the generated tokens.
-        let (c0, c1) = (r.committed.start * d, r.committed.end * d);
-        let mut reencode_s = 0.0;
-        if self.pin_root && c1 > c0 {
-            let te = Instant::now();
-            if self.executed.is_empty() {
-                self.executed_base = c0;
-            }
-            for k in c0.max(self.executed_base + self.executed.len())..c1 {
-                self.executed.push_back(frames[k - w0]);
-            }
-            let keep = self.window_frames + d;
-            while self.executed.len() > keep {
-                self.executed.pop_front();
-                self.executed_base += 1;
-            }
-            // Whole steps ending at c1, + 1 frame for the velocities.
-            let first = (c1 - self.executed.len().min(self.window_frames)).div_ceil(d) * d;
-            let first = first.max(self.executed_base.div_ceil(d) * d);
-            let mut stretch: Vec<Frame> = (first..c1)
-                .map(|k| self.executed[k - self.executed_base])
-                .collect();
-            let next = frames.get(c1 - w0).copied().or(stretch.last().copied());
-            if let Some(n) = next {
-                stretch.push(n);
-            }
-            if stretch.len() > d {
-                let tokens = m.tokens_in_frame(&Motion::new(MODEL_FPS, stretch)?, &frame)?;
-                let j = m.latent_joints();
-                let from = r
-                    .committed
-                    .start
-                    .max(first / d)
-                    .max(self.stream.held_from());
-                let skip = (from - first / d) * j;
-                let upto = (r.committed.end - first / d) * j;
-                if upto <= tokens.len() && skip < upto {
-                    self.stream.replace_committed(from, &tokens[skip..upto])?;
-                }
-            }
-            reencode_s = te.elapsed().as_secs_f64();
-        }
+        let h = self.online.hop(&self.text, &self.options, &mut self.rng)?;
+        let r = &h.result;
+        let w0 = h.first_frame;
+        let mut frames = h.frames;
+        let c1 = r.committed.end * d;
         let now_f = (r.now * d).max(w0);
-        let plan_frames = frames.split_off(now_f - w0);
-        let committed_frames = c1.saturating_sub(now_f);
-        let t2 = Instant::now();
+        let plan_frames = frames.split_off((now_f - w0).min(frames.len()));
         Ok(GeneratedHop {
             first_frame: now_f,
             frames: plan_frames,
-            committed_frames,
-            infill_ms: (t1 - t0).as_secs_f64() * 1e3,
-            decode_ms: ((t2 - t1).as_secs_f64() - reencode_s) * 1e3,
-            reencode_ms: reencode_s * 1e3,
+            committed_frames: c1.saturating_sub(now_f),
+            infill_ms: h.infill_ms,
+            encode_ms: r.encode_ms,
+            decode_ms: h.decode_ms,
+            reencode_ms: h.reencode_ms,
         })
     }
 }
@@ -485,6 +424,7 @@ mod tests {
     use super::*;
     use glam::{Quat, Vec3};
     use symoflow_drivers::ManualClock;
+    use symoflow_motion::NUM_JOINTS;
 
     /// Commits `hop` frames per hop once `hop * (hops + 1) + 1` frames arrived, "taking"
     /// `cost` on the manual clock; frames carry the partner's x so causality is checkable.
@@ -519,6 +459,7 @@ mod tests {
                 frames: vec![f; 2 * self.hop],
                 committed_frames: self.hop,
                 infill_ms: 0.0,
+                encode_ms: 0.0,
                 decode_ms: 0.0,
                 reencode_ms: 0.0,
             })

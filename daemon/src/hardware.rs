@@ -151,14 +151,6 @@ pub fn open_group(
                     ))
                 })?;
                 g.stop_action = stop_action;
-                for m in &mut g.motors {
-                    if let Some(kp) = kp {
-                        m.kp = *kp;
-                    }
-                    if let Some(kd) = kd {
-                        m.kd = *kd;
-                    }
-                }
                 let terr = |e: symoflow_drivers::TransportError| HardwareError::Transport {
                     bus: bus.clone(),
                     device: device.clone(),
@@ -186,7 +178,10 @@ pub fn open_group(
                     }
                 }
             }
-            Ok(Box::new(MultiGroup::new(subs, names)?))
+            let mut group = MultiGroup::new(subs, names)?;
+            // The config's overrides, as a reload sets them later.
+            group.set_gain_override(*kp, *kd)?;
+            Ok(Box::new(group))
         }
     }
 }

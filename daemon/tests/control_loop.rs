@@ -149,3 +149,106 @@ fn a_non_finite_plan_frame_holds_the_last_command() {
         assert!((a - b).abs() < 0.5);
     }
 }
+
+/// Two MIT motors on a fake bus that answer every frame at position 0 (enabled once told).
+fn can_group() -> (
+    symoflow_drivers::MultiGroup,
+    Arc<Mutex<Vec<symoflow_drivers::can::CanFrame>>>,
+) {
+    use symoflow_drivers::can::mit::{self, MitFeedback, MitModel};
+    use symoflow_drivers::can::{
+        CanFrame, CanId, FakeCanTransport, MitGroupConfig, MitMotorConfig, MitMotorGroup,
+    };
+    let limits = MitModel::Dm4310.limits();
+    let transport = FakeCanTransport::new(Box::new(move |f: &CanFrame| {
+        let raw = f.id().raw() as u16;
+        if !(1..=2).contains(&raw) {
+            return vec![];
+        }
+        let fb = MitFeedback {
+            motor_id: raw as u8,
+            error: 1,
+            position_rad: 0.0,
+            velocity_rad_s: 0.0,
+            torque_nm: 0.0,
+            mosfet_temp_c: 30,
+            rotor_temp_c: 30,
+        };
+        vec![CanFrame::new8(
+            CanId::Standard(0),
+            mit::encode_feedback(&fb, &limits).unwrap(),
+        )]
+    }));
+    let sent = transport.sent_frames();
+    let mut a = MitMotorConfig::new("l_sho_pitch", 1, MitModel::Dm4310);
+    a.kp = 30.0;
+    let b = MitMotorConfig::new("r_sho_pitch", 2, MitModel::Dm4310);
+    let g = MitMotorGroup::new(MitGroupConfig::new(vec![a, b]), transport)
+        .unwrap()
+        .with_clock(Arc::new(ManualClock::new()));
+    let names = vec!["l_sho_pitch".to_string(), "r_sho_pitch".to_string()];
+    let multi =
+        symoflow_drivers::MultiGroup::new(vec![("left".into(), Box::new(g))], names).unwrap();
+    (multi, sent)
+}
+
+#[test]
+fn a_reloaded_gain_reaches_the_can_motors_at_the_next_tick_and_a_bad_one_is_refused() {
+    use symoflow_drivers::can::mit::{self, MitModel};
+    let files = RobotFiles::load(&paths::robots_dir(), "op3").unwrap();
+    let cfg = DaemonConfig::from_file(&paths::configs_dir().join("op3-mock.toml")).unwrap();
+    let retargeter = files.retargeter(cfg.robot.mode).unwrap();
+    let (group, sent) = can_group();
+    let slot: symoflow_daemon::control::GainSlot = Arc::new(Mutex::new(None));
+    let mut control = ControlCore::new(
+        Box::new(group),
+        retargeter,
+        PlanSlot::new(),
+        Arc::new(Mutex::new(SafetySection::default())),
+        RATE_HZ,
+        Duration::from_millis(200),
+        Duration::ZERO,
+    )
+    .unwrap()
+    .with_gain_updates(slot.clone());
+    control.start().unwrap();
+    let clock = ManualClock::new();
+    let limits = MitModel::Dm4310.limits();
+    // The kp of each motor's last command frame.
+    let tick_kp = |control: &mut ControlCore| {
+        sent.lock().unwrap().clear();
+        control.tick(clock.now()).unwrap();
+        clock.advance(Duration::from_millis(10));
+        let frames = sent.lock().unwrap().clone();
+        let kp: Vec<f64> = frames
+            .iter()
+            .filter_map(|f| {
+                let data: [u8; 8] = f.data().try_into().ok()?;
+                let c = mit::decode_command(&data, &limits).ok()?;
+                // 12 bits on the wire: steps of 500 / 4095.
+                Some((c.kp * 4095.0 / 500.0).round() * 500.0 / 4095.0)
+            })
+            .collect();
+        assert_eq!(kp.len(), 2, "one command frame per motor");
+        kp
+    };
+    let near = |kp: &[f64], want: &[f64]| kp.iter().zip(want).all(|(a, b)| (a - b).abs() < 0.13);
+    let file = tick_kp(&mut control);
+    assert!(
+        near(&file, &[30.0, symoflow_drivers::can::DEFAULT_KP]),
+        "{file:?}"
+    );
+    *slot.lock().unwrap() = Some((Some(12.0), None));
+    let over = tick_kp(&mut control);
+    assert!(near(&over, &[12.0, 12.0]), "{over:?}");
+    assert_eq!(control.stats.gain_updates, 1);
+    // Beyond the MIT range: refused, named, the running gains stay.
+    *slot.lock().unwrap() = Some((Some(900.0), None));
+    assert_eq!(tick_kp(&mut control), over);
+    assert_eq!(control.stats.gain_updates_refused, 1);
+    let e = control.stats.last_error.clone().unwrap_or_default();
+    assert!(e.contains("driver.kp") && e.contains("left"), "{e}");
+    // Lifting the override restores each motor's own gain.
+    *slot.lock().unwrap() = Some((None, None));
+    assert_eq!(tick_kp(&mut control), file);
+}

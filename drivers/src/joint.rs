@@ -232,6 +232,18 @@ pub trait JointGroup: Send {
     /// Torque off.
     fn disable(&mut self) -> Result<(), DriverError>;
 
+    /// Overrides the position gain `kp` and velocity gain `kd` of every motor from the next
+    /// command on; `None` restores the robot file's own value. A value out of the motors'
+    /// range is refused and nothing changes. Drivers whose motors take no gains with each
+    /// command refuse it.
+    fn set_gain_override(&mut self, kp: Option<f64>, kd: Option<f64>) -> Result<(), DriverError> {
+        let _ = (kp, kd);
+        Err(DriverError::Config {
+            key: "driver.kp / driver.kd".into(),
+            message: "this driver sends no gains with its commands".into(),
+        })
+    }
+
     /// Performs the configured stop action.
     fn stop(&mut self) -> Result<(), DriverError> {
         match self.stop_action() {

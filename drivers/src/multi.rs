@@ -247,6 +247,15 @@ impl JointGroup for MultiGroup {
         &self.names
     }
 
+    /// The override on every bus (each checks the same MIT ranges, so either all take it or
+    /// the first refuses before any changed).
+    fn set_gain_override(&mut self, kp: Option<f64>, kd: Option<f64>) -> Result<(), DriverError> {
+        for s in &mut self.subs {
+            s.group.set_gain_override(kp, kd).map_err(|e| s.wrap(e))?;
+        }
+        Ok(())
+    }
+
     fn state(&self) -> GroupState {
         self.subs
             .iter()

@@ -99,6 +99,32 @@ impl VqVaeConfig {
     /// Temporal downsampling factor (`n / N = 1/4`).
     pub const TIME_DOWNSAMPLE: usize = 4;
 
+    /// How far back in time, in input frames, the encoder's output at latent step `t` looks:
+    /// it reads frames from `4 t - reach` on (and never earlier), so an encoding that starts
+    /// `reach` frames or more before `4 t` gives step `t` exactly the tokens of a longer one.
+    /// Summed over the encoder's time convs (padding times the input stride of each): the two
+    /// `kernel 4, stride 2, padding 1` downsamplings, the joint-only stage's padding 1 (Inter-X),
+    /// each residual block's dilated 3-tap conv (padding = dilation) and the 3-tap output conv.
+    /// The paper's VQ-VAE (depth 2, dilations 3 and 1) reaches back 31 frames.
+    pub fn encoder_reach_frames(&self) -> usize {
+        let res: usize = (0..self.resnet_depth)
+            .map(|level| self.dilation_growth.pow(level as u32))
+            .sum();
+        let stages = self.joint_plan().len() - 1;
+        let mut stride = 1;
+        let mut reach = 0;
+        for stage in 0..stages {
+            // Downsampling conv (padding 1 in time) at the stage's input stride.
+            reach += stride;
+            if stage < 2 {
+                stride *= 2;
+            }
+            reach += res * stride;
+        }
+        // The output conv: 3 taps, padding 1.
+        reach + stride
+    }
+
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |field, reason: String| Err(ModelError::InvalidConfig { field, reason });
         if self.joints < 8 {

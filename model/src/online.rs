@@ -17,7 +17,7 @@
 
 use std::collections::VecDeque;
 
-use symoflow_motion::features::Canonicalisation;
+use symoflow_motion::features::{Canonicalisation, decode_motion};
 use symoflow_motion::rng::Rng;
 use symoflow_motion::{Frame, Motion};
 
@@ -131,6 +131,8 @@ pub struct HopResult {
     /// The partner's tokens over `window` as the hop used them: known up to `now`, then held
     /// (causal) or generated (anticipation).
     pub partner_tokens: Vec<u32>,
+    /// Wall-clock ms of encoding the partner's known stretch (the rest of the hop is sampling).
+    pub encode_ms: f64,
 }
 
 impl<'m> StreamingReaction<'m> {
@@ -372,19 +374,24 @@ impl<'m> StreamingReaction<'m> {
                 f
             }
         };
-        // Each hop re-encodes at most the model's window limit of the partner's history, so
-        // a hop costs the same after an hour as after ten seconds. A window well below that
-        // limit (the default 64 of 300 frames) lies beyond the encoder's receptive field from
-        // the stretch's start, so its tokens equal a longer encoding's
-        // (`tests/online_reaction.rs`); a window near the limit sees edge effects at its start.
-        let lo = now
-            .saturating_sub(m.max_frames() / d)
-            .max(self.partner_base.div_ceil(d));
-        let stretch = self.partner_motion(lo * d, now * d + 1)?;
-        let known_partner = m.tokens_in_frame(&stretch, &frame)?;
         let target = self.capped(now + self.hop);
         let end = self.capped((target + self.horizon).max(self.window));
         let start = end.saturating_sub(self.window);
+        // The partner's tokens the window uses are those of steps `start..now` (later steps hold
+        // step `now - 1`). Each hop encodes only the frames those steps see: from the encoder's
+        // reach before the window's first known step up to now. That stretch's tokens equal
+        // those of an encoding of the whole history (`encoder_reach_frames`; tested in
+        // `tests/online_reaction.rs`), and a hop costs the same after an hour as after ten
+        // seconds.
+        let first_used = start.min(now.saturating_sub(1));
+        let margin = m.config.vq.encoder_reach_frames().div_ceil(d);
+        let lo = first_used
+            .saturating_sub(margin)
+            .max(self.partner_base.div_ceil(d));
+        let encode_started = std::time::Instant::now();
+        let stretch = self.partner_motion(lo * d, now * d + 1)?;
+        let known_partner = m.tokens_in_frame(&stretch, &frame)?;
+        let encode_ms = encode_started.elapsed().as_secs_f64() * 1e3;
         // Room for the window's steps, and nothing kept from before it.
         let held_end = self.own_base + self.own.len() / j.max(1);
         for _ in held_end..end {
@@ -451,6 +458,7 @@ impl<'m> StreamingReaction<'m> {
             tokens,
             now,
             partner_tokens: partner_win,
+            encode_ms,
         })
     }
 
@@ -593,5 +601,219 @@ impl<'m> OnlineReaction<'m> {
             self.all.extend_from_slice(&r.tokens[w * j..(w + 1) * j]);
         }
         Ok(r.committed)
+    }
+}
+
+/// Where the robot's root goes: the rule that keeps the plan and the robot in agreement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RootPin {
+    /// The reaction's root goes where the model sends it (a robot that walks).
+    Free,
+    /// A fixed base: every decoded frame is translated horizontally so its pelvis stays at
+    /// `(x, z)` of the partner's world (the daemon: the robot's place, the origin of the robot
+    /// frame; y is up).
+    At { x: f32, z: f32 },
+    /// A fixed base standing where the reaction's first decoded frame puts its pelvis (the
+    /// evaluation, which has no robot place).
+    AtFirst,
+}
+
+/// `f` translated horizontally so its pelvis is at `(x, z)`.
+pub fn pin_root(f: &Frame, x: f32, z: f32) -> Frame {
+    let mut out = *f;
+    let (dx, dz) = (f.positions[0].x - x, f.positions[0].z - z);
+    for p in &mut out.positions {
+        p.x -= dx;
+        p.z -= dz;
+    }
+    out
+}
+
+/// What one hop of an [`OnlineEngine`] produced.
+#[derive(Debug, Clone)]
+pub struct EngineHop {
+    /// The stream's hop ([`StreamingReaction::hop`]).
+    pub result: HopResult,
+    /// Absolute frame of `frames[0]` (the window's first step, times 4).
+    pub first_frame: usize,
+    /// The window decoded to motion (pinned where the root is pinned).
+    pub frames: Vec<Frame>,
+    /// The tokens of the steps this hop committed as they are now held: re-encoded from the
+    /// pinned frames where the root is pinned (what the robot executes, and what later
+    /// windows clamp), the generated ones otherwise.
+    pub committed_tokens: Vec<u32>,
+    /// Wall-clock ms: the stream's hop (partner encode + sampling), decoding the window, and
+    /// re-encoding the executed steps (pinned root only).
+    pub infill_ms: f64,
+    pub decode_ms: f64,
+    pub reencode_ms: f64,
+}
+
+/// The daemon's reaction engine without its thread and clock: a [`StreamingReaction`] whose
+/// every hop is decoded into motion, with the executed past kept in agreement with the
+/// robot. Under a pinned root (a fixed base), the steps each hop commits are pinned, kept as
+/// the executed past, **re-encoded from those pinned frames**, and put back in place of the
+/// generated tokens, so the next window continues what the robot did rather than a walk it
+/// could not make. `symoflow eval --task online-reaction` runs this same code.
+#[derive(Debug)]
+pub struct OnlineEngine<'m> {
+    stream: StreamingReaction<'m>,
+    pin: RootPin,
+    anchor: Option<(f32, f32)>,
+    /// Pinned frames of the committed steps, from absolute frame `executed_base` on.
+    executed: VecDeque<Frame>,
+    executed_base: usize,
+    window_frames: usize,
+}
+
+impl<'m> OnlineEngine<'m> {
+    /// The engine over `stream` (its window in frames is `window_frames`).
+    pub fn new(stream: StreamingReaction<'m>, pin: RootPin) -> Self {
+        let d = VqVaeConfig::TIME_DOWNSAMPLE;
+        let window_frames = stream.window * d;
+        let anchor = match pin {
+            RootPin::At { x, z } => Some((x, z)),
+            RootPin::Free | RootPin::AtFirst => None,
+        };
+        Self {
+            stream,
+            pin,
+            anchor,
+            executed: VecDeque::new(),
+            executed_base: 0,
+            window_frames,
+        }
+    }
+
+    /// The streaming reaction underneath.
+    pub fn stream(&self) -> &StreamingReaction<'m> {
+        &self.stream
+    }
+
+    /// Appends the partner's next frame.
+    pub fn push_partner(&mut self, frame: Frame) {
+        self.stream.push_partner(frame);
+    }
+
+    /// Whether the next hop can run.
+    pub fn ready(&self) -> bool {
+        self.stream.ready()
+    }
+
+    /// Whether a bounded run has committed all its steps.
+    pub fn finished(&self) -> bool {
+        self.stream.finished()
+    }
+
+    /// One hop, decoded.
+    pub fn hop(
+        &mut self,
+        text: &[f32],
+        options: &SamplerOptions,
+        rng: &mut Rng,
+    ) -> Result<EngineHop, ModelError> {
+        let d = VqVaeConfig::TIME_DOWNSAMPLE;
+        let t0 = std::time::Instant::now();
+        let r = self.stream.hop(text, options, rng)?;
+        let t1 = std::time::Instant::now();
+        let m = self.stream.model();
+        let frame = self
+            .stream
+            .canonical_frame()
+            .ok_or(ModelError::InvalidConfig {
+                field: "hop",
+                reason: "no canonical frame after a hop".into(),
+            })?;
+        let feats = m.denormalise(&m.decode_tokens(&r.tokens)?);
+        let decoded = decode_motion(&feats, &frame, self.stream.fps)?;
+        let mut frames: Vec<Frame> = decoded.frames().to_vec();
+        if self.pin != RootPin::Free {
+            let (x, z) = *self.anchor.get_or_insert_with(|| {
+                frames
+                    .first()
+                    .map_or((0.0, 0.0), |f| (f.positions[0].x, f.positions[0].z))
+            });
+            for f in &mut frames {
+                *f = pin_root(f, x, z);
+            }
+        }
+        let w0 = r.window.start * d;
+        let (c0, c1) = (r.committed.start * d, r.committed.end * d);
+        let mut reencode_s = 0.0;
+        if self.pin != RootPin::Free && c1 > c0 {
+            let te = std::time::Instant::now();
+            if self.executed.is_empty() {
+                self.executed_base = c0;
+            }
+            for k in c0.max(self.executed_base + self.executed.len())..c1 {
+                if let Some(f) = frames.get(k - w0) {
+                    self.executed.push_back(*f);
+                }
+            }
+            let keep = self.window_frames + d;
+            while self.executed.len() > keep {
+                self.executed.pop_front();
+                self.executed_base += 1;
+            }
+            // Whole steps ending at c1, + 1 frame for the velocities.
+            let first = (c1 - self.executed.len().min(self.window_frames)).div_ceil(d) * d;
+            let first = first.max(self.executed_base.div_ceil(d) * d);
+            let mut stretch: Vec<Frame> = (first..c1)
+                .filter_map(|k| self.executed.get(k - self.executed_base).copied())
+                .collect();
+            let next = frames.get(c1 - w0).copied().or(stretch.last().copied());
+            if let Some(n) = next {
+                stretch.push(n);
+            }
+            if stretch.len() > d {
+                let tokens = m.tokens_in_frame(&Motion::new(self.stream.fps, stretch)?, &frame)?;
+                let j = m.latent_joints();
+                let from = r
+                    .committed
+                    .start
+                    .max(first / d)
+                    .max(self.stream.held_from());
+                let skip = (from - first / d) * j;
+                let upto = (r.committed.end - first / d) * j;
+                if upto <= tokens.len() && skip < upto {
+                    self.stream.replace_committed(from, &tokens[skip..upto])?;
+                }
+            }
+            reencode_s = te.elapsed().as_secs_f64();
+        }
+        // The committed steps as now held (re-encoded where replaced), else as generated.
+        let j = m.latent_joints();
+        let held_from = self.stream.held_from();
+        let held = self.stream.held_committed_tokens();
+        let mut committed_tokens = Vec::with_capacity(r.committed.len() * j);
+        for t in r.committed.clone() {
+            let row = if t >= held_from {
+                held.get((t - held_from) * j..(t - held_from + 1) * j)
+            } else {
+                None
+            };
+            let row = match row {
+                Some(row) => row,
+                None => r
+                    .tokens
+                    .get((t - r.window.start) * j..(t - r.window.start + 1) * j)
+                    .ok_or(ModelError::ShapeMismatch {
+                        what: "a hop's window tokens (covering its committed steps)",
+                        expected: (t - r.window.start + 1) * j,
+                        got: r.tokens.len(),
+                    })?,
+            };
+            committed_tokens.extend_from_slice(row);
+        }
+        let t2 = std::time::Instant::now();
+        Ok(EngineHop {
+            first_frame: w0,
+            frames,
+            committed_tokens,
+            infill_ms: (t1 - t0).as_secs_f64() * 1e3,
+            decode_ms: ((t2 - t1).as_secs_f64() - reencode_s) * 1e3,
+            reencode_ms: reencode_s * 1e3,
+            result: r,
+        })
     }
 }

@@ -138,9 +138,8 @@ fn an_open_ended_reaction_runs_past_the_models_window_limit() {
 
 #[test]
 fn a_window_encoded_from_a_shorter_history_has_the_same_tokens() {
-    // What the bounded re-encoding relies on: the encoder's receptive field is far shorter
-    // than the history kept before the window, so the window's tokens do not depend on where
-    // the encoded stretch begins.
+    // What the bounded encoding of each hop relies on: a stretch that begins the encoder's
+    // reach before the window gives the window the tokens of the whole history.
     use symoflow_motion::features::Canonicalisation;
     let model = model();
     let frames = model.max_frames();
@@ -148,9 +147,10 @@ fn a_window_encoded_from_a_shorter_history_has_the_same_tokens() {
     let frame = Canonicalisation::of_person(&partner);
     let j = model.latent_joints();
     let full = model.tokens_in_frame(&partner, &frame).unwrap();
-    let window = 16; // the default 64-frame window, in latent steps
+    let window = 8; // the daemon's 32-frame window, in latent steps
     let steps = frames / 4;
-    let context = 16;
+    let context = model.config.vq.encoder_reach_frames().div_ceil(4);
+    assert!(context > 0 && context < 16, "{context}");
     let from = steps - window - context;
     let part = model
         .tokens_in_frame(&partner.slice(from * 4, frames + 1).unwrap(), &frame)

@@ -377,3 +377,78 @@ fn mismatched_or_damaged_checkpoints_are_clear_errors() {
         Err(ModelError::CheckpointIo { .. })
     ));
 }
+
+/// The largest change of the encoder's latents over the latent steps `steps` when frames
+/// `frames` of `x` are replaced by large noise.
+fn perturbed_difference(
+    vq: &VqVae,
+    x: &Tensor<4>,
+    frames: std::ops::Range<usize>,
+    steps: std::ops::Range<usize>,
+) -> f32 {
+    let [b, c, j, t] = x.dims();
+    let noise = Tensor::random(
+        [b, c, j, frames.len()],
+        Distribution::Normal(0.0, 10.0),
+        &x.device(),
+    );
+    let mut parts = Vec::new();
+    if frames.start > 0 {
+        parts.push(x.clone().narrow(3, 0, frames.start));
+    }
+    parts.push(noise);
+    if frames.end < t {
+        parts.push(x.clone().narrow(3, frames.end, t - frames.end));
+    }
+    let y = Tensor::cat(parts, 3);
+    let a = vq.encode_latents(x.clone()).unwrap();
+    let b = vq.encode_latents(y).unwrap();
+    let n = steps.len();
+    (a.narrow(3, steps.start, n) - b.narrow(3, steps.start, n))
+        .abs()
+        .max()
+        .into_scalar::<f32>()
+}
+
+#[test]
+fn the_encoder_reads_exactly_its_reach_back_in_time() {
+    // Random weights, the paper's structure at a small width (depth 2, dilations 3 and 1),
+    // tiny's depth 1, and Inter-X's joint-only third stage: whatever the frames before
+    // `4 t - reach` hold, step t's latents (and every later step's) stay the same numbers;
+    // noise in the first frames inside the reach changes step t.
+    let device = device();
+    let paper = ModelConfig::preset("paper").unwrap().vq;
+    assert_eq!(paper.encoder_reach_frames(), 31);
+    let cases = [
+        ("paper", VqVaeConfig::new(16, 8, 64), 22),
+        ("tiny", tiny(), 22),
+        (
+            "paper-interx",
+            VqVaeConfig::new(16, 8, 64)
+                .with_joints(56)
+                .with_lambda_vel(0.0)
+                .with_lambda_fc(0.0)
+                .with_lambda_bl(0.0),
+            56,
+        ),
+    ];
+    for (name, config, joints) in cases {
+        let vq: VqVae = config.init(&device).unwrap();
+        let reach = config.encoder_reach_frames();
+        let step = reach.div_ceil(4) + 4;
+        let t = 4 * (step + 16);
+        let x = Tensor::random([1, 12, joints, t], Distribution::Normal(0.0, 1.0), &device);
+        let edge = 4 * step - reach;
+        let before = perturbed_difference(&vq, &x, 0..edge, step..t / 4);
+        let inside = perturbed_difference(&vq, &x, edge..edge + 4, step..step + 1);
+        eprintln!("{name}: reach {reach}, before it {before:e}, inside it {inside:e}");
+        assert!(
+            before == 0.0,
+            "{name}: frames before the reach moved the latents by {before}"
+        );
+        assert!(
+            inside > 0.0,
+            "{name}: frames inside the reach moved them by only {inside}"
+        );
+    }
+}

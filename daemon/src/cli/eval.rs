@@ -458,6 +458,7 @@ fn online_settings(a: &ScoreArgs) -> Result<(OnlineSettings, Option<SamplerOptio
             hop_frames: ONLINE_HOP_FRAMES,
             horizon_frames: a.horizon_frames,
             anticipation: a.anticipation,
+            pin_root: false,
         };
         return Ok((online, None));
     };
@@ -468,6 +469,7 @@ fn online_settings(a: &ScoreArgs) -> Result<(OnlineSettings, Option<SamplerOptio
         hop_frames: g.hop_frames,
         horizon_frames: g.horizon_frames,
         anticipation: g.anticipation,
+        pin_root: g.pin_root,
     };
     Ok((online, Some(g.options)))
 }
@@ -701,10 +703,15 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         notes.push(format!(
             "Engine settings from the daemon config {} ([model]: window_frames, hop_frames, \
              horizon_frames, steps_per_hop as NFE, guidance as CFG, temperature, mode; the \
-             daemon's linear scheduler). A fixed-base robot's pinning of the executed past \
-             (robot.mode = \"upper_body\": committed steps re-encoded from frames held on the \
-             robot's base) is not applied: the reaction is scored as generated.",
-            path.display()
+             daemon's linear scheduler) and robot.mode: {}",
+            path.display(),
+            if online.pin_root {
+                "a fixed base (upper_body): the reaction's root pinned where it starts, each \
+                 hop's committed steps re-encoded from the pinned motion as the engine does; \
+                 the pinned reaction is scored"
+            } else {
+                "a free root (full_body): the reaction is scored as generated"
+            }
         ));
     }
     if a.generate_once {

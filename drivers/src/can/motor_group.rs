@@ -215,6 +215,8 @@ pub struct MitMotorGroup<T: CanTransport> {
     clock: Arc<dyn Clock>,
     feedback: Vec<Option<MitFeedback>>,
     clamp_count: u64,
+    /// Every motor's `(kp, kd)` as configured, restored when an override is lifted.
+    file_gains: Vec<(f64, f64)>,
 }
 
 impl<T: CanTransport> MitMotorGroup<T> {
@@ -233,6 +235,7 @@ impl<T: CanTransport> MitMotorGroup<T> {
                 })
                 .collect(),
             limits: config.motors.iter().map(|m| m.model.limits()).collect(),
+            file_gains: config.motors.iter().map(|m| (m.kp, m.kd)).collect(),
             config,
             transport,
             state: GroupState::Disconnected,
@@ -492,6 +495,27 @@ impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
         &self.names
     }
 
+    fn set_gain_override(&mut self, kp: Option<f64>, kd: Option<f64>) -> Result<(), DriverError> {
+        for (key, value, max) in [
+            ("driver.kp", kp, mit::KP_MAX),
+            ("driver.kd", kd, mit::KD_MAX),
+        ] {
+            if let Some(v) = value
+                && !(v.is_finite() && (0.0..=max).contains(&v))
+            {
+                return Err(DriverError::Config {
+                    key: key.into(),
+                    message: format!("{v} is outside the MIT range [0, {max}]"),
+                });
+            }
+        }
+        for (m, &(file_kp, file_kd)) in self.config.motors.iter_mut().zip(&self.file_gains) {
+            m.kp = kp.unwrap_or(file_kp);
+            m.kd = kd.unwrap_or(file_kd);
+        }
+        Ok(())
+    }
+
     fn state(&self) -> GroupState {
         self.state
     }
@@ -691,6 +715,56 @@ mod tests {
         MitMotorGroup::new(cfg, motors_peer(&[1, 2], silent))
             .unwrap()
             .with_clock(Arc::new(ManualClock::new()))
+    }
+
+    #[test]
+    fn a_gain_override_reaches_the_next_command_and_lifting_it_restores_the_file() {
+        let mut g = group(Arc::new(AtomicBool::new(false)));
+        let sent = g.transport().sent_frames();
+        g.connect().unwrap();
+        let s = g.read_state().unwrap();
+        g.enable(
+            &JointTargets::positions(s.positions_rad.clone()),
+            &SoftStart::IMMEDIATE,
+        )
+        .unwrap();
+        let limits = MitModel::Dm4310.limits();
+        let last_gains = |g: &mut MitMotorGroup<FakeCanTransport>| {
+            sent.lock().unwrap().clear();
+            g.send_targets(&JointTargets::positions(vec![0.1, 0.2]))
+                .unwrap();
+            let frames = sent.lock().unwrap().clone();
+            assert_eq!(frames.len(), 2);
+            frames
+                .iter()
+                .map(|f| {
+                    let data: [u8; 8] = f.data().try_into().unwrap();
+                    let c = mit::decode_command(&data, &limits).unwrap();
+                    (c.kp, c.kd)
+                })
+                .collect::<Vec<_>>()
+        };
+        // The wire carries 12 bits: kp in steps of 500 / 4095, kd of 5 / 4095.
+        let near = |a: &[(f64, f64)], kp: f64, kd: f64| {
+            a.iter()
+                .all(|&(p, d)| (p - kp).abs() < 0.13 && (d - kd).abs() < 0.0013)
+        };
+        let file = last_gains(&mut g);
+        assert!(near(&file, DEFAULT_KP, DEFAULT_KD), "{file:?}");
+        g.set_gain_override(Some(42.0), None).unwrap();
+        let over = last_gains(&mut g);
+        assert!(near(&over, 42.0, DEFAULT_KD), "{over:?}");
+        // Out of range or NaN: refused naming the key, the running gains stay.
+        for (kp, kd, key) in [
+            (Some(600.0), None, "driver.kp"),
+            (None, Some(f64::NAN), "driver.kd"),
+        ] {
+            let e = g.set_gain_override(kp, kd).unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        }
+        assert_eq!(last_gains(&mut g), over);
+        g.set_gain_override(None, None).unwrap();
+        assert_eq!(last_gains(&mut g), file);
     }
 
     #[test]

@@ -27,7 +27,9 @@ use super::metrics::{
 use crate::config::VqVaeConfig;
 use crate::error::ModelError;
 use crate::flow::SamplerOptions;
-use crate::online::{HOP_FRAMES, OnlineReactionConfig, StreamingReaction, WINDOW_FRAMES};
+use crate::online::{
+    HOP_FRAMES, OnlineEngine, OnlineReactionConfig, RootPin, StreamingReaction, WINDOW_FRAMES,
+};
 use crate::pipeline::{GeneratedPair, SymoflowModel};
 use crate::text::TextEncoder;
 
@@ -145,6 +147,10 @@ pub struct OnlineSettings {
     /// Generate the partner's unknown future inside the window too, instead of holding its
     /// last known step.
     pub anticipation: bool,
+    /// A fixed-base robot's rule (the daemon's `robot.mode = "upper_body"`): the reaction's
+    /// root pinned where it starts, the executed past re-encoded from the pinned frames
+    /// ([`crate::online::OnlineEngine`]); scored is the pinned reaction.
+    pub pin_root: bool,
 }
 
 impl Default for OnlineSettings {
@@ -156,6 +162,7 @@ impl Default for OnlineSettings {
             hop_frames: HOP_FRAMES,
             horizon_frames: 0,
             anticipation: false,
+            pin_root: false,
         }
     }
 }
@@ -192,9 +199,10 @@ impl OnlineSettings {
 }
 
 /// The robot's committed tokens (`frames / 4 x latent_joints`) of an online reaction to
-/// `partner`, run as the daemon's engine runs it: the partner's frames pushed one at a time,
-/// a hop whenever enough have arrived, each hop's committed steps taken from its window
-/// tokens. `partner` needs at least `frames + 1` frames.
+/// `partner`, run by the daemon's engine code ([`OnlineEngine`]): the partner's frames pushed
+/// one at a time, a hop whenever enough have arrived, each hop decoded, and its committed
+/// steps taken as the engine holds them (re-encoded from the pinned motion under
+/// `pin_root`). `partner` needs at least `frames + 1` frames.
 pub fn online_reaction_tokens(
     model: &SymoflowModel,
     settings: &OnlineSettings,
@@ -204,30 +212,28 @@ pub fn online_reaction_tokens(
     options: &SamplerOptions,
     rng: &mut Rng,
 ) -> Result<Vec<u32>, ModelError> {
-    let mut stream = settings.stream(model, Some(frames))?;
+    let pin = if settings.pin_root {
+        RootPin::AtFirst
+    } else {
+        RootPin::Free
+    };
+    let mut engine = OnlineEngine::new(settings.stream(model, Some(frames))?, pin);
     let j = model.latent_joints();
     let mut own = Vec::with_capacity(frames / VqVaeConfig::TIME_DOWNSAMPLE * j);
     for f in partner.frames() {
-        if stream.finished() {
+        if engine.finished() {
             break;
         }
-        stream.push_partner(*f);
-        while stream.ready() {
-            let hop = stream.hop(text, options, rng)?;
-            let from = (hop.committed.start - hop.window.start) * j;
-            let to = (hop.committed.end - hop.window.start) * j;
-            let committed = hop.tokens.get(from..to).ok_or(ModelError::ShapeMismatch {
-                what: "a hop's window tokens (covering its committed steps)",
-                expected: to,
-                got: hop.tokens.len(),
-            })?;
-            own.extend_from_slice(committed);
+        engine.push_partner(*f);
+        while engine.ready() {
+            let hop = engine.hop(text, options, rng)?;
+            own.extend_from_slice(&hop.committed_tokens);
         }
     }
-    if !stream.finished() {
+    if !engine.finished() {
         return Err(ModelError::ShapeMismatch {
             what: "partner frames of an online reaction",
-            expected: stream.next_partner_frames(),
+            expected: engine.stream().next_partner_frames(),
             got: partner.frames().len(),
         });
     }
