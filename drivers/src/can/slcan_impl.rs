@@ -133,6 +133,10 @@ pub fn decode_line(line: &[u8]) -> Result<SlcanEvent, TransportError> {
     Ok(SlcanEvent::Frame(frame))
 }
 
+/// Longer than any SLCAN line (the longest, an extended frame with 8 data bytes and a
+/// timestamp, is 30 bytes): a decoder holds at most this much of an unterminated line.
+pub const MAX_LINE_BYTES: usize = 64;
+
 /// Splits a byte stream from the adapter into events.
 #[derive(Debug, Default)]
 pub struct SlcanDecoder {
@@ -156,7 +160,25 @@ impl SlcanDecoder {
             self.buf.remove(0);
             return Some(Ok(SlcanEvent::Nack));
         }
-        let end = self.buf.iter().position(|&b| b == b'\r' || b == BELL)?;
+        let Some(end) = self.buf.iter().position(|&b| b == b'\r' || b == BELL) else {
+            // Line noise without a terminator never grows the buffer past one line.
+            if self.buf.len() > MAX_LINE_BYTES {
+                let n = self.buf.len();
+                self.buf.clear();
+                return Some(Err(TransportError::MalformedLine {
+                    line: format!("{n} bytes"),
+                    reason: "longer than any SLCAN line, no CR: dropped",
+                }));
+            }
+            return None;
+        };
+        if end > MAX_LINE_BYTES {
+            self.buf.drain(..=end);
+            return Some(Err(TransportError::MalformedLine {
+                line: format!("{end} bytes"),
+                reason: "longer than any SLCAN line: dropped",
+            }));
+        }
         if self.buf[end] == BELL {
             // A BELL after partial garbage: drop the garbage, report the BELL next.
             self.buf.drain(..end);
@@ -330,6 +352,32 @@ mod tests {
         assert_eq!(encode_frame(&f), b"T0300007F0\r");
         assert_eq!(bitrate_command(1_000_000).unwrap(), b"S8\r");
         assert!(bitrate_command(42).is_err());
+    }
+
+    #[test]
+    fn a_stream_without_cr_never_grows_the_buffer_past_one_line_and_decoding_resumes() {
+        let mut d = SlcanDecoder::new();
+        let mut errors = 0;
+        for _ in 0..1000 {
+            d.push(&[b'A'; 50]);
+            while let Some(e) = d.next_event() {
+                assert!(e.is_err());
+                errors += 1;
+            }
+            assert!(d.buf.len() <= MAX_LINE_BYTES + 50, "{}", d.buf.len());
+        }
+        assert!(errors > 0);
+        // An over-long line ended by CR is dropped as one error; the next line decodes.
+        d.push(b"\r");
+        while d.next_event().is_some_and(|e| e.is_err()) {}
+        d.push(&[b'B'; 100]);
+        d.push(b"\rt0011AA\r");
+        let e = d.next_event().unwrap().unwrap_err().to_string();
+        assert!(e.contains("longer than any SLCAN line"), "{e}");
+        match d.next_event().unwrap().unwrap() {
+            SlcanEvent::Frame(f) => assert_eq!(f.data(), &[0xAA]),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
