@@ -154,8 +154,11 @@ pub struct ScoreArgs {
     pub anticipation: bool,
     /// online-reaction: score the engine settings of this daemon config: `[model]`
     /// window_frames, hop_frames, horizon_frames, steps_per_hop (as --nfe), guidance (as
-    /// --cfg), temperature and mode (anticipation or causal), no warm start. Conflicts with
-    /// --nfe, --cfg, --warm-start, --window-frames, --horizon-frames and --anticipation.
+    /// --cfg), temperature and mode (anticipation or causal), no warm start; and
+    /// `robot.mode`: `upper_body` (a fixed base) pins the reaction's root where it starts and
+    /// re-encodes each hop's committed steps from the pinned motion, as the engine does.
+    /// Conflicts with --nfe, --cfg, --warm-start, --window-frames, --horizon-frames and
+    /// --anticipation.
     #[arg(
         long,
         value_name = "FILE",
