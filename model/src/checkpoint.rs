@@ -142,11 +142,11 @@ impl Checkpoint {
     }
 
     /// The stored config, parsed.
-    pub fn config<C: for<'de> Deserialize<'de>>(&self) -> Result<C, ModelError> {
-        serde_json::from_value(self.header.config.clone()).map_err(|e| {
+    pub fn config<C: for<'de> Deserialize<'de> + Serialize>(&self) -> Result<C, ModelError> {
+        crate::config::config_from_json(&self.header.config).map_err(|e| {
             ModelError::CheckpointFormat {
                 path: self.path.clone(),
-                reason: format!("config does not parse: {e}"),
+                reason: format!("stored config: {e}"),
             }
         })
     }

@@ -6,6 +6,68 @@ use burn::config::Config;
 
 use crate::error::ModelError;
 
+/// A config (a [`ModelConfig`] or any of its parts) from JSON, refusing keys it does not know.
+/// burn's `Config` derive ignores unknown keys, so a misspelt one (`"widht": 512`) would
+/// silently fall back to its default; here it is an error naming the key's path (`vq.widht`)
+/// and the keys known at that place. Missing optional keys keep their defaults.
+pub fn config_from_json<C>(value: &serde_json::Value) -> Result<C, ModelError>
+where
+    C: serde::Serialize + serde::de::DeserializeOwned,
+{
+    let config: C =
+        serde_json::from_value(value.clone()).map_err(|e| ModelError::InvalidConfig {
+            field: "config",
+            reason: format!("does not parse: {e}"),
+        })?;
+    let known = serde_json::to_value(&config).map_err(|e| ModelError::InvalidConfig {
+        field: "config",
+        reason: format!("does not serialise back: {e}"),
+    })?;
+    if let Some((key, here)) = unknown_key(value, &known, "") {
+        return Err(ModelError::InvalidConfig {
+            field: "config",
+            reason: format!(
+                "has an unknown key `{key}` (known here: {})",
+                if here.is_empty() {
+                    "none".to_string()
+                } else {
+                    here.join(", ")
+                }
+            ),
+        });
+    }
+    Ok(config)
+}
+
+/// The first key of `input` that `known` (the parsed config written back) lacks, with its
+/// path and the keys known at that level.
+fn unknown_key(
+    input: &serde_json::Value,
+    known: &serde_json::Value,
+    path: &str,
+) -> Option<(String, Vec<String>)> {
+    let (serde_json::Value::Object(input), serde_json::Value::Object(known)) = (input, known)
+    else {
+        return None;
+    };
+    for (k, v) in input {
+        let full = if path.is_empty() {
+            k.clone()
+        } else {
+            format!("{path}.{k}")
+        };
+        match known.get(k) {
+            None => return Some((full, known.keys().cloned().collect())),
+            Some(kv) => {
+                if let Some(found) = unknown_key(v, kv, &full) {
+                    return Some(found);
+                }
+            }
+        }
+    }
+    None
+}
+
 /// Preset names accepted by [`ModelConfig::preset`].
 pub const PRESET_NAMES: &[&str] = &["tiny", "small", "paper", "paper-interx"];
 
@@ -418,6 +480,41 @@ impl ModelConfig {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn json_configs_refuse_unknown_keys_and_name_them() {
+        let good = serde_json::to_value(ModelConfig::preset("tiny").unwrap()).unwrap();
+        let back: ModelConfig = config_from_json(&good).unwrap();
+        assert_eq!(back, ModelConfig::preset("tiny").unwrap());
+        // A misspelt nested key: burn's derive alone would take the default silently.
+        let mut bad = good.clone();
+        bad["vq"]["widht"] = serde_json::json!(512);
+        let lenient: ModelConfig = serde_json::from_value(bad.clone()).unwrap();
+        assert_eq!(
+            lenient.vq.width,
+            ModelConfig::preset("tiny").unwrap().vq.width
+        );
+        let e = config_from_json::<ModelConfig>(&bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`vq.widht`") && e.contains("width"), "{e}");
+        let mut top = good.clone();
+        top["transfomer"] = serde_json::json!({});
+        let e = config_from_json::<ModelConfig>(&top)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`transfomer`") && e.contains("transformer"),
+            "{e}"
+        );
+        // A wrong type is a parse error.
+        let mut typed = good;
+        typed["vq"]["width"] = serde_json::json!("wide");
+        let e = config_from_json::<ModelConfig>(&typed)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("does not parse"), "{e}");
+    }
 
     #[test]
     fn paper_preset_is_table_4() {

@@ -116,8 +116,10 @@ fn model_config(name: &str) -> Result<ModelConfig> {
     if name.ends_with(".json") {
         let text =
             std::fs::read_to_string(name).with_context(|| format!("reading --config {name}"))?;
-        let config: ModelConfig =
+        let value: serde_json::Value =
             serde_json::from_str(&text).with_context(|| format!("parsing --config {name}"))?;
+        let config: ModelConfig = symoflow_model::config::config_from_json(&value)
+            .with_context(|| format!("--config {name}"))?;
         config
             .validate()
             .with_context(|| format!("--config {name}"))?;
