@@ -442,5 +442,26 @@ mod tests {
             prop_assert_eq!(line.last(), Some(&b'\r'));
             prop_assert_eq!(decode_line(&line[..line.len() - 1]).unwrap(), SlcanEvent::Frame(f));
         }
+
+        /// Arbitrary bytes in arbitrary chunks (line noise, truncated lines): every event is a
+        /// frame, a reply or a typed error, never a panic, and what the decoder holds after
+        /// the events are drained is at most one line; a valid line after the noise decodes.
+        #[test]
+        fn arbitrary_bytes_give_typed_events_and_a_bounded_buffer(
+            chunks in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..120), 0..40),
+            f in any_frame(),
+        ) {
+            let mut d = SlcanDecoder::new();
+            for c in &chunks {
+                d.push(c);
+                while d.next_event().is_some() {}
+                prop_assert!(d.buf.len() <= MAX_LINE_BYTES, "{} bytes held", d.buf.len());
+            }
+            // A CR ends whatever noise is pending; the next line is the frame.
+            d.push(b"\r");
+            while d.next_event().is_some() {}
+            d.push(&encode_frame(&f));
+            prop_assert_eq!(d.next_event().map(|e| e.ok()), Some(Some(SlcanEvent::Frame(f))));
+        }
     }
 }
