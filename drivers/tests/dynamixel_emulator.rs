@@ -309,10 +309,11 @@ fn impossible_length_field_is_an_error_not_a_panic() {
         panic!("the driver must not panic on a bad length field");
     };
     assert!(
+        // The patched dynamixel2 reads the length field checked: a typed error, not a panic
+        // caught on the way out (ProtocolPanic).
         matches!(
             r,
-            Err(DriverError::ProtocolPanic { .. })
-                | Err(DriverError::MalformedReply { servo_id: 2, .. })
+            Err(DriverError::MalformedReply { servo_id: 2, .. })
                 | Err(DriverError::ServoNotResponding { servo_id: 2, .. })
         ),
         "{r:?}"

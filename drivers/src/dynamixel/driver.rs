@@ -187,8 +187,10 @@ pub struct DynamixelJointGroup {
 }
 
 fn guarded<T>(operation: &'static str, f: impl FnOnce() -> T) -> Result<T, DriverError> {
-    // dynamixel2 0.9.1 subtracts from the length field of a status packet without checking
-    // it, so line noise can panic inside it; the daemon must get an error instead.
+    // dynamixel2 0.9.1 subtracted from the length field of a status packet without checking
+    // it, so line noise could panic inside it; the patched copy (third_party/dynamixel2)
+    // checks it and returns an error. Kept as the last line: any other panic inside the
+    // crate still reaches the daemon as an error, never as an unwinding control thread.
     catch_unwind(AssertUnwindSafe(f)).map_err(|_| DriverError::ProtocolPanic { operation })
 }
 
