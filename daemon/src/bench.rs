@@ -32,7 +32,7 @@ use crate::input::PartnerSource;
 use crate::input::replay::{ReplayOptions, ReplaySource};
 use crate::plan::{Plan, PlanSlot};
 use crate::robot::RobotFiles;
-use crate::stats::{Samples, Summary};
+use crate::stats::{Samples, Summary, memory_mb};
 use crate::{hardware, partner, paths};
 
 /// Goals of the daemon issue.
@@ -361,14 +361,6 @@ pub fn build_profile() -> &'static str {
     }
 }
 
-/// A `/proc/self/status` figure in MB (`VmRSS:`, `VmHWM:`); None where there is no procfs.
-pub fn status_mb(key: &str) -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = text.lines().find(|l| l.starts_with(key))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
-}
-
 /// Runs every measurement.
 pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, BenchError> {
     let cfg = &opts.config;
@@ -400,7 +392,7 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
             .map_or_else(paths::model_dir, |d| cfg.resolve(d));
         let model = SymoflowModel::load(&dir, &device)?;
         let shipped = hops(&model, opts, &motion)?;
-        let peak = status_mb("VmHWM:");
+        let peak = memory_mb().peak_rss;
         let paper = if opts.paper {
             let p = paper_model(&model)?;
             Some(hops(&p, opts, &motion)?)
@@ -430,7 +422,7 @@ pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, Benc
         hop_frames: cfg.model.hop_frames,
         steps_per_hop: cfg.model.steps_per_hop,
         peak_rss_mb: peak,
-        peak_rss_with_paper_mb: paper.as_ref().and_then(|_| status_mb("VmHWM:")),
+        peak_rss_with_paper_mb: paper.as_ref().and_then(|_| memory_mb().peak_rss),
         goals: Goals {
             command_latency_p99_ms: (GOAL_LATENCY_P99_MS, meets(lat.p99, GOAL_LATENCY_P99_MS)),
             tick_jitter_p99_ms: (GOAL_JITTER_P99_MS, meets(jit.p99, GOAL_JITTER_P99_MS)),

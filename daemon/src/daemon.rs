@@ -397,6 +397,7 @@ fn input_thread(
 fn build_status(shared: &Shared, robot: &str, driver: &str, uptime: Duration) -> Status {
     let control = shared.control.lock().map(|c| c.clone()).unwrap_or_default();
     let (reloads, reload_errors) = *shared.reloads.lock().unwrap_or_else(|p| p.into_inner());
+    let memory = crate::stats::memory_mb();
     Status {
         robot: robot.to_string(),
         driver: driver.to_string(),
@@ -407,8 +408,8 @@ fn build_status(shared: &Shared, robot: &str, driver: &str, uptime: Duration) ->
         control,
         reloads,
         reload_errors,
-        rss_mb: crate::bench::status_mb("VmRSS:"),
-        peak_rss_mb: crate::bench::status_mb("VmHWM:"),
+        rss_mb: memory.rss,
+        peak_rss_mb: memory.peak_rss,
         exit: *shared.exit.lock().unwrap_or_else(|p| p.into_inner()),
     }
 }

@@ -26,9 +26,7 @@ use serde::Serialize;
 use symoflow_drivers::Clock;
 use symoflow_model::VqVaeConfig;
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::online::{
-    OnlineEngine, OnlineReactionConfig, RootPin, StreamingReaction, pin_root,
-};
+use symoflow_model::online::{OnlineEngine, OnlineReactionConfig, RootPin, StreamingReaction};
 use symoflow_model::pipeline::{MODEL_FPS, SymoflowModel};
 use symoflow_model::text::TextEncoder;
 use symoflow_motion::Frame;
@@ -319,11 +317,6 @@ impl<'m> ModelGenerator<'m> {
     }
 }
 
-/// Translates `f` horizontally so its pelvis is on the model frame's vertical axis (x = z = 0).
-pub fn pin_to_origin(f: &Frame) -> Frame {
-    pin_root(f, 0.0, 0.0)
-}
-
 impl ReactionGenerator for ModelGenerator<'_> {
     fn push_partner(&mut self, frame: Frame) {
         self.online.push_partner(frame);
@@ -424,6 +417,7 @@ mod tests {
     use super::*;
     use glam::{Quat, Vec3};
     use symoflow_drivers::ManualClock;
+    use symoflow_model::online::pin_root;
     use symoflow_motion::NUM_JOINTS;
 
     /// Commits `hop` frames per hop once `hop * (hops + 1) + 1` frames arrived, "taking"
@@ -566,7 +560,8 @@ mod tests {
             rotations: [Quat::IDENTITY; NUM_JOINTS],
         };
         f.positions[20] = Vec3::new(0.8, 1.2, 0.1);
-        let p = pin_to_origin(&f);
+        // The daemon's rule: the robot stands at the origin of its frame.
+        let p = pin_root(&f, 0.0, 0.0);
         assert_eq!(p.positions[0], Vec3::new(0.0, 1.0, 0.0));
         assert!((p.positions[20] - Vec3::new(0.3, 1.2, 0.3)).length() < 1e-6);
     }

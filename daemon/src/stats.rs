@@ -103,3 +103,27 @@ mod tests {
         assert_eq!(s.quantile(0.99), Some(1.0));
     }
 }
+
+/// The process's resident and peak resident set, MB (`VmRSS`, `VmHWM` of
+/// `/proc/self/status`, read once); None where there is no procfs.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Memory {
+    pub rss: Option<f64>,
+    pub peak_rss: Option<f64>,
+}
+
+/// Reads [`Memory`].
+pub fn memory_mb() -> Memory {
+    let Ok(text) = std::fs::read_to_string("/proc/self/status") else {
+        return Memory::default();
+    };
+    let mb = |key: &str| -> Option<f64> {
+        let line = text.lines().find(|l| l.starts_with(key))?;
+        let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb / 1024.0)
+    };
+    Memory {
+        rss: mb("VmRSS:"),
+        peak_rss: mb("VmHWM:"),
+    }
+}

@@ -1,11 +1,12 @@
 //! The online (causal) reaction: the robot's tokens generated hop by hop in a sliding window
 //! while the partner is known only up to now — the daemon's reaction engine and
-//! `symoflow eval --task online-reaction` run this one implementation, [`StreamingReaction`]:
-//! the engine in `daemon/src/engine.rs`, the evaluation through
+//! `symoflow eval --task online-reaction` run this one implementation, [`OnlineEngine`] (a
+//! [`StreamingReaction`] whose hops are decoded, with the fixed-base rule [`RootPin`]): the
+//! engine in `daemon/src/engine.rs`, the evaluation through
 //! [`crate::eval::protocol::online_reaction_tokens`], which feeds it the partner's frames one
 //! at a time, hops whenever it is ready and keeps each hop's committed steps, with the
-//! daemon's window, hop, horizon and mode (`eval --daemon-config`). [`OnlineReaction`] is the
-//! same stream fed a growing prefix, without horizon.
+//! daemon's window, hop, horizon, mode and robot mode (`eval --daemon-config`).
+//! [`OnlineReaction`] is the stream fed a growing prefix, without horizon.
 //!
 //! Each hop: the window is the last `window` latent steps ending at `now + hop` (or the first
 //! `window`); the robot's tokens already committed are clamped (`OwnToken::Executed`), the
@@ -663,14 +664,11 @@ pub struct OnlineEngine<'m> {
     /// Pinned frames of the committed steps, from absolute frame `executed_base` on.
     executed: VecDeque<Frame>,
     executed_base: usize,
-    window_frames: usize,
 }
 
 impl<'m> OnlineEngine<'m> {
-    /// The engine over `stream` (its window in frames is `window_frames`).
+    /// The engine over `stream`.
     pub fn new(stream: StreamingReaction<'m>, pin: RootPin) -> Self {
-        let d = VqVaeConfig::TIME_DOWNSAMPLE;
-        let window_frames = stream.window * d;
         let anchor = match pin {
             RootPin::At { x, z } => Some((x, z)),
             RootPin::Free | RootPin::AtFirst => None,
@@ -681,7 +679,6 @@ impl<'m> OnlineEngine<'m> {
             anchor,
             executed: VecDeque::new(),
             executed_base: 0,
-            window_frames,
         }
     }
 
@@ -750,13 +747,13 @@ impl<'m> OnlineEngine<'m> {
                     self.executed.push_back(*f);
                 }
             }
-            let keep = self.window_frames + d;
-            while self.executed.len() > keep {
+            let window_frames = self.stream.window * d;
+            while self.executed.len() > window_frames + d {
                 self.executed.pop_front();
                 self.executed_base += 1;
             }
             // Whole steps ending at c1, + 1 frame for the velocities.
-            let first = (c1 - self.executed.len().min(self.window_frames)).div_ceil(d) * d;
+            let first = (c1 - self.executed.len().min(window_frames)).div_ceil(d) * d;
             let first = first.max(self.executed_base.div_ceil(d) * d);
             let mut stretch: Vec<Frame> = (first..c1)
                 .filter_map(|k| self.executed.get(k - self.executed_base).copied())

@@ -3,12 +3,12 @@
 //! replications ([`run_protocol`]): ground truth against itself, then the model's generated
 //! sets. `symoflow eval` only parses flags and writes the report.
 //!
-//! The online-reaction task runs the daemon's engine code: a
-//! [`StreamingReaction`](crate::online::StreamingReaction) fed the partner's frames one at a
-//! time as they become known, a hop whenever it is [`ready`](crate::online::StreamingReaction::ready),
-//! with the daemon's window, hop, horizon and mode ([`OnlineSettings`]). Person 2 is scored as
-//! the robot executes it: each hop's committed steps, taken from that hop's window tokens,
-//! decoded at the end.
+//! The online-reaction task runs the daemon's engine code: an
+//! [`OnlineEngine`](crate::online::OnlineEngine) fed the partner's frames one at a time as
+//! they become known, a hop whenever it is ready, with the daemon's window, hop, horizon, mode
+//! and fixed-base rule ([`OnlineSettings`]). Person 2 is scored as the robot executes it: each
+//! hop's committed steps as the engine holds them (re-encoded from the pinned motion on a
+//! fixed base), decoded at the end.
 
 use std::path::Path;
 
