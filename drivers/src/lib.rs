@@ -44,6 +44,8 @@
 //!   read_state, hold, damp, disable, stop. Values: [`JointTargets`], [`JointState`],
 //!   [`SoftStart`], [`StopAction`], [`LimitPolicy`]; time through [`Clock`]
 //!   ([`SystemClock`], [`ManualClock`]).
+//! - [`Lifecycle`]: the one life cycle of every driver (state checks, fault handling, stop on
+//!   drop) over a [`GroupBus`], the bus-specific half; each driver is a `Lifecycle<...Bus>`.
 //! - [`FakeJointGroup`]: records every call ([`JointGroupCall`]), scriptable failures (tests).
 //! - [`MockJointGroup`]: echoes commands back as state, bounded counters ([`MockCounters`])
 //!   and the last command only, for running the daemon for hours without hardware.
@@ -65,6 +67,7 @@
 mod error;
 mod fake;
 mod joint;
+mod lifecycle;
 
 pub mod can;
 pub mod dynamixel;
@@ -82,5 +85,6 @@ pub use joint::{
     Clock, DEFAULT_SOFT_START_DURATION_S, DEFAULT_SOFT_START_RATE_HZ, JointGroup, JointRange,
     JointState, JointTargets, LimitPolicy, ManualClock, SoftStart, StopAction, SystemClock,
 };
+pub use lifecycle::{GroupBus, Lifecycle};
 pub use mock::{MockCounters, MockJointGroup};
 pub use multi::MultiGroup;
