@@ -24,7 +24,7 @@ pub mod slcan {
 
 pub use frame::{CanFrame, CanId, MAX_EXTENDED_ID, MAX_STANDARD_ID};
 pub use motor_group::{
-    DEFAULT_DAMP_KD, DEFAULT_FEEDBACK_TIMEOUT_MS, DEFAULT_KD, DEFAULT_KP, MitGroupConfig,
+    DEFAULT_DAMP_KD, DEFAULT_FEEDBACK_TIMEOUT_MS, DEFAULT_KD, DEFAULT_KP, MitBus, MitGroupConfig,
     MitMotorConfig, MitMotorGroup,
 };
 pub use slcan_impl::SlcanTransport;

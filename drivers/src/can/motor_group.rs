@@ -5,7 +5,6 @@
 //! that stays silent, or reports a fault code, is a typed error and the whole group goes to
 //! its stop action (disable by default).
 
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
@@ -15,9 +14,9 @@ use super::mit::{self, MitCommand, MitFeedback, MitLimits, MitModel};
 use super::transport::CanTransport;
 use crate::error::{DriverError, GroupState};
 use crate::joint::{
-    Clock, JointGroup, JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction,
-    SystemClock, apply_limits, check_targets,
+    JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction, apply_limits,
 };
+use crate::lifecycle::{GroupBus, Lifecycle};
 
 /// Default wait for one round of feedback.
 pub const DEFAULT_FEEDBACK_TIMEOUT_MS: u64 = 20;
@@ -217,25 +216,84 @@ impl MitGroupConfig {
     }
 }
 
-/// MIT-mode motors behind the [`JointGroup`] trait.
+/// MIT-mode motors behind the [`JointGroup`](crate::JointGroup) trait: [`MitBus`] under the
+/// shared [`Lifecycle`].
+pub type MitMotorGroup<T> = Lifecycle<MitBus<T>>;
+
+/// Every state: clearing motor faults is allowed whatever the group believes.
+const ANY_STATE: [GroupState; 6] = [
+    GroupState::Disconnected,
+    GroupState::Connected,
+    GroupState::Enabled,
+    GroupState::Holding,
+    GroupState::Damping,
+    GroupState::Faulted,
+];
+
+impl<T: CanTransport> MitMotorGroup<T> {
+    /// A group on `transport` (already started, e.g. `SlcanTransport::start`).
+    pub fn new(config: MitGroupConfig, transport: T) -> Result<Self, DriverError> {
+        Ok(Lifecycle::from_bus(MitBus::new(config, transport)?))
+    }
+
+    /// The transport (e.g. to inspect a fake's record).
+    pub fn transport(&self) -> &T {
+        &self.bus().transport
+    }
+
+    /// How many goals were clamped to a joint range so far.
+    pub fn clamp_count(&self) -> u64 {
+        self.bus().clamp_count
+    }
+
+    /// The last feedback of every motor (motor-side units, as received).
+    pub fn last_feedback(&self) -> &[Option<MitFeedback>] {
+        &self.bus().feedback
+    }
+
+    /// Makes the present position every motor's zero (torque must be off: `Connected`).
+    pub fn set_zero(&mut self) -> Result<(), DriverError> {
+        self.operate(
+            "set zero",
+            &[GroupState::Connected],
+            |bus, _| bus.broadcast_special(mit::SET_ZERO, true),
+            |s| s,
+        )
+    }
+
+    /// Clears latched motor faults (then `enable` again).
+    pub fn clear_faults(&mut self) -> Result<(), DriverError> {
+        self.operate(
+            "clear faults",
+            &ANY_STATE,
+            |bus, _| bus.broadcast_special(mit::CLEAR_FAULT, true),
+            |s| {
+                if s == GroupState::Faulted {
+                    GroupState::Connected
+                } else {
+                    s
+                }
+            },
+        )
+    }
+}
+
+/// The bus half of a [`MitMotorGroup`]: MIT-mode motors on one CAN transport.
 #[derive(Debug)]
-pub struct MitMotorGroup<T: CanTransport> {
+pub struct MitBus<T: CanTransport> {
     config: MitGroupConfig,
     names: Vec<String>,
     ranges: Vec<JointRange>,
     limits: Vec<MitLimits>,
     transport: T,
-    state: GroupState,
-    clock: Arc<dyn Clock>,
     feedback: Vec<Option<MitFeedback>>,
     clamp_count: u64,
     /// Every motor's `(kp, kd)` as configured, restored when an override is lifted.
     file_gains: Vec<(f64, f64)>,
 }
 
-impl<T: CanTransport> MitMotorGroup<T> {
-    /// A group on `transport` (already started, e.g. `SlcanTransport::start`).
-    pub fn new(config: MitGroupConfig, transport: T) -> Result<Self, DriverError> {
+impl<T: CanTransport> MitBus<T> {
+    fn new(config: MitGroupConfig, transport: T) -> Result<Self, DriverError> {
         config.validate()?;
         let n = config.motors.len();
         Ok(Self {
@@ -252,49 +310,9 @@ impl<T: CanTransport> MitMotorGroup<T> {
             file_gains: config.motors.iter().map(|m| (m.kp, m.kd)).collect(),
             config,
             transport,
-            state: GroupState::Disconnected,
-            clock: Arc::new(SystemClock),
             feedback: vec![None; n],
             clamp_count: 0,
         })
-    }
-
-    /// Uses `clock` for soft-start waits.
-    pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
-        self.clock = clock;
-        self
-    }
-
-    /// The transport (e.g. to inspect a fake's record).
-    pub fn transport(&self) -> &T {
-        &self.transport
-    }
-
-    /// How many goals were clamped to a joint range so far.
-    pub fn clamp_count(&self) -> u64 {
-        self.clamp_count
-    }
-
-    /// The last feedback of every motor (motor-side units, as received).
-    pub fn last_feedback(&self) -> &[Option<MitFeedback>] {
-        &self.feedback
-    }
-
-    /// Makes the present position every motor's zero (torque must be off: `Connected`).
-    pub fn set_zero(&mut self) -> Result<(), DriverError> {
-        self.state.require("set zero", &[GroupState::Connected])?;
-        self.broadcast_special(mit::SET_ZERO, true)
-            .map_err(|e| self.fault(e))
-    }
-
-    /// Clears latched motor faults (then `enable` again).
-    pub fn clear_faults(&mut self) -> Result<(), DriverError> {
-        self.broadcast_special(mit::CLEAR_FAULT, true)
-            .map_err(|e| self.fault(e))?;
-        if self.state == GroupState::Faulted {
-            self.state = GroupState::Connected;
-        }
-        Ok(())
     }
 
     fn id(&self, i: usize) -> CanId {
@@ -442,39 +460,6 @@ impl<T: CanTransport> MitMotorGroup<T> {
         self.command_frames(&p, None, None, |m| (0.0, m.damp_kd))
     }
 
-    fn enter_safe_state(&mut self) {
-        let was_on = matches!(
-            self.state,
-            GroupState::Enabled | GroupState::Holding | GroupState::Damping
-        );
-        let action = if was_on {
-            self.config.stop_action
-        } else {
-            StopAction::DisableTorque
-        };
-        let frames = match action {
-            StopAction::DisableTorque => Ok((0..self.names.len())
-                .map(|i| CanFrame::new8(self.id(i), mit::DISABLE))
-                .collect()),
-            StopAction::Hold => self.hold_frames(),
-            StopAction::Damp => self.damp_frames(),
-        };
-        if let Ok(frames) = frames {
-            for f in &frames {
-                let _ = self.transport.send(f);
-            }
-        }
-        self.state = GroupState::Faulted;
-    }
-
-    fn fault(&mut self, err: DriverError) -> DriverError {
-        if err.is_refusal() {
-            return err;
-        }
-        self.enter_safe_state();
-        err
-    }
-
     /// Writes the motors' command timeout (if configured), then drops whatever they answer
     /// within the feedback timeout: a register reply is not MIT feedback.
     fn write_command_timeout(&mut self) -> Result<(), DriverError> {
@@ -496,40 +481,117 @@ impl<T: CanTransport> MitMotorGroup<T> {
         {}
         Ok(())
     }
-
-    fn enable_inner(
-        &mut self,
-        first_target: &JointTargets,
-        soft_start: &SoftStart,
-    ) -> Result<(), DriverError> {
-        self.write_command_timeout()?;
-        self.broadcast_special(mit::ENABLE, true)?;
-        // Hold where the motors are before ramping, so torque comes on without a jump.
-        let hold = self.hold_frames()?;
-        self.exchange(&hold)?;
-        self.state = GroupState::Enabled;
-        let from = self.present_positions();
-        let period = soft_start.period();
-        let waypoints = soft_start.waypoints(&from, &first_target.positions_rad);
-        let last = waypoints.len().saturating_sub(1);
-        for (k, wp) in waypoints.into_iter().enumerate() {
-            let t = JointTargets {
-                positions_rad: wp,
-                velocities_rad_s: None,
-                torques_nm: None,
-            };
-            self.send_positions(&t)?;
-            if k < last {
-                self.clock.sleep(period);
-            }
-        }
-        Ok(())
-    }
 }
 
-impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
+impl<T: CanTransport> GroupBus for MitBus<T> {
     fn joint_names(&self) -> &[String] {
         &self.names
+    }
+
+    fn stop_action(&self) -> StopAction {
+        self.config.stop_action
+    }
+
+    /// Sends disable to every motor and requires an answer from each.
+    fn connect(&mut self) -> Result<(), DriverError> {
+        self.broadcast_special(mit::DISABLE, true)
+    }
+
+    /// Refuses an out-of-range first target (policy `Reject`) before torque comes on.
+    fn check_enable(
+        &self,
+        first_target: &JointTargets,
+        _soft_start: &SoftStart,
+    ) -> Result<(), DriverError> {
+        apply_limits(
+            &self.names,
+            &self.ranges,
+            self.config.limit_policy,
+            &first_target.positions_rad,
+        )
+        .map(|_| ())
+    }
+
+    /// The motors' command timeout, enable, then a hold where the motors are (so torque comes
+    /// on without a jump); the ramp starts from there.
+    fn torque_on(&mut self, _from: GroupState) -> Result<Vec<f64>, DriverError> {
+        self.write_command_timeout()?;
+        self.broadcast_special(mit::ENABLE, true)?;
+        let hold = self.hold_frames()?;
+        self.exchange(&hold)?;
+        Ok(self.present_positions())
+    }
+
+    fn send(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
+        self.send_positions(targets)
+    }
+
+    /// The state from the latest feedback round (every command is answered).
+    fn read_state(&mut self) -> Result<JointState, DriverError> {
+        let mut s = JointState::default();
+        for (i, m) in self.config.motors.iter().enumerate() {
+            let Some(fb) = self.feedback[i] else {
+                return Err(DriverError::MotorNotResponding {
+                    joint: self.names[i].clone(),
+                    motor_id: (m.motor_id & 0xFF) as u8,
+                    timeout_ms: self.config.feedback_timeout_ms,
+                });
+            };
+            s.positions_rad
+                .push(m.sign() * (fb.position_rad - m.zero_offset_rad));
+            s.velocities_rad_s.push(m.sign() * fb.velocity_rad_s);
+            s.efforts_nm.push(m.sign() * fb.torque_nm);
+        }
+        Ok(s)
+    }
+
+    fn hold(&mut self, from: GroupState) -> Result<(), DriverError> {
+        if from == GroupState::Connected {
+            self.broadcast_special(mit::ENABLE, true)?;
+        }
+        let frames = self.hold_frames()?;
+        self.exchange(&frames)
+    }
+
+    fn damp(&mut self, from: GroupState) -> Result<(), DriverError> {
+        if from == GroupState::Connected {
+            self.broadcast_special(mit::ENABLE, true)?;
+        }
+        let frames = self.damp_frames()?;
+        self.exchange(&frames)
+    }
+
+    fn disable(&mut self) -> Result<(), DriverError> {
+        // Every motor is sent its disable frame before the wait for replies can fail.
+        self.broadcast_special(mit::DISABLE, true)
+    }
+
+    /// Damping: the damp command again (fresh feedback, and the motors' own timeout fed).
+    fn refresh(&mut self, state: GroupState) -> Result<(), DriverError> {
+        if state != GroupState::Damping {
+            return Ok(());
+        }
+        let frames = self.damp_frames()?;
+        self.exchange(&frames)
+    }
+
+    /// The action's frames to every motor, without waiting for replies (a silent motor must
+    /// not keep the others from theirs).
+    fn fault_stop(&mut self, action: StopAction) -> Result<(), DriverError> {
+        let frames = match action {
+            StopAction::DisableTorque => (0..self.names.len())
+                .map(|i| CanFrame::new8(self.id(i), mit::DISABLE))
+                .collect(),
+            StopAction::Hold => self.hold_frames()?,
+            StopAction::Damp => self.damp_frames()?,
+        };
+        let mut first_error = None;
+        for f in &frames {
+            if let Err(e) = self.transport.send(f) {
+                first_error.get_or_insert(e);
+            }
+        }
+        first_error.map_or(Ok(()), |e| Err(e.into()))
     }
 
     fn set_gain_override(&mut self, kp: Option<f64>, kd: Option<f64>) -> Result<(), DriverError> {
@@ -552,159 +614,17 @@ impl<T: CanTransport> JointGroup for MitMotorGroup<T> {
         }
         Ok(())
     }
-
-    fn state(&self) -> GroupState {
-        self.state
-    }
-
-    fn stop_action(&self) -> StopAction {
-        self.config.stop_action
-    }
-
-    /// Sends disable to every motor and requires an answer from each.
-    fn connect(&mut self) -> Result<(), DriverError> {
-        self.state = GroupState::Disconnected;
-        match self.broadcast_special(mit::DISABLE, true) {
-            Ok(()) => {
-                self.state = GroupState::Connected;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
-        }
-    }
-
-    fn enable(
-        &mut self,
-        first_target: &JointTargets,
-        soft_start: &SoftStart,
-    ) -> Result<(), DriverError> {
-        check_targets(&self.names, first_target)?;
-        soft_start.validate()?;
-        apply_limits(
-            &self.names,
-            &self.ranges,
-            self.config.limit_policy,
-            &first_target.positions_rad,
-        )?;
-        self.state.require("enable", &GroupState::CONNECTED)?;
-        self.enable_inner(first_target, soft_start)
-            .map_err(|e| self.fault(e))
-    }
-
-    fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
-        check_targets(&self.names, targets)?;
-        self.state
-            .require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
-        match self.send_positions(targets) {
-            Ok(()) => {
-                self.state = GroupState::Enabled;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
-        }
-    }
-
-    /// The state from the latest feedback round (every command is answered).
-    fn read_state(&mut self) -> Result<JointState, DriverError> {
-        self.state.require("read state", &GroupState::CONNECTED)?;
-        let mut s = JointState::default();
-        for (i, m) in self.config.motors.iter().enumerate() {
-            let Some(fb) = self.feedback[i] else {
-                return Err(DriverError::MotorNotResponding {
-                    joint: self.names[i].clone(),
-                    motor_id: (m.motor_id & 0xFF) as u8,
-                    timeout_ms: self.config.feedback_timeout_ms,
-                });
-            };
-            s.positions_rad
-                .push(m.sign() * (fb.position_rad - m.zero_offset_rad));
-            s.velocities_rad_s.push(m.sign() * fb.velocity_rad_s);
-            s.efforts_nm.push(m.sign() * fb.torque_nm);
-        }
-        Ok(s)
-    }
-
-    fn hold(&mut self) -> Result<(), DriverError> {
-        self.state.require("hold", &GroupState::CONNECTED)?;
-        let result = (|| {
-            if self.state == GroupState::Connected {
-                self.broadcast_special(mit::ENABLE, true)?;
-            }
-            let frames = self.hold_frames()?;
-            self.exchange(&frames)
-        })();
-        match result {
-            Ok(()) => {
-                self.state = GroupState::Holding;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
-        }
-    }
-
-    fn damp(&mut self) -> Result<(), DriverError> {
-        self.state.require("damp", &GroupState::CONNECTED)?;
-        let result = (|| {
-            if self.state == GroupState::Connected {
-                self.broadcast_special(mit::ENABLE, true)?;
-            }
-            let frames = self.damp_frames()?;
-            self.exchange(&frames)
-        })();
-        match result {
-            Ok(()) => {
-                self.state = GroupState::Damping;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
-        }
-    }
-
-    /// Damping: the damp command again (fresh feedback, and the motors' own timeout fed).
-    fn refresh(&mut self) -> Result<(), DriverError> {
-        if self.state != GroupState::Damping {
-            return Ok(());
-        }
-        let result = self.damp_frames().and_then(|f| self.exchange(&f));
-        result.map_err(|e| self.fault(e))
-    }
-
-    fn disable(&mut self) -> Result<(), DriverError> {
-        match self.broadcast_special(mit::DISABLE, true) {
-            Ok(()) => {
-                self.state = GroupState::Connected;
-                Ok(())
-            }
-            Err(e) => {
-                // Every motor was still sent its disable frame before the wait failed.
-                self.state = GroupState::Faulted;
-                Err(e)
-            }
-        }
-    }
-}
-
-impl<T: CanTransport> Drop for MitMotorGroup<T> {
-    /// Dropping the driver is a stop: the configured stop action, best effort.
-    fn drop(&mut self) {
-        if matches!(
-            self.state,
-            GroupState::Enabled | GroupState::Holding | GroupState::Damping
-        ) {
-            let _ = self.stop();
-        }
-    }
 }
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
-    use std::sync::Mutex;
     use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
 
     use super::*;
     use crate::can::transport::FakeCanTransport;
-    use crate::joint::ManualClock;
+    use crate::joint::{JointGroup, ManualClock};
 
     /// Ideal MIT motors: they go where commanded and answer every frame.
     fn motors_peer(ids: &[u16], silent: Arc<AtomicBool>) -> FakeCanTransport {
