@@ -10,7 +10,6 @@
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use dynamixel2::instructions::SyncWriteData;
 use dynamixel2::serial2::SerialPort;
@@ -21,9 +20,9 @@ use super::control_table::x_series;
 use super::units::DynamixelJointConfig;
 use crate::error::{DriverError, GroupState};
 use crate::joint::{
-    Clock, JointGroup, JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction,
-    SystemClock, apply_limits, check_targets,
+    JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction, apply_limits,
 };
+use crate::lifecycle::{GroupBus, Lifecycle};
 
 /// Default baud rate of an OP3-class bus.
 pub const DEFAULT_BAUD_RATE: u32 = 1_000_000;
@@ -171,17 +170,41 @@ struct Present {
     position: i32,
 }
 
-/// A Dynamixel X-series joint group (see the module doc for the sequence of every operation).
+/// A Dynamixel X-series joint group (see the module doc for the sequence of every operation):
+/// [`DynamixelBus`] under the shared [`Lifecycle`].
+pub type DynamixelJointGroup = Lifecycle<DynamixelBus>;
+
+impl DynamixelJointGroup {
+    /// A group on an already open serial port (e.g. one end of `SerialPort::pair()`).
+    pub fn new(config: DynamixelConfig, port: SerialPort) -> Result<Self, DriverError> {
+        DynamixelBus::build(config, PortSource::Port(Some(port))).map(Lifecycle::from_bus)
+    }
+
+    /// A group on the serial device at `path`, opened at `config.baud_rate` by `connect`.
+    pub fn open(config: DynamixelConfig, path: impl Into<PathBuf>) -> Result<Self, DriverError> {
+        DynamixelBus::build(config, PortSource::Path(path.into())).map(Lifecycle::from_bus)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DynamixelConfig {
+        &self.bus().config
+    }
+
+    /// How many goals were clamped to a joint range so far.
+    pub fn clamp_count(&self) -> u64 {
+        self.bus().clamp_count
+    }
+}
+
+/// The bus half of a [`DynamixelJointGroup`]: one serial bus and its servos.
 #[derive(Debug)]
-pub struct DynamixelJointGroup {
+pub struct DynamixelBus {
     config: DynamixelConfig,
     names: Vec<String>,
     ranges: Vec<JointRange>,
     ids: Vec<u8>,
     source: PortSource,
     bus: Option<DxlBus>,
-    state: GroupState,
-    clock: Arc<dyn Clock>,
     last_present: Option<Vec<i32>>,
     clamp_count: u64,
 }
@@ -209,17 +232,7 @@ fn map_write(operation: &'static str, e: WriteError) -> DriverError {
     }
 }
 
-impl DynamixelJointGroup {
-    /// A group on an already open serial port (e.g. one end of `SerialPort::pair()`).
-    pub fn new(config: DynamixelConfig, port: SerialPort) -> Result<Self, DriverError> {
-        Self::build(config, PortSource::Port(Some(port)))
-    }
-
-    /// A group on the serial device at `path`, opened at `config.baud_rate` by `connect`.
-    pub fn open(config: DynamixelConfig, path: impl Into<PathBuf>) -> Result<Self, DriverError> {
-        Self::build(config, PortSource::Path(path.into()))
-    }
-
+impl DynamixelBus {
     fn build(config: DynamixelConfig, source: PortSource) -> Result<Self, DriverError> {
         config.validate()?;
         Ok(Self {
@@ -229,34 +242,17 @@ impl DynamixelJointGroup {
             config,
             source,
             bus: None,
-            state: GroupState::Disconnected,
-            clock: Arc::new(SystemClock),
             last_present: None,
             clamp_count: 0,
         })
     }
 
-    /// Uses `clock` for the soft-start waits.
-    pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
-        self.clock = clock;
-        self
-    }
-
-    /// The configuration.
-    pub fn config(&self) -> &DynamixelConfig {
-        &self.config
-    }
-
-    /// How many goals were clamped to a joint range so far.
-    pub fn clamp_count(&self) -> u64 {
-        self.clamp_count
-    }
-
     fn bus(&mut self, operation: &'static str) -> Result<&mut DxlBus, DriverError> {
-        let state = self.state;
-        self.bus
-            .as_mut()
-            .ok_or(DriverError::NotEnabled { operation, state })
+        // No port before `connect` opened it.
+        self.bus.as_mut().ok_or(DriverError::NotEnabled {
+            operation,
+            state: GroupState::Disconnected,
+        })
     }
 
     fn open_bus(&mut self) -> Result<(), DriverError> {
@@ -624,8 +620,12 @@ impl DynamixelJointGroup {
     }
 
     /// Torque off, position mode, goal = present, torque on, watchdog armed.
-    fn torque_on_at_present(&mut self, operation: &'static str) -> Result<(), DriverError> {
-        if matches!(self.state, GroupState::Damping | GroupState::Connected) {
+    fn torque_on_at_present(
+        &mut self,
+        operation: &'static str,
+        from: GroupState,
+    ) -> Result<(), DriverError> {
+        if matches!(from, GroupState::Damping | GroupState::Connected) {
             self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, operation)?;
             self.write_u8_each(
                 x_series::OPERATING_MODE.address,
@@ -644,44 +644,6 @@ impl DynamixelJointGroup {
         Ok(())
     }
 
-    /// Best-effort safe state after a fault; the caller returns the original error.
-    fn enter_safe_state(&mut self) {
-        let was_on = matches!(
-            self.state,
-            GroupState::Enabled | GroupState::Holding | GroupState::Damping
-        );
-        let action = if was_on {
-            self.config.stop_action
-        } else {
-            StopAction::DisableTorque
-        };
-        if self.bus.is_some() {
-            let _ = match action {
-                StopAction::DisableTorque => {
-                    self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, "fault torque off")
-                }
-                StopAction::Hold => match self.last_present.clone() {
-                    Some(ticks) => self.sync_write_goal_ticks(&ticks),
-                    None => self.sync_write_u8_all(
-                        x_series::TORQUE_ENABLE.address,
-                        0,
-                        "fault torque off",
-                    ),
-                },
-                StopAction::Damp => self.damp_broadcast(),
-            };
-        }
-        self.state = GroupState::Faulted;
-    }
-
-    fn fault(&mut self, err: DriverError) -> DriverError {
-        if err.is_refusal() {
-            return err;
-        }
-        self.enter_safe_state();
-        err
-    }
-
     /// Damping with broadcasts only, for use when some servo may not answer.
     fn damp_broadcast(&mut self) -> Result<(), DriverError> {
         const OP: &str = "damp";
@@ -695,8 +657,19 @@ impl DynamixelJointGroup {
         self.sync_write_u32_all(x_series::GOAL_VELOCITY.address, &zeros, OP)?;
         self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 1, OP)
     }
+}
 
-    fn connect_inner(&mut self) -> Result<(), DriverError> {
+impl GroupBus for DynamixelBus {
+    fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    fn stop_action(&self) -> StopAction {
+        self.config.stop_action
+    }
+
+    /// Opens the port (once; the same port after a fault) and runs the start-up checks.
+    fn connect(&mut self) -> Result<(), DriverError> {
         const OP: &str = "start-up checks";
         self.open_bus()?;
         for i in 0..self.ids.len() {
@@ -726,97 +699,13 @@ impl DynamixelJointGroup {
         Ok(())
     }
 
-    fn enable_inner(
-        &mut self,
+    /// A soft start whose waypoints are further apart than the watchdog would trip it; an
+    /// out-of-range first target (policy `Reject`) is refused before torque comes on.
+    fn check_enable(
+        &self,
         first_target: &JointTargets,
         soft_start: &SoftStart,
     ) -> Result<(), DriverError> {
-        const OP: &str = "enable";
-        self.torque_on_at_present(OP)?;
-        self.state = GroupState::Enabled;
-        let from: Vec<f64> = match &self.last_present {
-            Some(ticks) => self
-                .config
-                .joints
-                .iter()
-                .zip(ticks)
-                .map(|(j, &t)| j.ticks_to_rad(t))
-                .collect(),
-            None => first_target.positions_rad.clone(),
-        };
-        let period = soft_start.period();
-        let waypoints = soft_start.waypoints(&from, &first_target.positions_rad);
-        let last = waypoints.len().saturating_sub(1);
-        for (k, wp) in waypoints.iter().enumerate() {
-            self.write_goals(wp)?;
-            if k < last {
-                self.clock.sleep(period);
-            }
-        }
-        Ok(())
-    }
-
-    fn damp_inner(&mut self) -> Result<(), DriverError> {
-        const OP: &str = "damp";
-        self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, OP)?;
-        self.write_u8_each(
-            x_series::OPERATING_MODE.address,
-            x_series::operating_mode::VELOCITY,
-            OP,
-        )?;
-        let zeros = vec![0u32; self.ids.len()];
-        self.sync_write_u32_all(x_series::GOAL_VELOCITY.address, &zeros, OP)?;
-        self.write_u8_each(x_series::TORQUE_ENABLE.address, 1, OP)
-    }
-
-    fn read_state_inner(&mut self) -> Result<JointState, DriverError> {
-        let present = self.sync_read_present("sync read of present state")?;
-        let mut s = JointState {
-            positions_rad: Vec::with_capacity(present.len()),
-            velocities_rad_s: Vec::with_capacity(present.len()),
-            efforts_nm: Vec::with_capacity(present.len()),
-        };
-        for (p, j) in present.iter().zip(&self.config.joints) {
-            s.positions_rad.push(j.ticks_to_rad(p.position));
-            s.velocities_rad_s.push(j.velocity_to_rad_s(p.velocity));
-            s.efforts_nm.push(j.current_to_nm(p.current));
-        }
-        Ok(s)
-    }
-}
-
-impl JointGroup for DynamixelJointGroup {
-    fn joint_names(&self) -> &[String] {
-        &self.names
-    }
-
-    fn state(&self) -> GroupState {
-        self.state
-    }
-
-    fn stop_action(&self) -> StopAction {
-        self.config.stop_action
-    }
-
-    /// Runs the start-up checks again after a fault (same port).
-    fn connect(&mut self) -> Result<(), DriverError> {
-        self.state = GroupState::Disconnected;
-        match self.connect_inner() {
-            Ok(()) => {
-                self.state = GroupState::Connected;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
-        }
-    }
-
-    fn enable(
-        &mut self,
-        first_target: &JointTargets,
-        soft_start: &SoftStart,
-    ) -> Result<(), DriverError> {
-        check_targets(&self.names, first_target)?;
-        soft_start.validate()?;
         if self.config.watchdog_ms > 0
             && soft_start.duration_s > 0.0
             && 1000.0 / soft_start.rate_hz >= f64::from(self.config.watchdog_ms)
@@ -830,90 +719,92 @@ impl JointGroup for DynamixelJointGroup {
                 ),
             });
         }
-        // Refuse an out-of-range first target before torque comes on.
         apply_limits(
             &self.names,
             &self.ranges,
             self.config.limit_policy,
             &first_target.positions_rad,
-        )?;
-        self.state.require("enable", &GroupState::CONNECTED)?;
-        self.enable_inner(first_target, soft_start)
-            .map_err(|e| self.fault(e))
+        )
+        .map(|_| ())
     }
 
-    fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
-        check_targets(&self.names, targets)?;
-        self.state
-            .require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
-        match self.write_goals(&targets.positions_rad) {
-            Ok(()) => {
-                self.state = GroupState::Enabled;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
-        }
+    fn torque_on(&mut self, from: GroupState) -> Result<Vec<f64>, DriverError> {
+        self.torque_on_at_present("enable", from)?;
+        // The sync read of the present block above filled it.
+        let ticks = self.last_present.as_deref().unwrap_or_default();
+        Ok(self
+            .config
+            .joints
+            .iter()
+            .zip(ticks)
+            .map(|(j, &t)| j.ticks_to_rad(t))
+            .collect())
+    }
+
+    fn send(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
+        self.write_goals(&targets.positions_rad)
     }
 
     fn read_state(&mut self) -> Result<JointState, DriverError> {
-        self.state.require("read state", &GroupState::CONNECTED)?;
-        self.read_state_inner().map_err(|e| self.fault(e))
+        let present = self.sync_read_present("sync read of present state")?;
+        let mut s = JointState {
+            positions_rad: Vec::with_capacity(present.len()),
+            velocities_rad_s: Vec::with_capacity(present.len()),
+            efforts_nm: Vec::with_capacity(present.len()),
+        };
+        for (p, j) in present.iter().zip(&self.config.joints) {
+            s.positions_rad.push(j.ticks_to_rad(p.position));
+            s.velocities_rad_s.push(j.velocity_to_rad_s(p.velocity));
+            s.efforts_nm.push(j.current_to_nm(p.current));
+        }
+        Ok(s)
     }
 
-    fn hold(&mut self) -> Result<(), DriverError> {
-        self.state.require("hold", &GroupState::CONNECTED)?;
-        let result = if matches!(self.state, GroupState::Enabled | GroupState::Holding) {
+    fn hold(&mut self, from: GroupState) -> Result<(), DriverError> {
+        if matches!(from, GroupState::Enabled | GroupState::Holding) {
             self.write_goals_at_present("hold")
         } else {
-            self.torque_on_at_present("hold")
-        };
-        match result {
-            Ok(()) => {
-                self.state = GroupState::Holding;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
+            self.torque_on_at_present("hold", from)
         }
     }
 
-    fn damp(&mut self) -> Result<(), DriverError> {
-        self.state.require("damp", &GroupState::CONNECTED)?;
-        match self.damp_inner() {
-            Ok(()) => {
-                self.state = GroupState::Damping;
-                Ok(())
-            }
-            Err(e) => Err(self.fault(e)),
-        }
+    fn damp(&mut self, _from: GroupState) -> Result<(), DriverError> {
+        const OP: &str = "damp";
+        self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, OP)?;
+        self.write_u8_each(
+            x_series::OPERATING_MODE.address,
+            x_series::operating_mode::VELOCITY,
+            OP,
+        )?;
+        let zeros = vec![0u32; self.ids.len()];
+        self.sync_write_u32_all(x_series::GOAL_VELOCITY.address, &zeros, OP)?;
+        self.write_u8_each(x_series::TORQUE_ENABLE.address, 1, OP)
     }
 
+    /// A broadcast: reaches every servo that still listens. No port: nothing to turn off.
     fn disable(&mut self) -> Result<(), DriverError> {
         if self.bus.is_none() {
             return Ok(());
         }
-        match self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, "torque off") {
-            Ok(()) => {
-                if self.state != GroupState::Faulted {
-                    self.state = GroupState::Connected;
-                }
-                Ok(())
-            }
-            Err(e) => {
-                self.state = GroupState::Faulted;
-                Err(e)
-            }
-        }
+        self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, "torque off")
     }
-}
 
-impl Drop for DynamixelJointGroup {
-    /// Dropping the driver is a stop: the configured stop action, best effort.
-    fn drop(&mut self) {
-        if matches!(
-            self.state,
-            GroupState::Enabled | GroupState::Holding | GroupState::Damping
-        ) {
-            let _ = self.stop();
+    /// Broadcasts only (no servo's reply is awaited): hold re-sends the last goals read,
+    /// torque off when none was read.
+    fn fault_stop(&mut self, action: StopAction) -> Result<(), DriverError> {
+        if self.bus.is_none() {
+            return Ok(());
+        }
+        const OFF: &str = "fault torque off";
+        match action {
+            StopAction::DisableTorque => {
+                self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, OFF)
+            }
+            StopAction::Hold => match self.last_present.clone() {
+                Some(ticks) => self.sync_write_goal_ticks(&ticks),
+                None => self.sync_write_u8_all(x_series::TORQUE_ENABLE.address, 0, OFF),
+            },
+            StopAction::Damp => self.damp_broadcast(),
         }
     }
 }
@@ -922,6 +813,7 @@ impl Drop for DynamixelJointGroup {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use crate::joint::JointGroup;
 
     fn joints(n: u8) -> Vec<DynamixelJointConfig> {
         (1..=n)

@@ -19,7 +19,7 @@ pub use codec::{
 };
 pub use control_table::{Register, x_series};
 pub use driver::{
-    DEFAULT_BAUD_RATE, DEFAULT_READ_RETRIES, DEFAULT_WATCHDOG_MS, DynamixelConfig,
+    DEFAULT_BAUD_RATE, DEFAULT_READ_RETRIES, DEFAULT_WATCHDOG_MS, DynamixelBus, DynamixelConfig,
     DynamixelJointGroup,
 };
 #[cfg(any(test, feature = "emulator"))]
