@@ -11,7 +11,6 @@
 //! | `position`, `velocity`, `effort` all empty (names only) | torque off |
 //! `hold` sends the last measured positions as targets.
 
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use ::zenoh::Session;
@@ -25,9 +24,9 @@ use super::session::{
 };
 use crate::error::{DriverError, GroupState};
 use crate::joint::{
-    Clock, JointGroup, JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction,
-    SystemClock, apply_limits, check_targets,
+    JointRange, JointState, JointTargets, LimitPolicy, SoftStart, StopAction, apply_limits,
 };
+use crate::lifecycle::{GroupBus, Lifecycle};
 
 /// Default wait for a feedback message after a command.
 pub const DEFAULT_FEEDBACK_TIMEOUT_MS: u64 = 100;
@@ -250,17 +249,46 @@ struct Link {
     validity_sent: Option<Instant>,
 }
 
-/// A joint group over zenoh.
-pub struct ZenohJointGroup {
+/// A joint group over zenoh: [`ZenohBus`] under the shared [`Lifecycle`].
+pub type ZenohJointGroup = Lifecycle<ZenohBus>;
+
+impl ZenohJointGroup {
+    /// Validates the config; opens nothing until `connect`.
+    pub fn new(cfg: ZenohGroupConfig) -> Result<Self, DriverError> {
+        ZenohBus::new(cfg).map(Lifecycle::from_bus)
+    }
+
+    /// Uses an existing session (e.g. the daemon's) instead of opening one from the config.
+    pub fn with_session(mut self, session: Session) -> Self {
+        self.bus_mut().shared_session = Some(session);
+        self
+    }
+
+    /// The key commands are published on.
+    pub fn command_key(&self) -> &str {
+        &self.bus().command_key
+    }
+
+    /// The key feedback is expected on.
+    pub fn feedback_key(&self) -> &str {
+        &self.bus().feedback_key
+    }
+
+    /// What the group has done so far.
+    pub fn counters(&self) -> ZenohGroupCounters {
+        self.bus().counters
+    }
+}
+
+/// The bus half of a [`ZenohJointGroup`]: its session, keys and latest feedback.
+pub struct ZenohBus {
     cfg: ZenohGroupConfig,
     names: Vec<String>,
     ranges: Vec<JointRange>,
     command_key: String,
     feedback_key: String,
-    state: GroupState,
     shared_session: Option<Session>,
     link: Option<Link>,
-    clock: Arc<dyn Clock>,
     /// The newest measured state and whether it arrived since the last command / read.
     latest: Option<JointState>,
     fresh: bool,
@@ -270,20 +298,19 @@ pub struct ZenohJointGroup {
     started: Instant,
 }
 
-impl std::fmt::Debug for ZenohJointGroup {
+impl std::fmt::Debug for ZenohBus {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ZenohJointGroup")
+        f.debug_struct("ZenohBus")
             .field("command_key", &self.command_key)
             .field("feedback_key", &self.feedback_key)
-            .field("state", &self.state)
+            .field("linked", &self.link.is_some())
             .field("counters", &self.counters)
             .finish_non_exhaustive()
     }
 }
 
-impl ZenohJointGroup {
-    /// Validates the config; opens nothing until `connect`.
-    pub fn new(cfg: ZenohGroupConfig) -> Result<Self, DriverError> {
+impl ZenohBus {
+    fn new(cfg: ZenohGroupConfig) -> Result<Self, DriverError> {
         cfg.validate()?;
         let command_key = cfg.command_key()?;
         let feedback_key = cfg.feedback_key()?;
@@ -300,10 +327,8 @@ impl ZenohJointGroup {
             command_key,
             feedback_key,
             cfg,
-            state: GroupState::Disconnected,
             shared_session: None,
             link: None,
-            clock: Arc::new(SystemClock),
             latest: None,
             fresh: false,
             order: None,
@@ -312,35 +337,12 @@ impl ZenohJointGroup {
         })
     }
 
-    /// Uses an existing session (e.g. the daemon's) instead of opening one from the config.
-    pub fn with_session(mut self, session: Session) -> Self {
-        self.shared_session = Some(session);
-        self
-    }
-
-    /// Injects the clock the soft start sleeps on.
-    pub fn with_clock(mut self, clock: Arc<dyn Clock>) -> Self {
-        self.clock = clock;
-        self
-    }
-
-    pub fn command_key(&self) -> &str {
-        &self.command_key
-    }
-
-    pub fn feedback_key(&self) -> &str {
-        &self.feedback_key
-    }
-
-    pub fn counters(&self) -> ZenohGroupCounters {
-        self.counters
-    }
-
     fn link(&mut self, operation: &'static str) -> Result<&mut Link, DriverError> {
-        let state = self.state;
-        self.link
-            .as_mut()
-            .ok_or(DriverError::NotEnabled { operation, state })
+        // No link before `connect` made one (or after it failed).
+        self.link.as_mut().ok_or(DriverError::NotEnabled {
+            operation,
+            state: GroupState::Disconnected,
+        })
     }
 
     fn stamp(&self) -> Stamp {
@@ -488,19 +490,9 @@ impl ZenohJointGroup {
         })
     }
 
-    /// Puts the group in its stop action after a fault (best effort: the link may be the
-    /// fault), then returns the fault.
-    fn fault(&mut self, e: DriverError) -> DriverError {
-        if !e.is_refusal() {
-            let _ = self.send_stop_action();
-            self.state = GroupState::Faulted;
-        }
-        e
-    }
-
-    fn send_stop_action(&mut self) -> Result<(), DriverError> {
+    fn send_stop_action(&mut self, action: StopAction) -> Result<(), DriverError> {
         let n = self.names.len();
-        match self.cfg.stop_action {
+        match action {
             StopAction::DisableTorque => self.publish(Vec::new(), Vec::new(), Vec::new()),
             StopAction::Damp => self.publish(Vec::new(), vec![0.0; n], Vec::new()),
             StopAction::Hold => match self.latest.clone() {
@@ -512,7 +504,6 @@ impl ZenohJointGroup {
     }
 
     fn limited(&mut self, targets: &JointTargets) -> Result<Vec<f64>, DriverError> {
-        check_targets(&self.names, targets)?;
         let (positions, clamped) = apply_limits(
             &self.names,
             &self.ranges,
@@ -522,22 +513,8 @@ impl ZenohJointGroup {
         self.counters.targets_clamped += clamped as u64;
         Ok(positions)
     }
-}
 
-impl JointGroup for ZenohJointGroup {
-    fn joint_names(&self) -> &[String] {
-        &self.names
-    }
-
-    fn state(&self) -> GroupState {
-        self.state
-    }
-
-    fn stop_action(&self) -> StopAction {
-        self.cfg.stop_action
-    }
-
-    fn connect(&mut self) -> Result<(), DriverError> {
+    fn open_link(&mut self) -> Result<(), DriverError> {
         let session = match &self.shared_session {
             Some(s) => s.clone(),
             None => self.cfg.session.open()?,
@@ -563,99 +540,96 @@ impl JointGroup for ZenohJointGroup {
         });
         self.order = None;
         self.fresh = false;
-        match self.wait_fresh(self.cfg.connect_timeout_ms) {
-            Ok(_) => {
-                self.state = GroupState::Connected;
-                Ok(())
-            }
-            Err(e) => {
-                self.link = None;
-                self.state = GroupState::Disconnected;
-                Err(e)
-            }
-        }
-    }
-
-    fn enable(
-        &mut self,
-        first_target: &JointTargets,
-        soft_start: &SoftStart,
-    ) -> Result<(), DriverError> {
-        self.state.require("enable", &GroupState::CONNECTED)?;
-        soft_start.validate()?;
-        let goal = self.limited(first_target)?;
-        let measured = match self.wait_fresh(self.cfg.feedback_timeout_ms) {
-            Ok(s) => s,
-            Err(e) => return Err(self.fault(e)),
-        };
-        for waypoint in soft_start.waypoints(&measured.positions_rad, &goal) {
-            if let Err(e) = self.publish(waypoint, Vec::new(), Vec::new()) {
-                return Err(self.fault(e));
-            }
-            self.clock.sleep(soft_start.period());
-        }
-        self.state = GroupState::Enabled;
-        Ok(())
-    }
-
-    fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
-        self.state.require("send targets", &[GroupState::Enabled])?;
-        let positions = self.limited(targets)?;
-        let r = self.publish(
-            positions,
-            targets.velocities_rad_s.clone().unwrap_or_default(),
-            targets.torques_nm.clone().unwrap_or_default(),
-        );
-        r.map_err(|e| self.fault(e))
-    }
-
-    fn read_state(&mut self) -> Result<JointState, DriverError> {
-        self.state.require("read state", &GroupState::CONNECTED)?;
-        let r = self.wait_fresh(self.cfg.feedback_timeout_ms);
-        r.map_err(|e| self.fault(e))
-    }
-
-    fn hold(&mut self) -> Result<(), DriverError> {
-        self.state.require("hold", &GroupState::CONNECTED)?;
-        let s = self.wait_fresh(self.cfg.feedback_timeout_ms);
-        let s = s.map_err(|e| self.fault(e))?;
-        let r = self.publish(s.positions_rad, Vec::new(), Vec::new());
-        r.map_err(|e| self.fault(e))?;
-        self.state = GroupState::Holding;
-        Ok(())
-    }
-
-    fn damp(&mut self) -> Result<(), DriverError> {
-        self.state.require("damp", &GroupState::CONNECTED)?;
-        let n = self.names.len();
-        let r = self.publish(Vec::new(), vec![0.0; n], Vec::new());
-        r.map_err(|e| self.fault(e))?;
-        self.state = GroupState::Damping;
-        Ok(())
-    }
-
-    fn disable(&mut self) -> Result<(), DriverError> {
-        if self.link.is_none() {
-            return Err(DriverError::NotEnabled {
-                operation: "disable",
-                state: self.state,
-            });
-        }
-        let r = self.publish(Vec::new(), Vec::new(), Vec::new());
-        r.map_err(|e| self.fault(e))?;
-        self.state = GroupState::Connected;
-        Ok(())
+        self.wait_fresh(self.cfg.connect_timeout_ms).map(|_| ())
     }
 }
 
-impl Drop for ZenohJointGroup {
-    fn drop(&mut self) {
-        if matches!(
-            self.state,
-            GroupState::Enabled | GroupState::Holding | GroupState::Damping
-        ) {
-            let _ = self.send_stop_action();
+impl GroupBus for ZenohBus {
+    /// A failed connect drops the link it made: nothing is left open to stop.
+    const FAILED_CONNECT: GroupState = GroupState::Disconnected;
+
+    fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    fn stop_action(&self) -> StopAction {
+        self.cfg.stop_action
+    }
+
+    /// Declares the publishers and the subscriber, then waits for the first feedback.
+    fn connect(&mut self) -> Result<(), DriverError> {
+        let r = self.open_link();
+        if r.is_err() {
+            self.link = None;
         }
+        r
+    }
+
+    /// Refuses an out-of-range first target (policy `Reject`) before anything is sent.
+    fn check_enable(
+        &self,
+        first_target: &JointTargets,
+        _soft_start: &SoftStart,
+    ) -> Result<(), DriverError> {
+        apply_limits(
+            &self.names,
+            &self.ranges,
+            self.cfg.limit_policy,
+            &first_target.positions_rad,
+        )
+        .map(|_| ())
+    }
+
+    /// JointState has no torque on: the robot side follows the first position command. The
+    /// ramp starts from fresh feedback, clamped into range like the other drivers' hold (its
+    /// waypoints go through the limits).
+    fn torque_on(&mut self, _from: GroupState) -> Result<Vec<f64>, DriverError> {
+        let measured = self.wait_fresh(self.cfg.feedback_timeout_ms)?;
+        Ok(measured
+            .positions_rad
+            .iter()
+            .zip(&self.ranges)
+            .map(|(p, r)| p.clamp(r.min_rad, r.max_rad))
+            .collect())
+    }
+
+    fn send(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
+        let positions = self.limited(targets)?;
+        self.publish(
+            positions,
+            targets.velocities_rad_s.clone().unwrap_or_default(),
+            targets.torques_nm.clone().unwrap_or_default(),
+        )
+    }
+
+    fn read_state(&mut self) -> Result<JointState, DriverError> {
+        self.wait_fresh(self.cfg.feedback_timeout_ms)
+    }
+
+    /// The last measured positions as targets, from fresh feedback.
+    fn hold(&mut self, _from: GroupState) -> Result<(), DriverError> {
+        let s = self.wait_fresh(self.cfg.feedback_timeout_ms)?;
+        self.publish(s.positions_rad, Vec::new(), Vec::new())
+    }
+
+    fn damp(&mut self, _from: GroupState) -> Result<(), DriverError> {
+        let n = self.names.len();
+        self.publish(Vec::new(), vec![0.0; n], Vec::new())
+    }
+
+    fn disable(&mut self) -> Result<(), DriverError> {
+        self.publish(Vec::new(), Vec::new(), Vec::new())
+    }
+
+    /// One publish, no feedback awaited (the link may be the fault).
+    fn fault_stop(&mut self, action: StopAction) -> Result<(), DriverError> {
+        self.send_stop_action(action)
+    }
+}
+
+impl Drop for ZenohBus {
+    /// Runs after the life cycle's own drop has sent the stop action.
+    fn drop(&mut self) {
         if let Some(link) = self.link.take() {
             drop(link.publisher);
             drop(link.subscriber);
