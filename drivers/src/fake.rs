@@ -2,14 +2,15 @@
 //! supervisor can be tested without a bus (openrr's habit).
 //!
 //! It records every call with its values, follows targets instantly (state = last target),
-//! applies the same target checks as the real drivers, and can be scripted to fail a given
-//! operation once or from its n-th call on.
+//! runs the real drivers' [`Lifecycle`] (state checks, target checks, faults), and can be
+//! scripted to fail a given operation once or on its n-th call.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use crate::error::{DriverError, GroupState};
-use crate::joint::{JointGroup, JointState, JointTargets, SoftStart, StopAction, check_targets};
+use crate::joint::{Clock, JointGroup, JointState, JointTargets, SoftStart, StopAction};
+use crate::lifecycle::{GroupBus, Lifecycle};
 
 /// One recorded call on a [`FakeJointGroup`].
 #[derive(Debug, Clone, PartialEq)]
@@ -47,100 +48,167 @@ pub struct ScriptedFailure {
     pub joint: String,
 }
 
+/// The bus half of a [`FakeJointGroup`]: the record, the scripted failures, the pose.
 #[derive(Debug)]
-struct FakeInner {
+struct FakeBus {
+    names: Vec<String>,
+    stop_action: StopAction,
     calls: Vec<JointGroupCall>,
     failures: VecDeque<ScriptedFailure>,
-    state: GroupState,
     positions_rad: Vec<f64>,
 }
 
-/// A joint group that records every call. Clones share the same record, so a test can keep
-/// one handle while the code under test owns another.
+impl FakeBus {
+    fn record(&mut self, op: FakeOperation, call: JointGroupCall) -> Result<(), DriverError> {
+        self.calls.push(call);
+        let due = self
+            .failures
+            .iter()
+            .position(|f| f.operation == op && f.nth <= 1);
+        for f in self.failures.iter_mut() {
+            if f.operation == op && f.nth > 1 {
+                f.nth -= 1;
+            }
+        }
+        match due.and_then(|pos| self.failures.remove(pos)) {
+            Some(failure) => Err(DriverError::ServoNotResponding {
+                joint: failure.joint,
+                servo_id: 0,
+                operation: "a scripted fake failure",
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+impl GroupBus for FakeBus {
+    fn joint_names(&self) -> &[String] {
+        &self.names
+    }
+
+    fn stop_action(&self) -> StopAction {
+        self.stop_action
+    }
+
+    fn connect(&mut self) -> Result<(), DriverError> {
+        self.record(FakeOperation::Connect, JointGroupCall::Connect)
+    }
+
+    fn torque_on(&mut self, _from: GroupState) -> Result<Vec<f64>, DriverError> {
+        Ok(self.positions_rad.clone())
+    }
+
+    /// No ramp: the enable is recorded as one call and the joints are at the target at once.
+    fn ramp(
+        &mut self,
+        _from_rad: &[f64],
+        first_target: &JointTargets,
+        soft_start: &SoftStart,
+        _clock: &dyn Clock,
+    ) -> Result<(), DriverError> {
+        self.record(
+            FakeOperation::Enable,
+            JointGroupCall::Enable {
+                first_target: first_target.clone(),
+                soft_start: *soft_start,
+            },
+        )?;
+        self.positions_rad = first_target.positions_rad.clone();
+        Ok(())
+    }
+
+    fn send(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
+        self.record(
+            FakeOperation::SendTargets,
+            JointGroupCall::SendTargets(targets.clone()),
+        )?;
+        self.positions_rad = targets.positions_rad.clone();
+        Ok(())
+    }
+
+    fn read_state(&mut self) -> Result<JointState, DriverError> {
+        self.record(FakeOperation::ReadState, JointGroupCall::ReadState)?;
+        let n = self.positions_rad.len();
+        Ok(JointState {
+            positions_rad: self.positions_rad.clone(),
+            velocities_rad_s: vec![0.0; n],
+            efforts_nm: vec![0.0; n],
+        })
+    }
+
+    fn hold(&mut self, _from: GroupState) -> Result<(), DriverError> {
+        self.record(FakeOperation::Hold, JointGroupCall::Hold)
+    }
+
+    fn damp(&mut self, _from: GroupState) -> Result<(), DriverError> {
+        self.record(FakeOperation::Damp, JointGroupCall::Damp)
+    }
+
+    fn disable(&mut self) -> Result<(), DriverError> {
+        self.record(FakeOperation::Disable, JointGroupCall::Disable)
+    }
+
+    /// A scripted failure stands for a bus that is gone: the stop after it reaches nothing
+    /// and is not recorded.
+    fn fault_stop(&mut self, _action: StopAction) -> Result<(), DriverError> {
+        Ok(())
+    }
+}
+
+/// A joint group that records every call, under the drivers' own [`Lifecycle`]. Clones share
+/// the same group and record, so a test can keep one handle while the code under test owns
+/// another.
 #[derive(Debug, Clone)]
 pub struct FakeJointGroup {
     names: Vec<String>,
-    stop_action: StopAction,
-    inner: Arc<Mutex<FakeInner>>,
+    inner: Arc<Mutex<Lifecycle<FakeBus>>>,
 }
 
 impl FakeJointGroup {
     /// A fake with these joints, all at 0 rad, stop action `DisableTorque`.
     pub fn new(names: Vec<String>) -> Self {
-        let n = names.len();
+        let bus = FakeBus {
+            positions_rad: vec![0.0; names.len()],
+            names: names.clone(),
+            stop_action: StopAction::DisableTorque,
+            calls: Vec::new(),
+            failures: VecDeque::new(),
+        };
         Self {
             names,
-            stop_action: StopAction::DisableTorque,
-            inner: Arc::new(Mutex::new(FakeInner {
-                calls: Vec::new(),
-                failures: VecDeque::new(),
-                state: GroupState::Disconnected,
-                positions_rad: vec![0.0; n],
-            })),
+            inner: Arc::new(Mutex::new(Lifecycle::from_bus(bus))),
         }
     }
 
     /// Sets the stop action reported by the fake (and used on scripted faults).
-    pub fn with_stop_action(mut self, action: StopAction) -> Self {
-        self.stop_action = action;
+    pub fn with_stop_action(self, action: StopAction) -> Self {
+        self.lock().bus_mut().stop_action = action;
         self
     }
 
     /// Sets the measured positions (the pose the soft start starts from).
     pub fn set_positions(&self, positions_rad: Vec<f64>) {
-        self.lock().positions_rad = positions_rad;
+        self.lock().bus_mut().positions_rad = positions_rad;
     }
 
     /// Scripts a failure.
     pub fn fail(&self, failure: ScriptedFailure) {
-        self.lock().failures.push_back(failure);
+        self.lock().bus_mut().failures.push_back(failure);
     }
 
     /// Every call so far, in order.
     pub fn calls(&self) -> Vec<JointGroupCall> {
-        self.lock().calls.clone()
+        self.lock().bus().calls.clone()
     }
 
     /// Forgets the recorded calls.
     pub fn clear_calls(&self) {
-        self.lock().calls.clear();
+        self.lock().bus_mut().calls.clear();
     }
 
-    fn lock(&self) -> MutexGuard<'_, FakeInner> {
+    fn lock(&self) -> MutexGuard<'_, Lifecycle<FakeBus>> {
         // A panicking test thread must not hide the record from the others.
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
-    fn record(&self, op: FakeOperation, call: JointGroupCall) -> Result<(), DriverError> {
-        let mut inner = self.lock();
-        inner.calls.push(call);
-        let due = inner
-            .failures
-            .iter()
-            .position(|f| f.operation == op && f.nth <= 1);
-        for f in inner.failures.iter_mut() {
-            if f.operation == op && f.nth > 1 {
-                f.nth -= 1;
-            }
-        }
-        if let Some(failure) = due.and_then(|pos| inner.failures.remove(pos)) {
-            inner.state = GroupState::Faulted;
-            return Err(DriverError::ServoNotResponding {
-                joint: failure.joint,
-                servo_id: 0,
-                operation: "a scripted fake failure",
-            });
-        }
-        Ok(())
-    }
-
-    fn require(&self, operation: &'static str, allowed: &[GroupState]) -> Result<(), DriverError> {
-        let state = self.lock().state;
-        if allowed.contains(&state) {
-            Ok(())
-        } else {
-            Err(DriverError::NotEnabled { operation, state })
-        }
     }
 }
 
@@ -150,17 +218,15 @@ impl JointGroup for FakeJointGroup {
     }
 
     fn state(&self) -> GroupState {
-        self.lock().state
+        self.lock().state()
     }
 
     fn stop_action(&self) -> StopAction {
-        self.stop_action
+        self.lock().stop_action()
     }
 
     fn connect(&mut self) -> Result<(), DriverError> {
-        self.record(FakeOperation::Connect, JointGroupCall::Connect)?;
-        self.lock().state = GroupState::Connected;
-        Ok(())
+        self.lock().connect()
     }
 
     fn enable(
@@ -168,81 +234,29 @@ impl JointGroup for FakeJointGroup {
         first_target: &JointTargets,
         soft_start: &SoftStart,
     ) -> Result<(), DriverError> {
-        check_targets(&self.names, first_target)?;
-        soft_start.validate()?;
-        self.require(
-            "enable",
-            &[
-                GroupState::Connected,
-                GroupState::Enabled,
-                GroupState::Holding,
-                GroupState::Damping,
-                GroupState::Faulted,
-            ],
-        )?;
-        self.record(
-            FakeOperation::Enable,
-            JointGroupCall::Enable {
-                first_target: first_target.clone(),
-                soft_start: *soft_start,
-            },
-        )?;
-        let mut inner = self.lock();
-        inner.positions_rad = first_target.positions_rad.clone();
-        inner.state = GroupState::Enabled;
-        Ok(())
+        self.lock().enable(first_target, soft_start)
     }
 
     fn send_targets(&mut self, targets: &JointTargets) -> Result<(), DriverError> {
-        check_targets(&self.names, targets)?;
-        self.require("send targets", &[GroupState::Enabled, GroupState::Holding])?;
-        self.record(
-            FakeOperation::SendTargets,
-            JointGroupCall::SendTargets(targets.clone()),
-        )?;
-        let mut inner = self.lock();
-        inner.positions_rad = targets.positions_rad.clone();
-        inner.state = GroupState::Enabled;
-        Ok(())
+        self.lock().send_targets(targets)
     }
 
     fn read_state(&mut self) -> Result<JointState, DriverError> {
-        self.require(
-            "read state",
-            &[
-                GroupState::Connected,
-                GroupState::Enabled,
-                GroupState::Holding,
-                GroupState::Damping,
-            ],
-        )?;
-        self.record(FakeOperation::ReadState, JointGroupCall::ReadState)?;
-        let inner = self.lock();
-        let n = inner.positions_rad.len();
-        Ok(JointState {
-            positions_rad: inner.positions_rad.clone(),
-            velocities_rad_s: vec![0.0; n],
-            efforts_nm: vec![0.0; n],
-        })
+        self.lock().read_state()
     }
 
     fn hold(&mut self) -> Result<(), DriverError> {
-        self.record(FakeOperation::Hold, JointGroupCall::Hold)?;
-        self.lock().state = GroupState::Holding;
-        Ok(())
+        self.lock().hold()
     }
 
     fn damp(&mut self) -> Result<(), DriverError> {
-        self.record(FakeOperation::Damp, JointGroupCall::Damp)?;
-        self.lock().state = GroupState::Damping;
-        Ok(())
+        self.lock().damp()
     }
 
     fn disable(&mut self) -> Result<(), DriverError> {
-        self.record(FakeOperation::Disable, JointGroupCall::Disable)?;
-        self.lock().state = GroupState::Connected;
-        Ok(())
+        self.lock().disable()
     }
+
 }
 
 #[cfg(test)]
@@ -303,11 +317,19 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert_eq!(g.state(), GroupState::Faulted);
-        // Faulted: targets are refused until enable.
+        // Faulted: targets and enable are refused until connect, as on a real bus.
         assert!(matches!(
             g.send_targets(&t),
             Err(DriverError::NotEnabled { .. })
         ));
+        assert!(matches!(
+            g.enable(&t, &SoftStart::IMMEDIATE),
+            Err(DriverError::NotEnabled {
+                state: GroupState::Faulted,
+                ..
+            })
+        ));
+        g.connect().unwrap();
         g.enable(&t, &SoftStart::IMMEDIATE).unwrap();
         g.send_targets(&t).unwrap();
     }

@@ -591,6 +591,10 @@ mod tests {
         );
         m.stop().unwrap();
         assert_eq!(a.calls().last(), Some(&JointGroupCall::Disable));
+        // can0's torque went off too, but a faulted bus stays faulted until connect.
+        assert_eq!(b.state(), GroupState::Connected);
+        assert_eq!(m.state(), GroupState::Faulted);
+        m.connect().unwrap();
         assert_eq!(m.state(), GroupState::Connected);
     }
 
