@@ -174,7 +174,8 @@ pub enum GroupState {
     Holding,
     /// Damping (velocity zero / kd only); targets are refused until `enable`.
     Damping,
-    /// A fault put the group into its safe state; `enable` (or `connect`) is needed again.
+    /// A fault put the group into its safe state; only `connect` (the start-up checks again)
+    /// leaves it, `disable` turns torque off but the group stays faulted.
     Faulted,
 }
 

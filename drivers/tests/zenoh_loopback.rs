@@ -271,6 +271,46 @@ fn silent_robot_is_a_feedback_timeout_and_the_stop_action() {
 }
 
 #[test]
+fn a_command_while_holding_follows_again() {
+    let port = free_loopback_port().unwrap();
+    let robot = FakeRobot::start(port, JointStateEncoding::Cdr, names());
+    let mut g = group(port, JointStateEncoding::Cdr, StopAction::Hold);
+    g.connect().unwrap();
+    g.enable(
+        &JointTargets::positions(vec![0.1; 3]),
+        &SoftStart::IMMEDIATE,
+    )
+    .unwrap();
+    g.hold().unwrap();
+    assert_eq!(g.state(), GroupState::Holding);
+    // The daemon's latched hold sends the held pose again every tick.
+    g.send_targets(&JointTargets::positions(vec![0.2; 3]))
+        .unwrap();
+    assert_eq!(g.state(), GroupState::Enabled);
+    let cmds = robot.wait_commands(3);
+    assert_eq!(cmds[2].positions_rad, vec![0.2; 3]);
+}
+
+#[test]
+fn a_fault_with_torque_off_sends_torque_off_not_the_stop_action() {
+    let port = free_loopback_port().unwrap();
+    let robot = FakeRobot::start(port, JointStateEncoding::Cdr, names());
+    let mut g = group(port, JointStateEncoding::Cdr, StopAction::Damp);
+    g.connect().unwrap();
+    robot.paused.store(true, Ordering::Relaxed);
+    std::thread::sleep(Duration::from_millis(100));
+    // Feedback already in flight when the robot paused is read first; then nothing comes.
+    if g.read_state().is_ok() {
+        g.read_state().unwrap_err();
+    }
+    assert_eq!(g.state(), GroupState::Faulted);
+    // Damping would turn torque on; the group was never enabled.
+    let cmds = robot.wait_commands(1);
+    assert_eq!(cmds.len(), 1);
+    assert!(cmds[0].positions_rad.is_empty() && cmds[0].velocities_rad_s.is_empty());
+}
+
+#[test]
 fn nobody_there_is_a_feedback_timeout_at_connect() {
     let port = free_loopback_port().unwrap();
     let mut cfg = ZenohGroupConfig::new(
