@@ -166,7 +166,7 @@ fn control_on_mock(
         stop_action: config::StopActionKey::Hold,
     };
     let retargeter = files.retargeter(cfg.robot.mode)?;
-    let group = hardware::open_group(&cfg, files, &retargeter, clock.clone())
+    let group = hardware::open_group(&cfg, files, &retargeter, clock.clone(), &mut Vec::new())
         .map_err(crate::daemon::StartError::from)?;
     let plans = PlanSlot::new();
     plans.publish(Plan::whole(1, clock.now(), frames));

@@ -103,6 +103,10 @@ pub struct DaemonConfig {
     pub safety: crate::safety::SafetySpec,
     #[serde(default)]
     pub telemetry: TelemetrySection,
+    /// Who may connect over zenoh and publish on the daemon's keys (none: anyone who can
+    /// reach an endpoint).
+    #[serde(default)]
+    pub access: Option<crate::access::AccessSection>,
     /// The folder of the config file: relative paths are resolved against it.
     #[serde(skip)]
     #[schemars(skip)]
@@ -155,7 +159,7 @@ pub struct PartnerSection {
     /// zenoh: the skeleton key.
     #[serde(default = "default_partner_key")]
     pub key: String,
-    /// zenoh: the session (defaults to the telemetry session's endpoints when empty).
+    /// zenoh: the session [default: the telemetry session's, shared].
     #[serde(default)]
     pub zenoh: ZenohSection,
     /// SMPL-22 joint -> the source's joint name, for rigs no preset knows.
@@ -711,6 +715,9 @@ impl DaemonConfig {
             ));
         }
         self.safety.validate("safety.")?;
+        if let Some(a) = &self.access {
+            a.validate(self)?;
+        }
         let t = &self.telemetry;
         in_range("telemetry.status_rate_hz", t.status_rate_hz, 0.1, 50.0)?;
         if t.log_level
@@ -825,6 +832,9 @@ impl DaemonConfig {
         }
         if self.telemetry != new.telemetry {
             keys.push("telemetry");
+        }
+        if self.access != new.access {
+            keys.push("access");
         }
         keys
     }

@@ -113,7 +113,20 @@ pub struct Status {
     /// Resident and peak resident set of the process, MB (None without procfs).
     pub rss_mb: Option<f64>,
     pub peak_rss_mb: Option<f64>,
+    /// What zenoh's access control refused (only with `[access]`).
+    pub access: Option<AccessStats>,
     pub exit: Option<ExitReason>,
+}
+
+/// Messages zenoh's access control refused, over every session of the daemon.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct AccessStats {
+    /// Refused `put` / `delete` / query messages in all.
+    pub refused: u64,
+    /// Per remote peer (certificate common name, else zenoh id).
+    pub refused_by_peer: std::collections::BTreeMap<String, u64>,
+    /// The last failure to read the counters, if the last read failed.
+    pub read_error: Option<String>,
 }
 
 #[derive(Debug, Default)]
@@ -122,6 +135,7 @@ struct Shared {
     engine: Mutex<EngineStats>,
     control: Mutex<ControlStats>,
     reloads: Mutex<(u64, u64)>,
+    access: Mutex<Option<AccessStats>>,
     exit: Mutex<Option<ExitReason>>,
 }
 
@@ -185,8 +199,34 @@ impl Daemon {
             .map_or_else(paths::robots_dir, |d| config.resolve(d));
         let files = RobotFiles::load(&robots_dir, &config.robot.name)?;
         let retargeter = files.retargeter(config.robot.mode)?;
-        let group = hardware::open_group(&config, &files, &retargeter, clock.clone())?;
-        let source = partner::open_source(&config, clock.clone())?;
+        let mut sessions = Vec::new();
+        // The telemetry session also carries the partner stream when `partner.zenoh` names
+        // no endpoints of its own.
+        let telemetry_session = if config.telemetry.zenoh.is_set() {
+            let session = config
+                .zenoh_session(&config.telemetry.zenoh)?
+                .open()
+                .map_err(|e| StartError::Telemetry(e.to_string()))?;
+            sessions.push(session.clone());
+            Some(session)
+        } else {
+            None
+        };
+        let group =
+            hardware::open_group(&config, &files, &retargeter, clock.clone(), &mut sessions)?;
+        let source = partner::open_source(
+            &config,
+            clock.clone(),
+            &mut sessions,
+            telemetry_session.as_ref(),
+        )?;
+        for e in config.open_endpoints() {
+            tracing::warn!(
+                endpoint = %e,
+                "zenoh listens beyond loopback with no [access] section: anyone who reaches \
+                 it may publish partner frames, prompts and e-stops"
+            );
+        }
         let ingest = partner::ingest_for(&config)?;
 
         let safety = SafetyResolver {
@@ -291,13 +331,7 @@ impl Daemon {
         }
 
         // Status topic and prompt topic.
-        if config.telemetry.zenoh.is_set() {
-            let session = config
-                .telemetry
-                .zenoh
-                .session()
-                .open()
-                .map_err(|e| StartError::Telemetry(e.to_string()))?;
+        if let Some(session) = telemetry_session {
             let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
             let keys = TelemetryKeys {
                 status: config.key_for(&config.telemetry.status_key),
@@ -329,6 +363,18 @@ impl Daemon {
                             tracing::error!(error = %e, "status topic failed");
                         }
                     })?,
+            ));
+        }
+
+        // What the access control refuses, read back from every session.
+        if config.access.is_some() && !sessions.is_empty() {
+            let (stop, shared) = (stop.clone(), shared.clone());
+            *shared.access.lock().unwrap_or_else(|p| p.into_inner()) = Some(AccessStats::default());
+            threads.push((
+                "access".to_string(),
+                std::thread::Builder::new()
+                    .name("symoflow-access".into())
+                    .spawn(move || access_thread(&sessions, &shared, &stop))?,
             ));
         }
 
@@ -479,7 +525,62 @@ fn build_status(shared: &Shared, robot: &str, driver: &str, uptime: Duration) ->
         reload_errors,
         rss_mb: memory.rss,
         peak_rss_mb: memory.peak_rss,
+        access: shared
+            .access
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone(),
         exit: *shared.exit.lock().unwrap_or_else(|p| p.into_inner()),
+    }
+}
+
+/// Reads the access control's refusal counters of every session once a second; a peer whose
+/// count grew is logged (once per 10 s per peer at most).
+fn access_thread(
+    sessions: &[symoflow_drivers::zenoh::Session],
+    shared: &Shared,
+    stop: &AtomicBool,
+) {
+    use std::collections::BTreeMap;
+    let period = Duration::from_secs(1);
+    let mut logged: BTreeMap<String, (std::time::Instant, u64)> = BTreeMap::new();
+    // Sessions of one daemon can be the same zenoh session only if cloned: read each once.
+    let mut seen = std::collections::BTreeSet::new();
+    let unique: Vec<_> = sessions
+        .iter()
+        .filter(|s| seen.insert(s.zid().to_string()))
+        .collect();
+    while !stop.load(Ordering::Relaxed) {
+        let mut stats = AccessStats::default();
+        for session in &unique {
+            match symoflow_drivers::zenoh::access_refusals(session, Duration::from_millis(500)) {
+                Ok(r) => {
+                    stats.refused += r.total;
+                    for (peer, n) in r.by_peer {
+                        *stats.refused_by_peer.entry(peer).or_insert(0) += n;
+                    }
+                }
+                Err(e) => stats.read_error = Some(e.to_string()),
+            }
+        }
+        let now = std::time::Instant::now();
+        for (peer, &n) in &stats.refused_by_peer {
+            let entry = logged.entry(peer.clone()).or_insert((now, 0));
+            let first = entry.1 == 0;
+            if n > entry.1 && (first || now.duration_since(entry.0) >= Duration::from_secs(10)) {
+                tracing::warn!(
+                    peer = %peer,
+                    refused = n,
+                    "zenoh access control refused messages from a peer [access] does not allow"
+                );
+                *entry = (now, n);
+            }
+        }
+        *shared.access.lock().unwrap_or_else(|p| p.into_inner()) = Some(stats);
+        let until = std::time::Instant::now() + period;
+        while !stop.load(Ordering::Relaxed) && std::time::Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(50));
+        }
     }
 }
 

@@ -9,7 +9,7 @@ use symoflow_drivers::dynamixel::DynamixelJointGroup;
 use symoflow_drivers::mock::MockJointGroup;
 use symoflow_drivers::multi::MultiGroup;
 use symoflow_drivers::zenoh::{
-    JointStateEncoding, ZenohGroupConfig, ZenohJointConfig, ZenohJointGroup,
+    JointStateEncoding, Session, ZenohGroupConfig, ZenohJointConfig, ZenohJointGroup,
 };
 use symoflow_drivers::{Clock, DriverError, JointGroup, JointRange, LimitPolicy};
 
@@ -31,15 +31,19 @@ pub enum HardwareError {
     },
     #[error("config key `driver.buses`: {0}")]
     Buses(String),
+    #[error("{0}")]
+    Access(String),
 }
 
 /// Opens (does not connect) the group the config names, joints in the driver file's order;
-/// mock hardware starts in `retargeter`'s rest pose.
+/// mock hardware starts in `retargeter`'s rest pose. A zenoh group's session opens here and
+/// is added to `sessions` (whose access-control refusals the daemon reports).
 pub fn open_group(
     config: &DaemonConfig,
     files: &RobotFiles,
     retargeter: &Retargeter,
     clock: Arc<dyn Clock>,
+    sessions: &mut Vec<Session>,
 ) -> Result<Box<dyn JointGroup>, HardwareError> {
     let ranges = files.joint_ranges();
     let names = files.joint_names();
@@ -113,7 +117,10 @@ pub fn open_group(
                     j
                 })
                 .collect();
-            let mut cfg = ZenohGroupConfig::new(joints, session.session());
+            let session = config
+                .zenoh_session(session)
+                .map_err(|e| HardwareError::Access(e.to_string()))?;
+            let mut cfg = ZenohGroupConfig::new(joints, session);
             cfg.namespace = namespace.clone();
             cfg.encoding = match encoding {
                 JointEncodingKey::Cdr => JointStateEncoding::Cdr,
@@ -121,7 +128,11 @@ pub fn open_group(
             };
             cfg.stop_action = stop_action;
             cfg.command_valid_ms = *command_valid_ms;
-            let g = ZenohJointGroup::new(cfg)?.with_clock(clock);
+            let opened = cfg.session.open().map_err(DriverError::from)?;
+            sessions.push(opened.clone());
+            let g = ZenohJointGroup::new(cfg)?
+                .with_session(opened)
+                .with_clock(clock);
             Ok(Box::new(g))
         }
         DriverSection::Can {

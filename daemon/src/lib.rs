@@ -12,6 +12,7 @@
 //! [`engine`] (the model thread), [`plan`] (time-stamped plans, crossfade), [`control`] (the
 //! loop), [`hardware`] (driver groups from the config), [`daemon`] (life cycle and status).
 
+pub mod access;
 pub mod bench;
 pub mod config;
 pub mod control;

@@ -39,10 +39,14 @@ pub fn joint_map(config: &DaemonConfig) -> Result<BTreeMap<Joint, String>, Confi
         .collect()
 }
 
-/// Opens the partner source.
+/// Opens the partner source; a zenoh source's session is added to `sessions`. Without
+/// endpoints of its own (`partner.zenoh`) it subscribes on `telemetry` (the daemon's
+/// telemetry session) where there is one.
 pub fn open_source(
     config: &DaemonConfig,
     clock: Arc<dyn Clock>,
+    sessions: &mut Vec<symoflow_drivers::zenoh::Session>,
+    telemetry: Option<&symoflow_drivers::zenoh::Session>,
 ) -> Result<Box<dyn PartnerSource>, crate::daemon::StartError> {
     let p = &config.partner;
     match p.source {
@@ -67,17 +71,36 @@ pub fn open_source(
             )?))
         }
         PartnerSourceKind::Zenoh => {
-            let session = if p.zenoh.is_set() {
-                p.zenoh.session()
+            let section = if p.zenoh.is_set() {
+                &p.zenoh
             } else {
-                config.telemetry.zenoh.session()
+                &config.telemetry.zenoh
             };
             let cfg = ZenohPartnerConfig {
-                session,
+                session: config.zenoh_session(section)?,
                 key: p.key.clone(),
                 ..Default::default()
             };
-            Ok(Box::new(ZenohPartnerSource::open(&cfg, clock)?))
+            let session = match telemetry {
+                Some(t) if !p.zenoh.is_set() => t.clone(),
+                _ => {
+                    let s =
+                        cfg.session
+                            .open()
+                            .map_err(|source| crate::input::InputError::Zenoh {
+                                key: cfg.key.clone(),
+                                source,
+                            })?;
+                    sessions.push(s.clone());
+                    s
+                }
+            };
+            Ok(Box::new(ZenohPartnerSource::from_session(
+                session,
+                &cfg.key,
+                cfg.capacity,
+                clock,
+            )?))
         }
     }
 }

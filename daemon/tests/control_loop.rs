@@ -30,7 +30,14 @@ fn setup() -> (ControlCore, PlanSlot, ManualClock, Vec<Frame>) {
     let files = RobotFiles::load(&paths::robots_dir(), "op3").unwrap();
     let retargeter = files.retargeter(cfg.robot.mode).unwrap();
     let clock = ManualClock::new();
-    let group = hardware::open_group(&cfg, &files, &retargeter, Arc::new(clock.clone())).unwrap();
+    let group = hardware::open_group(
+        &cfg,
+        &files,
+        &retargeter,
+        Arc::new(clock.clone()),
+        &mut Vec::new(),
+    )
+    .unwrap();
     let plans = PlanSlot::new();
     let limits = files
         .safety_limits(group.joint_names(), &cfg.safety)

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
 use symoflow_daemon::safety::socket::{self, DaemonSocket};
 
@@ -23,6 +23,8 @@ pub struct EstopArgs {
     /// With --connect: send `released` instead (the e-stop stays latched until a reset).
     #[arg(long, requires = "connect")]
     pub release: bool,
+    #[command(flatten)]
+    pub login: super::ZenohLogin,
 }
 
 #[derive(Debug, Args)]
@@ -85,13 +87,8 @@ pub fn estop(args: EstopArgs) -> Result<()> {
     let (ok, failed) = send_all(&list, "estop");
     let mut zenoh_sent = false;
     if let (Some(endpoint), Some(robot)) = (&args.connect, &args.robot) {
-        use symoflow_drivers::zenoh::{ZenohPublisher, ZenohSessionConfig};
-        let session = ZenohSessionConfig {
-            connect: vec![endpoint.clone()],
-            ..Default::default()
-        }
-        .open()
-        .with_context(|| format!("opening a zenoh session to {endpoint}"))?;
+        use symoflow_drivers::zenoh::ZenohPublisher;
+        let session = args.login.open(endpoint, Duration::from_secs(3))?;
         let key = socket::ESTOP_KEY.replace("{robot}", robot);
         let publisher = ZenohPublisher::declare(&session, &key)?;
         let payload: &[u8] = if args.release {

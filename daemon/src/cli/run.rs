@@ -49,6 +49,10 @@ pub struct CheckConfigArgs {
     /// [safety], per joint, and the separation, workspace and watchdog settings.
     #[arg(long)]
     pub limits: bool,
+    /// Also print the zenoh access control the [access] section generates, as the
+    /// `access_control` block of a zenoh config (a router in front of the daemon needs it).
+    #[arg(long)]
+    pub access: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -74,6 +78,8 @@ pub struct StatusArgs {
     /// Print the whole status as JSON.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub login: super::ZenohLogin,
 }
 
 fn default_config() -> PathBuf {
@@ -106,8 +112,20 @@ pub fn check_config(args: CheckConfigArgs) -> Result<()> {
         c.driver.kind(),
         c.control.rate_hz
     );
+    for e in c.open_endpoints() {
+        println!(
+            "warning: zenoh listens on {e} beyond loopback and no [access] section says who \
+             may publish partner frames, prompts and e-stops"
+        );
+    }
     if args.limits {
         print!("{}", limits_table(&limits));
+    }
+    if args.access {
+        match &c.access {
+            Some(a) => println!("{}", a.rules(&c)?.to_json5()),
+            None => println!("no [access] section: every peer may publish on every key"),
+        }
     }
     Ok(())
 }
@@ -395,13 +413,11 @@ pub fn run(args: RunArgs) -> Result<u8> {
 
 #[allow(clippy::print_stdout)]
 pub fn status(args: StatusArgs) -> Result<()> {
-    use symoflow_drivers::zenoh::{ZenohSessionConfig, ZenohSubscriber};
-    let session = ZenohSessionConfig {
-        connect: vec![args.connect.clone()],
-        ..Default::default()
-    }
-    .open()
-    .with_context(|| format!("opening a zenoh session to {}", args.connect))?;
+    use symoflow_drivers::zenoh::ZenohSubscriber;
+    let session = args.login.open(
+        &args.connect,
+        Duration::from_secs_f64(args.timeout.clamp(0.1, 60.0)),
+    )?;
     let key = args
         .key
         .clone()
@@ -418,6 +434,7 @@ pub fn status(args: StatusArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
+        let refused = v["access"]["refused"].as_u64();
         let s: StatusView = serde_json::from_value(v)?;
         println!(
             "{} on {}: {} for {:.1} s; partner {:.0} Hz ({} dropped); {} hops, {} overruns; {} ticks, {} missed",
@@ -432,6 +449,9 @@ pub fn status(args: StatusArgs) -> Result<()> {
             s.control.ticks,
             s.control.missed_ticks
         );
+        if let Some(n) = refused {
+            println!("access control: {n} messages refused");
+        }
     }
     Ok(())
 }

@@ -26,6 +26,13 @@
 //! scouting modes off: every link is explicit. Peers on loopback need no router
 //! (`loopback_listener(port)` on one side, `loopback_connector(port)` on the other).
 //!
+//! # Who may publish
+//! [`AccessControl`] (in `access.rs`): zenoh's own ACL on the session, generated from
+//! per-key publisher lists (`user:`, `cert:`, `interface:`, `zid:` subjects), user /
+//! password authentication ([`ZenohSessionConfig::users_file`], [`UserPassword`]), TLS
+//! ([`TlsSettings`], the `tls` feature), and the refusals zenoh counted
+//! ([`access_refusals`]).
+//!
 //! # Entry points
 //! - [`ZenohJointGroup`] ([`ZenohGroupConfig`]): the [`crate::JointGroup`] over zenoh.
 //!   Non-finite targets are refused before anything is sent; no feedback within
@@ -45,6 +52,8 @@ mod keys;
 mod message;
 
 #[cfg(feature = "zenoh")]
+mod access;
+#[cfg(feature = "zenoh")]
 mod group;
 #[cfg(feature = "zenoh")]
 mod session;
@@ -63,6 +72,11 @@ pub use message::{JointStateCodecError, JointStateEncoding, JointStateMessage, S
 #[cfg(feature = "zenoh")]
 pub use ::zenoh::Session;
 #[cfg(feature = "zenoh")]
+pub use access::{
+    AccessControl, AccessRule, Refusals, Subject, SubjectError, TLS_BUILT, TlsSettings,
+    UserPassword, access_refusals, check_users_file, parse_refusals,
+};
+#[cfg(feature = "zenoh")]
 pub use group::{
     DEFAULT_COMMAND_VALID_MS, DEFAULT_CONNECT_TIMEOUT_MS, DEFAULT_FEEDBACK_TIMEOUT_MS,
     VALIDITY_SUFFIX, ZenohGroupConfig, ZenohGroupCounters, ZenohJointConfig, ZenohJointGroup,
@@ -71,5 +85,5 @@ pub use group::{
 pub use session::{
     DEFAULT_SUBSCRIBER_CAPACITY, JointStatePublisher, JointStateSubscriber, ReceivedJointState,
     ReceivedPayload, ZenohError, ZenohMode, ZenohPublisher, ZenohSessionConfig, ZenohSubscriber,
-    decode_joint_state, free_loopback_port,
+    decode_joint_state, free_loopback_port, wait_for_link,
 };

@@ -11,6 +11,7 @@ use ::zenoh::sample::Sample;
 use ::zenoh::{Config, Session};
 use serde::{Deserialize, Serialize};
 
+use super::access::{AccessControl, TlsSettings, UserPassword};
 use super::cdr::{decode_cdr, encode_cdr};
 use super::compact::{CompactDecoder, CompactEncoder, DEFAULT_NAMES_EVERY};
 use super::keys::KeyError;
@@ -82,6 +83,15 @@ pub struct ZenohSessionConfig {
     pub multicast_scouting: bool,
     /// Gossip scouting through connected peers (zenoh's default is on; ours is off).
     pub gossip_scouting: bool,
+    /// This node's user name and password, for peers that require authentication.
+    pub auth: Option<UserPassword>,
+    /// Who may open a link to this node: `user:password` lines (zenoh's user / password
+    /// authentication). A peer without a valid pair cannot connect.
+    pub users_file: Option<std::path::PathBuf>,
+    /// Who may publish on which keys ([`AccessControl`]); none: everyone, everywhere.
+    pub access: Option<AccessControl>,
+    /// Certificates for `tls/` endpoints (the `tls` cargo feature).
+    pub tls: Option<TlsSettings>,
 }
 
 impl ZenohSessionConfig {
@@ -111,6 +121,27 @@ impl ZenohSessionConfig {
                         message: format!("`{e}` is not a zenoh endpoint like tcp/127.0.0.1:7447"),
                     });
                 }
+            }
+        }
+        let tls_endpoint = self
+            .listen
+            .iter()
+            .chain(&self.connect)
+            .find(|e| e.starts_with("tls/"));
+        if let Some(e) = tls_endpoint {
+            if !super::access::TLS_BUILT {
+                return Err(ZenohError::Config {
+                    key: "tls".into(),
+                    message: format!(
+                        "`{e}` needs zenoh's TLS transport: build symoflow with `--features tls`"
+                    ),
+                });
+            }
+            if self.tls.is_none() {
+                return Err(ZenohError::Config {
+                    key: "tls".into(),
+                    message: format!("`{e}` needs certificates (`tls.ca_file`, ...)"),
+                });
             }
         }
         if self.mode == ZenohMode::Client && self.connect.is_empty() {
@@ -151,6 +182,13 @@ impl ZenohSessionConfig {
                     message: e.to_string(),
                 })?;
         }
+        super::access::apply(
+            &mut c,
+            self.auth.as_ref(),
+            self.users_file.as_ref(),
+            self.access.as_ref(),
+            self.tls.as_ref(),
+        )?;
         Ok(c)
     }
 
@@ -159,6 +197,23 @@ impl ZenohSessionConfig {
         ::zenoh::open(self.to_zenoh()?)
             .wait()
             .map_err(session_err("open"))
+    }
+}
+
+/// Waits up to `timeout` until the session has a link to at least one peer or router.
+pub fn wait_for_link(session: &Session, timeout: Duration) -> bool {
+    let until = std::time::Instant::now() + timeout;
+    loop {
+        let info = session.info();
+        let linked =
+            info.peers_zid().wait().next().is_some() || info.routers_zid().wait().next().is_some();
+        if linked {
+            return true;
+        }
+        if std::time::Instant::now() >= until {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
