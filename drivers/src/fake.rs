@@ -256,7 +256,6 @@ impl JointGroup for FakeJointGroup {
     fn disable(&mut self) -> Result<(), DriverError> {
         self.lock().disable()
     }
-
 }
 
 #[cfg(test)]

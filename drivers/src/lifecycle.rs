@@ -22,8 +22,7 @@ use std::sync::Arc;
 
 use crate::error::{DriverError, GroupState};
 use crate::joint::{
-    Clock, JointGroup, JointState, JointTargets, SoftStart, StopAction, SystemClock,
-    check_targets,
+    Clock, JointGroup, JointState, JointTargets, SoftStart, StopAction, SystemClock, check_targets,
 };
 
 /// The bus-specific half of a joint group: the bytes of every operation, no state machine.
@@ -542,7 +541,10 @@ mod tests {
         assert_eq!(g.state(), Connected);
         let events = f.take();
         // Torque on from Connected, then 5 waypoints from the measured 0.5 rad to 1.0 rad.
-        assert_eq!(events[..3], [Event::Connect, Event::Read, Event::TorqueOn(Connected)]);
+        assert_eq!(
+            events[..3],
+            [Event::Connect, Event::Read, Event::TorqueOn(Connected)]
+        );
         let ramp: Vec<f64> = events[3..8]
             .iter()
             .map(|e| match e {
@@ -550,7 +552,10 @@ mod tests {
                 other => panic!("{other:?}"),
             })
             .collect();
-        assert!(ramp.windows(2).all(|w| w[1] > w[0]) && ramp[0] > 0.5, "{ramp:?}");
+        assert!(
+            ramp.windows(2).all(|w| w[1] > w[0]) && ramp[0] > 0.5,
+            "{ramp:?}"
+        );
         assert_eq!(ramp[4], 1.0);
         assert_eq!(
             events[8..],
@@ -578,7 +583,10 @@ mod tests {
         let refused = |r: Result<(), DriverError>, op: &str, state: GroupState| {
             let e = r.unwrap_err();
             let text = e.to_string();
-            assert!(text.contains(op) && text.contains(&state.to_string()), "{text}");
+            assert!(
+                text.contains(op) && text.contains(&state.to_string()),
+                "{text}"
+            );
             match e {
                 DriverError::NotEnabled {
                     operation,
@@ -589,7 +597,11 @@ mod tests {
         };
         let t = targets(0.0);
         refused(f.group.send_targets(&t), "send targets", Disconnected);
-        refused(f.group.enable(&t, &SoftStart::IMMEDIATE), "enable", Disconnected);
+        refused(
+            f.group.enable(&t, &SoftStart::IMMEDIATE),
+            "enable",
+            Disconnected,
+        );
         refused(f.group.read_state().map(|_| ()), "read state", Disconnected);
         refused(f.group.hold(), "hold", Disconnected);
         refused(f.group.damp(), "damp", Disconnected);
@@ -645,7 +657,11 @@ mod tests {
 
     #[test]
     fn a_bus_fault_during_send_performs_the_stop_action_and_leaves_faulted() {
-        for action in [StopAction::DisableTorque, StopAction::Hold, StopAction::Damp] {
+        for action in [
+            StopAction::DisableTorque,
+            StopAction::Hold,
+            StopAction::Damp,
+        ] {
             let mut f = Fixture::enabled(action);
             f.fail(Op::Send);
             let e = f.group.send_targets(&targets(0.2)).unwrap_err();
@@ -663,7 +679,11 @@ mod tests {
         let mut f = Fixture::new(StopAction::Damp);
         f.group.connect().unwrap();
         f.fail(Op::TorqueOn);
-        assert!(f.group.enable(&targets(0.0), &SoftStart::IMMEDIATE).is_err());
+        assert!(
+            f.group
+                .enable(&targets(0.0), &SoftStart::IMMEDIATE)
+                .is_err()
+        );
         assert_eq!(f.group.state(), GroupState::Faulted);
         assert_eq!(
             f.take()[1..],
@@ -679,7 +699,11 @@ mod tests {
         let mut f = Fixture::new(StopAction::Hold);
         f.group.connect().unwrap();
         f.fail(Op::Send);
-        assert!(f.group.enable(&targets(0.0), &SoftStart::IMMEDIATE).is_err());
+        assert!(
+            f.group
+                .enable(&targets(0.0), &SoftStart::IMMEDIATE)
+                .is_err()
+        );
         assert_eq!(f.group.state(), GroupState::Faulted);
         assert_eq!(f.take().last(), Some(&Event::FaultStop(StopAction::Hold)));
     }
