@@ -142,7 +142,8 @@ pub enum RobotMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PartnerSection {
-    /// `replay` (a motion file) or `zenoh` (a live skeleton stream).
+    /// `replay` (a motion file), `zenoh` (a live skeleton stream), `natnet` (OptiTrack
+    /// Motive) or `mxtp` (Xsens MVN).
     pub source: PartnerSourceKind,
     /// Replay: the motion file (.bvh, InterHuman .npy, DeepMimic .txt).
     #[serde(default)]
@@ -162,7 +163,14 @@ pub struct PartnerSection {
     /// zenoh: the session [default: the telemetry session's, shared].
     #[serde(default)]
     pub zenoh: ZenohSection,
-    /// SMPL-22 joint -> the source's joint name, for rigs no preset knows.
+    /// natnet: where Motive is and how its streaming pane is set.
+    #[serde(default)]
+    pub natnet: crate::input::NatNetConfig,
+    /// mxtp: where to listen for MVN and what unit it sends.
+    #[serde(default)]
+    pub mxtp: crate::input::MxtpConfig,
+    /// SMPL-22 joint -> the source's joint name, for rigs no preset knows (natnet: a bone
+    /// name, mxtp: a segment name, on top of the bone preset).
     #[serde(default)]
     pub joint_map: BTreeMap<String, String>,
     /// Where the partner's origin is in the robot frame (Z up, x forward), m.
@@ -194,6 +202,10 @@ pub struct PartnerSection {
 pub enum PartnerSourceKind {
     Replay,
     Zenoh,
+    /// OptiTrack Motive's NatNet stream (`[partner.natnet]`).
+    Natnet,
+    /// The Xsens MVN network streamer (`[partner.mxtp]`).
+    Mxtp,
 }
 
 /// A zenoh session: endpoints only (no scouting: every link is named).
@@ -663,6 +675,12 @@ impl DaemonConfig {
                         "a zenoh key such as symoflow/partner/skeleton",
                     ));
                 }
+            }
+            PartnerSourceKind::Natnet => {
+                p.natnet.validate("partner.natnet.")?;
+            }
+            PartnerSourceKind::Mxtp => {
+                p.mxtp.validate("partner.mxtp.")?;
             }
         }
         in_range("partner.speed", p.speed, 0.1, 10.0)?;

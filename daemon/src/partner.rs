@@ -1,5 +1,6 @@
-//! The partner input the config names: a replay of a motion file or a zenoh skeleton stream,
-//! and the ingest (mapping, validation, resampling, placement in the robot's frame) for it.
+//! The partner input the config names: a replay of a motion file, a zenoh skeleton stream,
+//! OptiTrack Motive (NatNet) or Xsens MVN (MXTP), and the ingest (mapping, validation,
+//! resampling, placement in the robot's frame) for it.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -13,6 +14,8 @@ use symoflow_motion::skeleton::Joint;
 use crate::config::{ConfigError, DaemonConfig, PartnerSourceKind};
 use crate::input::PartnerSource;
 use crate::input::ingest::{Ingest, IngestConfig, PartnerToRobot};
+use crate::input::mxtp::MxtpSource;
+use crate::input::natnet::NatNetSource;
 use crate::input::replay::{ReplayOptions, ReplaySource};
 use crate::input::zenoh::{ZenohPartnerConfig, ZenohPartnerSource};
 
@@ -102,6 +105,17 @@ pub fn open_source(
                 clock,
             )?))
         }
+        // Both map onto SMPL-22 themselves (bone preset + joint map) and deliver Y up.
+        PartnerSourceKind::Natnet => Ok(Box::new(NatNetSource::open(
+            &p.natnet,
+            &joint_map(config)?,
+            clock,
+        )?)),
+        PartnerSourceKind::Mxtp => Ok(Box::new(MxtpSource::open(
+            &p.mxtp,
+            &joint_map(config)?,
+            clock,
+        )?)),
     }
 }
 
@@ -111,7 +125,7 @@ pub fn ingest_for(config: &DaemonConfig) -> Result<Ingest, crate::daemon::StartE
     let cfg = IngestConfig {
         joint_map: joint_map(config)?,
         // A replayed file is read Y up; a zenoh message states its own up axis and the
-        // source turns Z-up ones.
+        // source turns Z-up ones; the NatNet and MXTP sources turn theirs per their config.
         up_axis: MotionUpAxis::Y,
         partner_to_robot: PartnerToRobot {
             position_m: Vec3::new(

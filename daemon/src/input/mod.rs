@@ -3,7 +3,7 @@
 //! partner frames.
 //!
 //! ```text
-//! source (replay | zenoh | later NatNet, Xsens) --RawPartnerFrame--> Ingest --IngestedFrame-->
+//! source (replay | zenoh | natnet | mxtp) --RawPartnerFrame--> Ingest --IngestedFrame-->
 //!   PartnerHistory (bounded ring, shared with the engine)
 //! ```
 //! - A source yields [`RawPartnerFrame`]s: its own sequence number and timestamp, the
@@ -16,8 +16,12 @@
 //!   refits every frame onto the calibrated skeleton.
 //!
 //! Sources: [`ReplaySource`] (any motion file [`symoflow_motion::io::read_motion_file`]
-//! reads, paced by the injected clock, optionally looped) and [`ZenohPartnerSource`] (the
-//! JSON skeleton message documented in [`zenoh`](self::zenoh)).
+//! reads, paced by the injected clock, optionally looped), [`ZenohPartnerSource`] (the
+//! JSON skeleton message documented in [`zenoh`](self::zenoh)), [`NatNetSource`] (OptiTrack
+//! Motive's NatNet stream, [`natnet`](self::natnet)) and [`MxtpSource`] (the Xsens MVN network
+//! streamer, [`mxtp`](self::mxtp)). The two motion-capture sources map their skeletons onto
+//! SMPL-22 with a bone preset kept as data ([`bone_map`](self::bone_map)) and report their
+//! link ([`PartnerSource::link_status`]: connected, frame rate, drops by reason, latency).
 //!
 //! Units: metres, seconds ([`Duration`]); the robot frame is Z up, x forward; the model frame
 //! is Y up (see [`symoflow_motion::frames`]).
@@ -26,7 +30,11 @@ use std::time::Duration;
 
 pub use symoflow_drivers::Clock;
 
+pub mod bone_map;
 pub mod ingest;
+pub mod link;
+pub mod mxtp;
+pub mod natnet;
 pub mod replay;
 pub mod zenoh;
 
@@ -36,6 +44,9 @@ pub use ingest::{
     IngestCounters, IngestedFrame, InputStats, JUMP_RESET_FRAMES, MAX_PENDING_FRAMES, MODEL_FPS,
     PartnerHistory, PartnerToRobot, Pulled,
 };
+pub use link::{LatencyStats, SourceLinkStatus};
+pub use mxtp::{MxtpConfig, MxtpSource};
+pub use natnet::{NatNetConfig, NatNetSource};
 pub use replay::{ReplayOptions, ReplaySource};
 pub use zenoh::{
     DEFAULT_PARTNER_KEY, PartnerDecodeError, PartnerMessage, ZenohPartnerConfig,
@@ -87,6 +98,11 @@ pub trait PartnerSource: Send + std::fmt::Debug {
     fn take_drops(&mut self) -> Vec<DropReason> {
         Vec::new()
     }
+    /// A live motion-capture source's link (connected, frame rate, drops by reason, latency,
+    /// reconnects), for the status; `None` for sources without one (replay, zenoh).
+    fn link_status(&self) -> Option<SourceLinkStatus> {
+        None
+    }
 }
 
 /// A partner source that cannot deliver.
@@ -101,6 +117,17 @@ pub enum InputError {
         key: &'static str,
         value: String,
         allowed: String,
+    },
+    /// A motion-capture source's config section is invalid (the error names the key).
+    #[error("partner input: {0}")]
+    Config(crate::config::ConfigError),
+    /// A motion-capture source could not bind or join its socket.
+    #[error("partner {what} at {addr}: {source}")]
+    Socket {
+        what: String,
+        addr: String,
+        #[source]
+        source: std::io::Error,
     },
     /// zenoh refused (open, declare, receive) for this key.
     #[error("partner zenoh source on `{key}`: {source}")]
