@@ -23,6 +23,14 @@ if cargo nextest --version >/dev/null 2>&1; then
 else
   cargo test --workspace --no-fail-fast "$@"
 fi
+# TLS is the drivers' `tls` feature (off in the default build): the drivers crate alone is
+# built with it (not the workspace: that would build the burn stack a second time), and its
+# test makes its certificates with the openssl command.
+if cargo nextest --version >/dev/null 2>&1; then
+  cargo nextest run -p symoflow-drivers --features tls --no-fail-fast -E 'binary(zenoh_tls)'
+else
+  cargo test -p symoflow-drivers --features tls --test zenoh_tls
+fi
 # Doc tests are not run by nextest.
 cargo test --workspace --doc
 # The MuJoCo sidecar's own tests (the official dynamixel_sdk as the independent peer).
