@@ -14,6 +14,7 @@
 //! not reported to the ingest as lost frames: MVN streams them beside the pose.
 
 pub mod decode;
+pub mod from_smpl;
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;

@@ -25,6 +25,7 @@
 
 pub mod decode;
 pub mod encode;
+pub mod from_smpl;
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::sync::Arc;
