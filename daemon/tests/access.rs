@@ -129,6 +129,8 @@ fn only_listed_peers_publish_and_refusals_are_counted() {
     let frames = ZenohPublisher::declare(&viewer, &partner_key).unwrap();
     let estop = ZenohPublisher::declare(&viewer, "symoflow/op3/estop").unwrap();
     let status = ZenohPublisher::declare(&viewer, "symoflow/op3/status").unwrap();
+    assert!(frames.wait_for_subscribers(Duration::from_secs(10)));
+    assert!(estop.wait_for_subscribers(Duration::from_secs(10)));
     for seq in 0..20 {
         frames.put(&frame(seq)).unwrap();
     }

@@ -81,14 +81,19 @@ fn the_acl_refuses_unlisted_publishers_and_counts_them() {
     assert!(wait_for_link(&viewer, Duration::from_secs(5)));
     let mocap = connector(port, Some(("mocap", "m")));
     assert!(wait_for_link(&mocap, Duration::from_secs(5)));
-    // Declarations travel before the first puts.
-    std::thread::sleep(Duration::from_millis(300));
-
     let v_partner = ZenohPublisher::declare(&viewer, "test/partner").unwrap();
     let v_status = ZenohPublisher::declare(&viewer, "test/status").unwrap();
     let v_free = ZenohPublisher::declare(&viewer, "test/free").unwrap();
     let m_partner = ZenohPublisher::declare(&mocap, "test/partner").unwrap();
     let m_status = ZenohPublisher::declare(&mocap, "test/status").unwrap();
+    // zenoh sends a sample only once the publisher knows of a subscriber.
+    for p in [&v_partner, &v_status, &v_free, &m_partner, &m_status] {
+        assert!(
+            p.wait_for_subscribers(Duration::from_secs(10)),
+            "{}",
+            p.key()
+        );
+    }
     for _ in 0..10 {
         v_partner.put(b"from viewer").unwrap();
     }

@@ -37,8 +37,19 @@ fn pki(dir: &Path, names: &[&str]) -> PathBuf {
     openssl(
         dir,
         &[
-            "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=test-ca",
-            "-keyout", "ca.key", "-out", "ca.pem",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "2",
+            "-subj",
+            "/CN=test-ca",
+            "-keyout",
+            "ca.key",
+            "-out",
+            "ca.pem",
         ],
     );
     let ext = dir.join("ext.cnf");
@@ -48,15 +59,36 @@ fn pki(dir: &Path, names: &[&str]) -> PathBuf {
         openssl(
             dir,
             &[
-                "req", "-newkey", "rsa:2048", "-nodes", "-subj", &format!("/CN={n}"), "-keyout",
-                &key, "-out", &csr,
+                "req",
+                "-newkey",
+                "rsa:2048",
+                "-nodes",
+                "-subj",
+                &format!("/CN={n}"),
+                "-keyout",
+                &key,
+                "-out",
+                &csr,
             ],
         );
         openssl(
             dir,
             &[
-                "x509", "-req", "-in", &csr, "-CA", "ca.pem", "-CAkey", "ca.key",
-                "-CAcreateserial", "-days", "2", "-extfile", "ext.cnf", "-out", &pem,
+                "x509",
+                "-req",
+                "-in",
+                &csr,
+                "-CA",
+                "ca.pem",
+                "-CAkey",
+                "ca.key",
+                "-CAcreateserial",
+                "-days",
+                "2",
+                "-extfile",
+                "ext.cnf",
+                "-out",
+                &pem,
             ],
         );
     }
@@ -117,9 +149,10 @@ fn only_the_named_certificate_may_publish() {
     let mocap = client(port, tls(dir, &ca, "mocap-pc"));
     assert!(wait_for_link(&intruder, Duration::from_secs(10)));
     assert!(wait_for_link(&mocap, Duration::from_secs(10)));
-    std::thread::sleep(Duration::from_millis(300));
     let bad = ZenohPublisher::declare(&intruder, "test/partner").unwrap();
     let good = ZenohPublisher::declare(&mocap, "test/partner").unwrap();
+    assert!(bad.wait_for_subscribers(Duration::from_secs(10)));
+    assert!(good.wait_for_subscribers(Duration::from_secs(10)));
     for _ in 0..5 {
         bad.put(b"intruder").unwrap();
     }

@@ -79,7 +79,8 @@ pub use access::{
 #[cfg(feature = "zenoh")]
 pub use group::{
     DEFAULT_COMMAND_VALID_MS, DEFAULT_CONNECT_TIMEOUT_MS, DEFAULT_FEEDBACK_TIMEOUT_MS,
-    VALIDITY_SUFFIX, ZenohGroupConfig, ZenohGroupCounters, ZenohJointConfig, ZenohJointGroup,
+    VALIDITY_SUFFIX, ZenohBus, ZenohGroupConfig, ZenohGroupCounters, ZenohJointConfig,
+    ZenohJointGroup,
 };
 #[cfg(feature = "zenoh")]
 pub use session::{

@@ -253,6 +253,26 @@ impl ZenohPublisher {
         &self.key
     }
 
+    /// Whether a subscriber that matches the key is known (zenoh sends a sample only then).
+    pub fn has_subscribers(&self) -> bool {
+        self.publisher
+            .matching_status()
+            .wait()
+            .is_ok_and(|m| m.matching())
+    }
+
+    /// Waits up to `timeout` until [`Self::has_subscribers`].
+    pub fn wait_for_subscribers(&self, timeout: Duration) -> bool {
+        let until = std::time::Instant::now() + timeout;
+        while !self.has_subscribers() {
+            if std::time::Instant::now() >= until {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        true
+    }
+
     pub fn put(&self, payload: &[u8]) -> Result<(), ZenohError> {
         self.publisher
             .put(payload.to_vec())
