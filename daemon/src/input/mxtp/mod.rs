@@ -315,6 +315,15 @@ impl MxtpSource {
                 return None;
             }
         };
+        if let Some(j) = positions.iter().position(|p| !p.is_finite()) {
+            self.report(
+                "non_finite",
+                Some(DropReason::NonFinite {
+                    joint: symoflow_motion::skeleton::JOINTS[j],
+                }),
+            );
+            return None;
+        }
         let (source_time, new_epoch) = self
             .timeline
             .place(f64::from(sample.time_code_ms) / 1e3, restarted);

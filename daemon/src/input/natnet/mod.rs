@@ -652,6 +652,16 @@ impl NatNetSource {
         if self.up_axis == StreamUpAxis::Z {
             smpl = smpl.map(zup_to_yup);
         }
+        // Finite bones can still compose to infinity (local poses far out, a zero quaternion).
+        if let Some(j) = smpl.iter().position(|p| !p.is_finite()) {
+            self.report(
+                "non_finite",
+                DropReason::NonFinite {
+                    joint: symoflow_motion::skeleton::JOINTS[j],
+                },
+            );
+            return None;
+        }
         let (source_time, new_epoch) = self.timeline.place(frame.timestamp_s, restarted);
         if new_epoch {
             self.link.restarted();
