@@ -209,6 +209,10 @@ fn main() {
     let text = serde_json::to_string_pretty(&report).unwrap();
     match out_path {
         Some(p) => std::fs::write(&p, text + "\n").unwrap(),
-        None => println!("{text}"),
+        None => {
+            use std::io::Write;
+            // The report is this program's output.
+            let _ = writeln!(std::io::stdout(), "{text}");
+        }
     }
 }
