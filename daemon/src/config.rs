@@ -939,6 +939,44 @@ kind = "mock"
     }
 
     #[test]
+    fn mocap_sources_name_their_missing_and_bad_keys() {
+        let natnet = MINIMAL.replace("source = \"replay\"", "source = \"natnet\"");
+        let e = parse(&natnet).unwrap_err();
+        assert!(e.contains("partner.natnet.up_axis"), "{e}");
+        let ok = format!("{natnet}\n[partner.natnet]\nup_axis = \"y\"\nbone_poses = \"local\"\n");
+        let c = parse(&ok).unwrap();
+        assert_eq!(c.partner.natnet.command_port, 1510);
+        assert_eq!(c.partner.natnet.multicast_group, "239.255.42.99");
+        for (line, key) in [
+            (
+                "multicast_group = \"10.0.0.1\"",
+                "partner.natnet.multicast_group",
+            ),
+            ("server = \"motive.local\"", "partner.natnet.server"),
+            ("preset = \"vicon\"", "partner.natnet.preset"),
+            ("link_timeout_ms = 5", "partner.natnet.link_timeout_ms"),
+            ("command_port = 0", "partner.natnet.command_port"),
+        ] {
+            let e = parse(&format!("{ok}{line}\n")).unwrap_err();
+            assert!(e.contains(key), "{line}: {e}");
+        }
+        let e = parse(&format!("{ok}up = \"z\"\n")).unwrap_err();
+        assert!(e.contains("up"), "{e}");
+        let e = parse(&ok.replace("\"local\"", "\"relative\"")).unwrap_err();
+        assert!(e.contains("relative"), "{e}");
+
+        let mxtp = MINIMAL.replace("source = \"replay\"", "source = \"mxtp\"");
+        let e = parse(&mxtp).unwrap_err();
+        assert!(e.contains("partner.mxtp.position_unit"), "{e}");
+        let ok = format!("{mxtp}\n[partner.mxtp]\nposition_unit = \"cm\"\n");
+        assert_eq!(parse(&ok).unwrap().partner.mxtp.listen, "0.0.0.0:9763");
+        let e = parse(&format!("{ok}listen = \"9763\"\n")).unwrap_err();
+        assert!(e.contains("partner.mxtp.listen"), "{e}");
+        let e = parse(&ok.replace("\"cm\"", "\"mm\"")).unwrap_err();
+        assert!(e.contains("mm"), "{e}");
+    }
+
+    #[test]
     fn restart_keys_tell_live_from_restart() {
         let a = parse(MINIMAL).unwrap();
         let mut b = a.clone();
