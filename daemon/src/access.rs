@@ -85,6 +85,10 @@ fn bad(key: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> 
     }
 }
 
+fn subject_help(why: &str) -> String {
+    format!("a subject is user:NAME, cert:COMMON_NAME, interface:NAME or zid:HEX ({why})")
+}
+
 impl AccessSection {
     fn lists(&self) -> [(&'static str, &Vec<String>); 4] {
         [
@@ -103,7 +107,7 @@ impl AccessSection {
                 let subject: Subject =
                     s.parse()
                         .map_err(|e: symoflow_drivers::zenoh::SubjectError| {
-                            bad(&key, format!("{s:?}"), e.why)
+                            bad(&key, format!("{s:?}"), subject_help(e.why))
                         })?;
                 match subject {
                     Subject::User(_) if self.users_file.is_none() => {
@@ -208,7 +212,11 @@ impl AccessSection {
                 .map(|(i, s)| {
                     s.parse()
                         .map_err(|e: symoflow_drivers::zenoh::SubjectError| {
-                            bad(&format!("access.{key}[{i}]"), format!("{s:?}"), e.why)
+                            bad(
+                                &format!("access.{key}[{i}]"),
+                                format!("{s:?}"),
+                                subject_help(e.why),
+                            )
                         })
                 })
                 .collect()

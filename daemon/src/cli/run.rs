@@ -309,6 +309,25 @@ pub fn summary(s: &Status) -> String {
             )
         }
     ));
+    if let Some(a) = &s.access {
+        let peers: Vec<String> = a
+            .refused_by_peer
+            .iter()
+            .map(|(p, n)| format!("{p} {n}"))
+            .collect();
+        out.push_str(&format!(
+            "access: {} messages refused{}{}\n",
+            a.refused,
+            if peers.is_empty() {
+                String::new()
+            } else {
+                format!(" (by peer: {})", peers.join(", "))
+            },
+            a.read_error
+                .as_ref()
+                .map_or(String::new(), |e| format!("; counters unreadable: {e}"))
+        ));
+    }
     let mut moved: Vec<(f64, usize)> = c
         .travel_rad
         .iter()

@@ -233,7 +233,13 @@ impl AccessControl {
                 "key_exprs": keys,
             })
         };
-        let rule_id = |name: &str| format!("deny-put-{name}");
+        let rule_id = |name: &str| {
+            if name == ADMIN {
+                format!("deny-query-{name}")
+            } else {
+                format!("deny-put-{name}")
+            }
+        };
         let mut rules: Vec<Value> = self
             .rules
             .iter()
@@ -260,8 +266,8 @@ impl AccessControl {
             "rules": wildcard_rules,
             "subjects": [WILDCARD],
         })];
-        for (i, s) in self.subjects().into_iter().enumerate() {
-            let id = format!("subject-{i}-{}", s.kind());
+        for s in self.subjects() {
+            let id = s.to_string();
             let (field, value) = s.zenoh_fields();
             subjects.push(json!({ "id": id, field: [value] }));
             let mut denied: Vec<String> = self
@@ -356,16 +362,21 @@ pub(crate) fn apply(
     let quoted = |s: &str| serde_json::to_string(s).unwrap_or_default();
     let path = |p: &PathBuf| quoted(&p.to_string_lossy());
     if let Some(a) = auth {
-        for (key, v) in [("user", &a.user), ("password", &a.password)] {
-            if v.is_empty() || v.contains(':') || v.chars().any(char::is_control) {
-                return Err(ZenohError::Config {
-                    key: format!("auth.{key}"),
-                    message: "must be non-empty, with no `:` and no control character".into(),
-                });
-            }
+        if a.user.is_empty() || a.user.contains(':') || a.user.chars().any(char::is_control) {
+            return Err(ZenohError::Config {
+                key: "auth.user".into(),
+                message: "must be non-empty, with no `:` and no control character".into(),
+            });
+        }
+        // The listener's users file trims each password: so must we.
+        if a.password.trim().is_empty() || a.password.chars().any(char::is_control) {
+            return Err(ZenohError::Config {
+                key: "auth.password".into(),
+                message: "must be non-empty, with no control character".into(),
+            });
         }
         settings.push(("transport/auth/usrpwd/user", quoted(&a.user)));
-        settings.push(("transport/auth/usrpwd/password", quoted(&a.password)));
+        settings.push(("transport/auth/usrpwd/password", quoted(a.password.trim())));
     }
     if let Some(f) = users_file {
         check_users_file(f)?;
