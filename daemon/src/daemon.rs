@@ -96,6 +96,9 @@ pub struct InputStats {
     pub rate_hz: f64,
     pub finished: bool,
     pub last_error: Option<String>,
+    /// A live motion-capture source's link (NatNet, MXTP): connected, rate, drops by reason,
+    /// latency, reconnects.
+    pub link: Option<crate::input::SourceLinkStatus>,
 }
 
 /// Everything the status topic, `symoflow status` and the run report show.
@@ -500,6 +503,7 @@ fn input_thread(
         stats.received = counters.received;
         stats.drops = counters.drops.by_reason();
         stats.rate_hz = ingest.input_stats(clock.now()).rate_hz;
+        stats.link = source.link_status();
         if let Ok(mut s) = shared.input.try_lock() {
             *s = stats.clone();
         }

@@ -59,6 +59,14 @@ fn run_until_the_robot_moves(cfg: DaemonConfig) -> (u64, u64, u64, u64, f64) {
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+    // The link's state reaches the status (topic, `symoflow status --json`, the report).
+    let link = d
+        .status()
+        .input
+        .link
+        .expect("a mocap source reports its link");
+    assert!(link.connected, "{link:?}");
+    assert!(link.frames > 0 && link.frame_rate_hz > 1.0, "{link:?}");
     let s = d.shutdown();
     (
         s.input.received,
