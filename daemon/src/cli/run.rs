@@ -262,6 +262,12 @@ pub fn summary(s: &Status) -> String {
             drops.join(", ")
         }
     ));
+    if let Some(line) = serde_json::to_value(&s.input.link)
+        .ok()
+        .and_then(|v| link_line(&v))
+    {
+        out.push_str(&format!("partner link: {line}\n"));
+    }
     out.push_str(&format!(
         "engine: {} hops, {} plans, {} overruns, hop p50 {:.1} ms / p99 {:.1} ms; prompt {:?}\n",
         s.engine.hops,
@@ -454,6 +460,7 @@ pub fn status(args: StatusArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         let refused = v["access"]["refused"].as_u64();
+        let link = link_line(&v["input"]["link"]);
         let s: StatusView = serde_json::from_value(v)?;
         println!(
             "{} on {}: {} for {:.1} s; partner {:.0} Hz ({} dropped); {} hops, {} overruns; {} ticks, {} missed",
@@ -468,11 +475,66 @@ pub fn status(args: StatusArgs) -> Result<()> {
             s.control.ticks,
             s.control.missed_ticks
         );
+        if let Some(line) = link {
+            println!("partner link: {line}");
+        }
         if let Some(n) = refused {
             println!("access control: {n} messages refused");
         }
     }
     Ok(())
+}
+
+/// A motion-capture source's link (`input.link` of the status JSON) on one line; `None` for
+/// sources without one.
+fn link_line(link: &serde_json::Value) -> Option<String> {
+    let l = link.as_object()?;
+    let text = |k: &str| l.get(k).and_then(|v| v.as_str()).unwrap_or("?").to_string();
+    let num = |k: &str| l.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    let mut out = format!(
+        "{} {} {}",
+        text("protocol"),
+        text("endpoint"),
+        if l.get("connected").and_then(serde_json::Value::as_bool) == Some(true) {
+            "connected"
+        } else {
+            "NOT connected"
+        }
+    );
+    if let Some(v) = l.get("server_version").and_then(|v| v.as_str()) {
+        out.push_str(&format!(" (server {v})"));
+    }
+    out.push_str(&format!(
+        ", {:.0} Hz, {} frames, {} reconnects, {} restarts",
+        l.get("frame_rate_hz")
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(0.0),
+        num("frames"),
+        num("reconnects"),
+        num("restarts")
+    ));
+    if let Some(lat) = l.get("latency_ms").and_then(|v| v.as_object()) {
+        let f = |k: &str| {
+            lat.get(k)
+                .and_then(serde_json::Value::as_f64)
+                .unwrap_or(f64::NAN)
+        };
+        out.push_str(&format!(
+            ", latency p50 {:.1} / p99 {:.1} ms",
+            f("p50_ms"),
+            f("p99_ms")
+        ));
+    }
+    if let Some(drops) = l.get("drops").and_then(|v| v.as_object())
+        && !drops.is_empty()
+    {
+        let d: Vec<String> = drops
+            .iter()
+            .map(|(k, n)| format!("{} {k}", n.as_u64().unwrap_or(0)))
+            .collect();
+        out.push_str(&format!(", dropped: {}", d.join(", ")));
+    }
+    Some(out)
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -499,4 +561,27 @@ struct EngineView {
 struct ControlView {
     ticks: u64,
     missed_ticks: u64,
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod link_line_tests {
+    use super::link_line;
+
+    #[test]
+    fn a_link_reads_as_one_line_and_a_missing_one_as_none() {
+        let v = serde_json::json!({
+            "protocol": "natnet", "endpoint": "192.168.1.10:1510", "connected": true,
+            "server_version": "4.1.0.0", "datagrams": 900, "frames": 880,
+            "frame_rate_hz": 119.6, "drops": {"not_tracked": 3}, "reconnects": 1,
+            "restarts": 0, "latency_ms": {"p50_ms": 0.4, "p99_ms": 2.25, "max_ms": 3.0, "samples": 600},
+            "server_latency_ms": 4.1, "since_last_s": 0.01
+        });
+        assert_eq!(
+            link_line(&v).unwrap(),
+            "natnet 192.168.1.10:1510 connected (server 4.1.0.0), 120 Hz, 880 frames, 1 reconnects, \
+             0 restarts, latency p50 0.4 / p99 2.2 ms, dropped: 3 not_tracked"
+        );
+        assert_eq!(link_line(&serde_json::Value::Null), None);
+    }
 }
