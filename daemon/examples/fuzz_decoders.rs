@@ -14,7 +14,11 @@
 //! target/release/examples/fuzz_decoders --minutes-each 10 --out fuzz-report.json
 //! ```
 //! It lives in the daemon crate because that crate reaches every decoder (motion, drivers and
-//! the daemon's own config and partner message).
+//! the daemon's own config, partner message and motion-capture inputs).
+//!
+//! The NatNet inputs start with a byte that picks the version whose framing is read (mod 3:
+//! 3.1, 4.0, 4.1); the inputs of the MXTP reassembler and of the two sources are several
+//! datagrams, each behind a little-endian u16 length. A source is opened afresh each case.
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -25,9 +29,28 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
+use glam::Vec3;
 use serde::Serialize;
 use symoflow_daemon::config::DaemonConfig;
-use symoflow_daemon::input::{PartnerMessage, decode_partner_message, encode_partner_message};
+use symoflow_daemon::input::mxtp::decode::{
+    Reassembler, decode_header, decode_pose_items, encode_pose_sample,
+};
+use symoflow_daemon::input::mxtp::from_smpl::mvn_sample;
+use symoflow_daemon::input::mxtp::{LengthUnit, MxtpConfig, MxtpSource};
+use symoflow_daemon::input::natnet::decode::{
+    BonePoses, FrameOfData, MarkerSet, ModelDefinitions, NatNetVersion, ServerInfo,
+    SkeletonDescription, bone_positions, decode_frame, decode_model_definitions,
+    decode_server_info, decode_server_message, split_message,
+};
+use symoflow_daemon::input::natnet::encode::{
+    encode_frame, encode_model_definitions, encode_server_info,
+};
+use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose};
+use symoflow_daemon::input::natnet::{NatNetConfig, NatNetSource, NatNetTransport, StreamUpAxis};
+use symoflow_daemon::input::{
+    DropReason, PartnerMessage, PartnerSource, RawJoints, decode_partner_message,
+    encode_partner_message,
+};
 use symoflow_daemon::paths;
 use symoflow_drivers::can::{
     CanFrame, CanId, FakeCanTransport, MitGroupConfig, MitMotorConfig, MitMotorGroup, cybergear,
@@ -42,13 +65,14 @@ use symoflow_drivers::zenoh::{
     CompactDecoder, JointStateMessage, Stamp, decode_cdr, decode_joint_state, encode_cdr,
     encode_compact,
 };
-use symoflow_drivers::{JointGroup, JointTargets, ManualClock, SoftStart};
+use symoflow_drivers::{Clock, JointGroup, JointTargets, ManualClock, SoftStart, SystemClock};
 use symoflow_motion::bvh::{BvhReadOptions, UpAxis, bvh_string, parse_bvh};
 use symoflow_motion::deepmimic::{DEEPMIMIC_FRAME_VALUES, parse_deepmimic};
 use symoflow_motion::interhuman::{PROCESSED_COLUMNS, person_to_processed};
 use symoflow_motion::io::{MotionReadOptions, parse_joint_map, read_motion_file};
 use symoflow_motion::npy::{npy_bytes, parse_npy};
 use symoflow_motion::rng::Rng;
+use symoflow_motion::skeleton::rest_positions_on_floor;
 use symoflow_motion::testing::random_motion;
 
 #[path = "../../tests/support/alloc_probe.rs"]
@@ -576,7 +600,359 @@ fn targets(tmp: &Path) -> Result<Vec<Target>, String> {
                 Ok(())
             },
         ),
-    ])
+    ]
+    .into_iter()
+    .chain(mocap_targets())
+    .collect())
+}
+
+/// The NatNet versions whose framing is read: 3.1 (unsized sections), 4.0 (marker names,
+/// precision timestamp) and 4.1 (sized sections, assets).
+const NATNET_VERSIONS: [NatNetVersion; 3] = [
+    NatNetVersion::new(3, 1),
+    NatNetVersion::new(4, 0),
+    NatNetVersion::new(4, 1),
+];
+
+/// The version a NatNet input is read with: its first byte (mod 3) picks one of
+/// [`NATNET_VERSIONS`]; the rest is the datagram or payload.
+fn with_version(b: &[u8]) -> (NatNetVersion, &[u8]) {
+    match b.split_first() {
+        Some((&v, rest)) => (
+            NATNET_VERSIONS[usize::from(v) % NATNET_VERSIONS.len()],
+            rest,
+        ),
+        None => (NATNET_VERSIONS[0], b),
+    }
+}
+
+fn versioned(i: usize, b: &[u8]) -> Vec<u8> {
+    [&[i as u8][..], b].concat()
+}
+
+/// Several datagrams in one input: each a little-endian u16 length, then that many bytes
+/// (the last one cut short where the input ends).
+fn datagrams(mut b: &[u8]) -> Vec<&[u8]> {
+    let mut out = Vec::new();
+    while let [lo, hi, rest @ ..] = b {
+        let n = usize::from(u16::from_le_bytes([*lo, *hi])).min(rest.len());
+        out.push(&rest[..n]);
+        b = &rest[n..];
+    }
+    out
+}
+
+fn framed(ds: &[Vec<u8>]) -> Vec<u8> {
+    let mut out = Vec::new();
+    for d in ds {
+        out.extend((d.len().min(usize::from(u16::MAX)) as u16).to_le_bytes());
+        out.extend(d);
+    }
+    out
+}
+
+/// The payload of a NatNet datagram built here (the seeds of the payload decoders).
+fn natnet_payload(datagram: &[u8]) -> Vec<u8> {
+    split_message(datagram).map_or_else(|_| datagram.to_vec(), |(_, p)| p.to_vec())
+}
+
+/// Valid NatNet datagrams per version (index into [`NATNET_VERSIONS`]): the ping reply, the
+/// model definitions (two skeletons, one with prefixed bone names) and a frame of those two
+/// skeletons (global and local poses), as `tests/inputs_arbitrary_bytes.rs` builds them.
+struct NatNetSeeds {
+    server_info: Vec<(usize, Vec<u8>)>,
+    models: Vec<(usize, Vec<u8>)>,
+    frames: Vec<(usize, Vec<u8>)>,
+}
+
+fn natnet_seeds() -> NatNetSeeds {
+    let rest = rest_positions_on_floor();
+    let mut s = NatNetSeeds {
+        server_info: Vec::new(),
+        models: Vec::new(),
+        frames: Vec::new(),
+    };
+    for (i, v) in NATNET_VERSIONS.into_iter().enumerate() {
+        let frame = FrameOfData {
+            frame_number: 10,
+            marker_sets: vec![MarkerSet {
+                name: "m".into(),
+                markers: vec![Vec3::X],
+            }],
+            unlabeled_markers: vec![Vec3::ONE],
+            rigid_bodies: vec![],
+            skeletons: vec![
+                motive_pose(1, &rest, BonePoses::Global, 0.1),
+                motive_pose(2, &rest, BonePoses::Local, 0.2),
+            ],
+            asset_count: 0,
+            labeled_markers: vec![],
+            force_plate_count: 0,
+            device_count: 0,
+            timecode: 0,
+            timecode_sub: 0,
+            timestamp_s: 1.5,
+            camera_mid_exposure: 1,
+            camera_data_received: 2,
+            transmit: 3,
+            precision_timestamp: v.four().then_some((1, 2)),
+            params: 0,
+        };
+        s.frames.push((i, encode_frame(&frame, v)));
+        let models = ModelDefinitions {
+            marker_sets: vec!["m".into()],
+            rigid_bodies: vec![],
+            skeletons: natnet_descriptions(),
+            other_count: 0,
+        };
+        s.models.push((i, encode_model_definitions(&models, v)));
+        s.server_info.push((
+            i,
+            encode_server_info(&ServerInfo {
+                app_name: "Motive".into(),
+                app_version: [3, 1, 0, 0],
+                natnet_version: v,
+                clock_hz: v.four().then_some(1),
+                data_port: v.four().then_some(1511),
+                multicast: v.four().then_some(true),
+                multicast_group: v.four().then_some([239, 255, 42, 99]),
+            }),
+        ));
+    }
+    s
+}
+
+/// The descriptions of the seed frames' two skeletons.
+fn natnet_descriptions() -> Vec<SkeletonDescription> {
+    vec![
+        motive_description(1, "Partner", false),
+        motive_description(2, "B", true),
+    ]
+}
+
+/// Valid MXTP datagrams: one sample in one datagram, the same sample in three of at most 9
+/// items, and the next sample of a second character in two.
+fn mxtp_seeds() -> Vec<Vec<u8>> {
+    let rest = rest_positions_on_floor();
+    let mut v = encode_pose_sample(&mvn_sample(7, 700, 0, &rest, LengthUnit::Cm), 23);
+    v.extend(encode_pose_sample(
+        &mvn_sample(7, 700, 0, &rest, LengthUnit::Cm),
+        9,
+    ));
+    v.extend(encode_pose_sample(
+        &mvn_sample(8, 716, 1, &rest, LengthUnit::Cm),
+        12,
+    ));
+    v
+}
+
+fn system_clock() -> Arc<dyn Clock> {
+    Arc::new(SystemClock)
+}
+
+/// A fresh source a case (its sockets on loopback, never fed by a server), so that a
+/// finding replays from its input alone: a NatNet one as `tests/inputs_arbitrary_bytes.rs`
+/// opens it (unicast, pings to the discard port), fed each datagram of the input.
+fn natnet_source_on(b: &[u8]) -> Result<(), String> {
+    let cfg = NatNetConfig {
+        server: "127.0.0.1".into(),
+        local: "127.0.0.1".into(),
+        transport: NatNetTransport::Unicast,
+        // Nothing listens on port 9 (discard) of loopback: pings go nowhere.
+        command_port: 9,
+        up_axis: Some(StreamUpAxis::Y),
+        bone_poses: Some(BonePoses::Local),
+        ..NatNetConfig::default()
+    };
+    let mut s = NatNetSource::open(&cfg, &Default::default(), system_clock())
+        .map_err(|e| format!("open:{}", kind(&e)))?;
+    let mut frames = 0;
+    for d in datagrams(b) {
+        if let Some(f) = s.take_datagram(d, Duration::from_secs(1)) {
+            frames += 1;
+            check_smpl22(&f.joints);
+        }
+    }
+    source_result(frames, &s.take_drops())
+}
+
+fn mxtp_source_on(b: &[u8]) -> Result<(), String> {
+    let cfg = MxtpConfig {
+        listen: "127.0.0.1:0".into(),
+        position_unit: Some(LengthUnit::Cm),
+        ..MxtpConfig::default()
+    };
+    let mut s = MxtpSource::open(&cfg, &Default::default(), system_clock())
+        .map_err(|e| format!("open:{}", kind(&e)))?;
+    let mut frames = 0;
+    for d in datagrams(b) {
+        if let Some(f) = s.take_datagram(d, Duration::from_secs(1)) {
+            frames += 1;
+            check_smpl22(&f.joints);
+        }
+    }
+    source_result(frames, &s.take_drops())
+}
+
+/// A source's frame is SMPL-22 positions, every one finite.
+fn check_smpl22(joints: &RawJoints) {
+    match joints {
+        RawJoints::Smpl22 { positions, .. } => {
+            if !positions.iter().all(|p| p.is_finite()) {
+                panic!("a non-finite position in {positions:?}");
+            }
+        }
+        RawJoints::Named(_) => panic!("a named-joint frame from a motion-capture source"),
+    }
+}
+
+/// `Ok` when a frame came out, else the kind of the last drop reported (or `no_frame`).
+fn source_result(frames: usize, drops: &[DropReason]) -> Result<(), String> {
+    if frames > 0 {
+        Ok(())
+    } else {
+        Err(drops.last().map_or_else(|| "no_frame".into(), kind))
+    }
+}
+
+fn mocap_targets() -> Vec<Target> {
+    let n = natnet_seeds();
+    let all: Vec<(usize, Vec<u8>)> =
+        [n.server_info.clone(), n.models.clone(), n.frames.clone()].concat();
+    let payloads = |v: &[(usize, Vec<u8>)]| -> Vec<Vec<u8>> {
+        v.iter()
+            .map(|(i, d)| versioned(*i, &natnet_payload(d)))
+            .collect()
+    };
+    let frame_payloads = payloads(&n.frames);
+    let descriptions = natnet_descriptions();
+    // A source's stream per version: the ping reply, the definitions, two frames.
+    let natnet_streams: Vec<Vec<u8>> = (0..NATNET_VERSIONS.len())
+        .map(|i| {
+            framed(&[
+                n.server_info[i].1.clone(),
+                n.models[i].1.clone(),
+                n.frames[i].1.clone(),
+                n.frames[i].1.clone(),
+            ])
+        })
+        .collect();
+    let mx = mxtp_seeds();
+    let mxtp_streams = vec![
+        framed(&mx[..1]),
+        framed(&mx[1..4]),
+        // Interleaved: the second character's two, around the first's three.
+        framed(&[
+            mx[4].clone(),
+            mx[1].clone(),
+            mx[2].clone(),
+            mx[5].clone(),
+            mx[3].clone(),
+        ]),
+        // Repeated and out of order.
+        framed(&[mx[3].clone(), mx[1].clone(), mx[1].clone(), mx[2].clone()]),
+    ];
+    vec![
+        target(
+            "natnet.decode_server_message",
+            all.iter().map(|(i, d)| versioned(*i, d)).collect(),
+            &[],
+            |b| {
+                let (v, d) = with_version(b);
+                let _ = split_message(d);
+                decode_server_message(d, Some(v))
+                    .map(drop)
+                    .map_err(|e| e.kind().to_string())
+            },
+        ),
+        target(
+            "natnet.decode_server_info",
+            n.server_info
+                .iter()
+                .map(|(_, d)| natnet_payload(d))
+                .collect(),
+            &[],
+            |b| {
+                decode_server_info(b)
+                    .map(drop)
+                    .map_err(|e| e.kind().to_string())
+            },
+        ),
+        target("natnet.decode_frame", frame_payloads.clone(), &[], |b| {
+            let (v, p) = with_version(b);
+            let f = decode_frame(p, v).map_err(|e| e.kind().to_string())?;
+            let _ = f.tracked_models_changed();
+            Ok(())
+        }),
+        target(
+            "natnet.decode_model_definitions",
+            payloads(&n.models),
+            &[],
+            |b| {
+                let (v, p) = with_version(b);
+                decode_model_definitions(p, v)
+                    .map(drop)
+                    .map_err(|e| e.kind().to_string())
+            },
+        ),
+        target("natnet.bone_positions", frame_payloads, &[], move |b| {
+            // The seed frames' descriptions, the decoded frame's skeletons, both pose modes.
+            let (v, p) = with_version(b);
+            let f = decode_frame(p, v).map_err(|e| format!("frame:{}", e.kind()))?;
+            let mut last = Err("no_skeleton".to_string());
+            for pose in &f.skeletons {
+                let Some(d) = descriptions.iter().find(|d| d.id == pose.id) else {
+                    continue;
+                };
+                for (poses, tracked) in [(BonePoses::Global, true), (BonePoses::Local, false)] {
+                    last = bone_positions(d, pose, poses, tracked)
+                        .map(drop)
+                        .map_err(|e| kind(&e));
+                }
+            }
+            last
+        }),
+        target("natnet.NatNetSource", natnet_streams, &[], natnet_source_on),
+        target("mxtp.decode_pose_items", mx, &[b"MXTP", b"MXTP02"], |b| {
+            let (h, p) = decode_header(b).map_err(|e| e.kind().to_string())?;
+            decode_pose_items(&h, p)
+                .map(drop)
+                .map_err(|e| e.kind().to_string())
+        }),
+        target(
+            "mxtp.Reassembler",
+            mxtp_streams.clone(),
+            &[b"MXTP", b"MXTP02"],
+            |b| {
+                // Each datagram decoded and pushed; a completed sample's body positions.
+                let mut r = Reassembler::default();
+                let (mut samples, mut last) = (0, String::from("no_sample"));
+                for d in datagrams(b) {
+                    let pushed = decode_header(d)
+                        .and_then(|(h, p)| Ok((h, decode_pose_items(&h, p)?)))
+                        .and_then(|(h, items)| r.push(h, items));
+                    match pushed {
+                        Ok(done) => {
+                            if let Some(s) = done.sample {
+                                samples += 1;
+                                if let Err(e) = s.body_positions() {
+                                    last = format!("body_positions:{}", e.kind());
+                                }
+                            }
+                        }
+                        Err(e) => last = e.kind().to_string(),
+                    }
+                }
+                if samples > 0 { Ok(()) } else { Err(last) }
+            },
+        ),
+        target(
+            "mxtp.MxtpSource",
+            mxtp_streams,
+            &[b"MXTP", b"MXTP02"],
+            mxtp_source_on,
+        ),
+    ]
 }
 
 /// Each read of the bus waits this long: serial2 polls in whole milliseconds (rounded down),
