@@ -171,7 +171,12 @@ impl PoseSample {
         let mut seen = [false; 23];
         let n = usize::from(self.body_segments).min(self.items.len());
         for item in &self.items[..n] {
-            let Some(slot) = usize::try_from(item.id - 1).ok().filter(|i| *i < 23) else {
+            // Ids come off the wire: `i32::MIN - 1` must not overflow (found by the fuzz run).
+            let Some(slot) = usize::try_from(item.id)
+                .ok()
+                .and_then(|i| i.checked_sub(1))
+                .filter(|i| *i < 23)
+            else {
                 continue;
             };
             if seen[slot] {
@@ -454,6 +459,19 @@ mod tests {
                     rotation: Quat::from_rotation_z(0.1 * id as f32),
                 })
                 .collect(),
+        }
+    }
+
+    #[test]
+    fn extreme_segment_ids_are_bad_segments_not_an_overflow() {
+        for id in [i32::MIN, -1, 0, 24, i32::MAX] {
+            let mut s = sample(1);
+            s.items[4].id = id;
+            assert!(
+                matches!(s.body_positions(), Err(MxtpError::BadSegments { id: 5 })),
+                "id {id}: {:?}",
+                s.body_positions()
+            );
         }
     }
 
