@@ -14,7 +14,7 @@ use symoflow_daemon::input::{
 };
 use symoflow_drivers::ManualClock;
 use symoflow_motion::io::MotionReadOptions;
-use symoflow_motion::testing::random_motion;
+use symoflow_motion::testing::{mvnx_string, random_motion};
 use symoflow_motion::{Motion, interhuman};
 
 fn at(seq: u64, fps: f64) -> Duration {
@@ -167,8 +167,11 @@ fn every_motion_file_format_replays() {
     let npy = dir.path().join("partner.npy");
     let m = random_motion(2, 9);
     interhuman::write_person(&npy, &m).unwrap();
+    let mvnx = dir.path().join("partner.mvnx");
+    std::fs::write(&mvnx, mvnx_string(&random_motion(3, 4))).unwrap();
     for (path, frames) in [
         (npy, 9),
+        (mvnx, 4),
         (fixture("bvh/cmu_bvh_zyx.bvh"), 3),
         (fixture("deepmimic/step.txt"), 0),
     ] {

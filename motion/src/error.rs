@@ -51,6 +51,15 @@ pub enum ReadErrorKind {
     NonFinite { frame: usize, column: usize },
     #[error("line {line}: {message}")]
     Parse { line: usize, message: String },
+    /// One frame of a recording (MVNX) is wrong: `frame` is 0-based among the motion's frames,
+    /// `line` the line of `element` in the file.
+    #[error("frame {frame} (line {line}), <{element}>: {message}")]
+    BadFrame {
+        frame: usize,
+        line: u32,
+        element: String,
+        message: String,
+    },
     #[error("joint {name:?} is not known to the mapping")]
     UnknownJoint { name: String },
     #[error("no source joint maps onto SMPL joint {joint:?}")]

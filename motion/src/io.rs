@@ -7,6 +7,7 @@
 //! | `.bvh` | BVH, any hierarchy (presets, `joint_map` overrides) | [`crate::bvh::read_bvh_file`] |
 //! | `.npy` | InterHuman processed person `(T, 492)`, Z-up | [`crate::interhuman::read_person`] |
 //! | `.txt`, `.json` | DeepMimic `humanoid3d_*` clip | [`crate::deepmimic::read_deepmimic_file`] |
+//! | `.mvnx` | Xsens MVN recording (23 segments, Z-up XML) | [`crate::mvnx::read_mvnx_file`] |
 //!
 //! Every CLI command and the daemon's replay go through it, so they accept the same files and
 //! fail with the same messages. [`parse_joint_map`] reads the `--joint-map` flag
@@ -22,10 +23,11 @@ use crate::bvh::{self, BvhReadOptions};
 use crate::error::{ReadError, ReadErrorKind};
 use crate::motion::Motion;
 use crate::skeleton::{JOINT_NAMES, JOINTS, Joint};
-use crate::{deepmimic, interhuman};
+use crate::{deepmimic, interhuman, mvnx};
 
 /// The extensions [`read_motion_file`] knows, as an error message lists them.
-pub const MOTION_FILE_EXTENSIONS: &str = ".bvh, .npy (InterHuman person) or .txt (DeepMimic)";
+pub const MOTION_FILE_EXTENSIONS: &str =
+    ".bvh, .npy (InterHuman person), .txt (DeepMimic) or .mvnx (Xsens MVN)";
 
 /// A human motion file format, told by the file's extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -37,6 +39,8 @@ pub enum MotionFormat {
     InterHumanPerson,
     /// A DeepMimic humanoid clip (`.txt`, or `.json`: the content is JSON either way).
     DeepMimic,
+    /// An Xsens MVN recording (`.mvnx`, XML, 23 segments, Z-up), mapped onto SMPL-22.
+    Mvnx,
 }
 
 impl MotionFormat {
@@ -47,6 +51,7 @@ impl MotionFormat {
             "bvh" => Some(Self::Bvh),
             "npy" => Some(Self::InterHumanPerson),
             "txt" | "json" => Some(Self::DeepMimic),
+            "mvnx" => Some(Self::Mvnx),
             _ => None,
         }
     }
@@ -57,12 +62,13 @@ impl MotionFormat {
             Self::Bvh => "BVH (mapped onto SMPL-22)",
             Self::InterHumanPerson => "InterHuman processed person (T, 492)",
             Self::DeepMimic => "DeepMimic clip (mapped onto SMPL-22)",
+            Self::Mvnx => "Xsens MVNX recording (mapped onto SMPL-22)",
         }
     }
 }
 
 /// How [`read_motion_file`] reads a file. Only BVH files take options today; the others are
-/// SMPL-22 already (InterHuman) or have one fixed skeleton (DeepMimic).
+/// SMPL-22 already (InterHuman) or have one fixed skeleton (DeepMimic, MVNX).
 ///
 /// In TOML: `[bvh]` with the keys of [`BvhReadOptions`] (`preset`, `unit`, `up_axis`,
 /// `[bvh.joint_map]`).
@@ -89,7 +95,7 @@ impl MotionReadOptions {
 /// ([`MotionFormat::from_path`]).
 ///
 /// Errors name the file: a missing file, an unknown extension (listing the known ones), a
-/// joint map given for a format that has no joint names to map (InterHuman, DeepMimic), and
+/// joint map given for a format that has no joint names to map (InterHuman, DeepMimic, MVNX), and
 /// whatever the format's reader finds wrong.
 pub fn read_motion_file(path: &Path, options: &MotionReadOptions) -> Result<Motion, ReadError> {
     let format = MotionFormat::from_path(path).ok_or_else(|| {
@@ -122,6 +128,7 @@ pub fn read_motion_file(path: &Path, options: &MotionReadOptions) -> Result<Moti
         MotionFormat::Bvh => bvh::read_bvh_file(path, &options.bvh),
         MotionFormat::InterHumanPerson => interhuman::read_person(path),
         MotionFormat::DeepMimic => deepmimic::read_deepmimic_file(path),
+        MotionFormat::Mvnx => mvnx::read_mvnx_file(path),
     }
 }
 

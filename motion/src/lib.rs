@@ -9,12 +9,13 @@
 //! - [`features`]: InterHuman's 262-d feature and its inverse, the two-person relative
 //!   canonicalisation, the VQ-VAE's 12-per-joint layout; [`stats`]: normalisation statistics.
 //! - File formats: [`interhuman`] (read/write), [`bvh`] (read any hierarchy, write SMPL-22),
-//!   [`deepmimic`] clips, [`npy`].
+//!   [`deepmimic`] clips, [`mvnx`] (Xsens MVN recordings), [`npy`].
 //! - [`synth`]: the synthetic two-person interaction dataset (training and benchmark data).
 //! - [`text`]: caption mirroring.
 //!
 //! Bad input is an error that names the file and the cause ([`ReadError`], [`MotionError`]);
-//! nothing here panics on data. Depends on glam, serde and thiserror only: no burn, no tokio.
+//! nothing here panics on data. Depends on glam, serde, thiserror and roxmltree only: no burn, no
+//! tokio.
 
 pub mod bvh;
 pub mod deepmimic;
@@ -24,6 +25,7 @@ pub mod frames;
 pub mod interhuman;
 pub mod io;
 pub mod motion;
+pub mod mvnx;
 pub mod npy;
 pub mod rng;
 pub mod rotation;

@@ -83,3 +83,94 @@ pub fn venv_python() -> PathBuf {
     };
     venv.join("bin").join("python")
 }
+
+/// `m` as an MVNX recording the way MVN Analyze writes one (test support for the MVNX reader
+/// and the crates that replay files): the `<mvnx>` header with a `<subject>` at `m`'s frame
+/// rate, the 23 segments with a point each, the three calibration frames (`identity`, `tpose`,
+/// `tpose-isb`, which a reader skips), then one `normal` frame per motion frame (`time` in ms)
+/// with `orientation` (identity quaternions), `position` (each SMPL joint, turned Z-up, at its
+/// MVN segment of [`crate::mvnx::MVN_TO_SMPL`]; `L5` halfway from the pelvis to `L3`) and a
+/// zero `velocity`. Reading it back gives `m`'s positions exactly.
+pub fn mvnx_string(m: &Motion) -> String {
+    use std::fmt::Write as _;
+
+    use crate::frames::yup_to_zup;
+    use crate::mvnx::{MVN_SEGMENTS, MVN_TO_SMPL};
+
+    let n = MVN_SEGMENTS.len();
+    let segment_positions = |p: &[Vec3; NUM_JOINTS]| -> Vec<Vec3> {
+        MVN_SEGMENTS
+            .iter()
+            .map(|label| {
+                let at = |name: &str| {
+                    MVN_TO_SMPL
+                        .iter()
+                        .find(|(_, l)| *l == name)
+                        .map_or(Vec3::ZERO, |(j, _)| p[*j as usize])
+                };
+                if *label == "L5" {
+                    (at("Pelvis") + at("L3")) * 0.5
+                } else {
+                    at(label)
+                }
+            })
+            .map(yup_to_zup)
+            .collect()
+    };
+    let numbers = |values: &mut dyn Iterator<Item = f32>| -> String {
+        values.map(|v| v.to_string()).collect::<Vec<_>>().join(" ")
+    };
+    let identity = numbers(&mut (0..n).flat_map(|_| [1.0, 0.0, 0.0, 0.0]));
+    let zeros = numbers(&mut (0..3 * n).map(|_| 0.0));
+    let rest = segment_positions(&skeleton::rest_positions_on_floor());
+    let rest = numbers(&mut rest.iter().flat_map(|v| v.to_array()));
+
+    let mut s = String::new();
+    s.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\" standalone=\"no\"?>\n");
+    s.push_str("<mvnx version=\"4\" xmlns=\"http://www.xsens.com/mvn/mvnx\">\n");
+    s.push_str(
+        "<mvn version=\"2022.0.1\" build=\"Build 1234\"/>\n<comment>symoflow test</comment>\n",
+    );
+    let _ = writeln!(
+        s,
+        "<subject label=\"partner\" torsoColor=\"#ea6852\" frameRate=\"{}\" segmentCount=\"{n}\" \
+         recDate=\"Mon Dec 21 12:00:00.000 2026\" originalFilename=\"partner.mvn\" \
+         configuration=\"FullBody\" userScenario=\"noLevel\" processingQuality=\"HD\">",
+        m.fps()
+    );
+    s.push_str("<comment></comment>\n<segments>\n");
+    for (i, label) in MVN_SEGMENTS.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "<segment label=\"{label}\" id=\"{}\">\n<points>\n<point label=\"p{label}\">\
+             <pos_b>0.000000 0.000000 0.000000</pos_b></point>\n</points>\n</segment>",
+            i + 1
+        );
+    }
+    s.push_str("</segments>\n<sensors>\n<sensor label=\"Pelvis\"/>\n</sensors>\n");
+    let _ = writeln!(
+        s,
+        "<frames segmentCount=\"{n}\" sensorCount=\"1\" jointCount=\"22\">"
+    );
+    for kind in ["identity", "tpose", "tpose-isb"] {
+        let _ = writeln!(
+            s,
+            "<frame time=\"0\" index=\"\" tc=\"\" ms=\"\" type=\"{kind}\">\n\
+             <orientation>{identity}</orientation>\n<position>{rest}</position>\n</frame>"
+        );
+    }
+    for (i, f) in m.frames().iter().enumerate() {
+        let time_ms = (i as f64 * 1000.0 / f64::from(m.fps())).round();
+        let pos = segment_positions(&f.positions);
+        let _ = writeln!(
+            s,
+            "<frame time=\"{time_ms}\" index=\"{i}\" tc=\"00:00:00:{i:02}\" ms=\"{}\" type=\"normal\">\n\
+             <orientation>{identity}</orientation>\n<position>{}</position>\n\
+             <velocity>{zeros}</velocity>\n</frame>",
+            1_766_318_400_000u64 + time_ms as u64,
+            numbers(&mut pos.iter().flat_map(|v| v.to_array()))
+        );
+    }
+    s.push_str("</frames>\n</subject>\n</mvnx>\n");
+    s
+}

@@ -1,7 +1,7 @@
 //! Hardened inputs, the motion files: `parse_npy`, `parse_bvh` (and the mapping, unit detection
-//! and kinematics that follow it), `parse_deepmimic`, `parse_joint_map` and the file readers
-//! behind `read_motion_file`, fed arbitrary bytes and edited valid files (the fixtures in
-//! `tests/data`, freshly written BVH and npy): truncated, bits flipped, length fields set to
+//! and kinematics that follow it), `parse_deepmimic`, `parse_mvnx`, `parse_joint_map` and the
+//! file readers behind `read_motion_file`, fed arbitrary bytes and edited valid files (the
+//! fixtures in `tests/data`, freshly written BVH, npy and MVNX): truncated, bits flipped, length fields set to
 //! 4 GiB, numbers and braces inserted. Each returns `Ok` or a typed error, never panics, and
 //! allocates in proportion to its input (`tests/support/alloc_probe.rs`). The long randomised
 //! run is `daemon/examples/fuzz_decoders.rs`.
@@ -22,8 +22,9 @@ use symoflow_motion::bvh::{BvhReadOptions, bvh_string, parse_bvh};
 use symoflow_motion::deepmimic::parse_deepmimic;
 use symoflow_motion::interhuman::{PROCESSED_COLUMNS, person_to_processed};
 use symoflow_motion::io::{MotionReadOptions, parse_joint_map, read_motion_file};
+use symoflow_motion::mvnx::parse_mvnx;
 use symoflow_motion::npy::{npy_bytes, parse_npy};
-use symoflow_motion::testing::random_motion;
+use symoflow_motion::testing::{mvnx_string, random_motion};
 use symoflow_motion::{Motion, ReadErrorKind};
 
 use alloc_probe::{ALLOWED_FLOOR_BYTES, largest_allocation, within_allowance};
@@ -102,6 +103,45 @@ fn valid_npy() -> &'static [Vec<u8>] {
     })
 }
 
+/// Two written MVNX recordings (3 frames and 1 frame, calibration frames included).
+fn valid_mvnx() -> &'static [Vec<u8>] {
+    static FILES: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    FILES.get_or_init(|| {
+        vec![
+            mvnx_string(&random_motion(1, 3)).into_bytes(),
+            mvnx_string(&random_motion(2, 1)).into_bytes(),
+        ]
+    })
+}
+
+/// The text tokens and XML's own: tags of the MVNX elements, calibration types, entities and a
+/// DTD (refused: no entity expansion).
+fn xml_tokens() -> &'static [&'static [u8]] {
+    static TOKENS: OnceLock<Vec<&'static [u8]>> = OnceLock::new();
+    TOKENS.get_or_init(|| {
+        let mut t = TEXT_TOKENS.to_vec();
+        t.extend_from_slice(&[
+            b"<",
+            b">",
+            b"/>",
+            b"</frame>",
+            b"<frame time=\"1e9\" type=\"normal\">",
+            b"<position>0 0 0</position>",
+            b"type=\"tpose\"",
+            b"type=\"odd\"",
+            b"time=\"-1\"",
+            b"frameRate=\"0\"",
+            b"label=\"Prop1\"",
+            b"id=\"99\"",
+            b"&amp;",
+            b"&#0;",
+            b"<![CDATA[",
+            b"<!DOCTYPE mvnx [<!ENTITY a \"aaaaaaaa\">]>",
+        ]);
+        t
+    })
+}
+
 fn edits() -> impl Strategy<Value = Vec<(u8, usize, u8)>> {
     vec(any::<(u8, usize, u8)>(), 1..6)
 }
@@ -159,6 +199,15 @@ fn check_deepmimic(b: &[u8]) -> Result<(), TestCaseError> {
     Ok(())
 }
 
+fn check_mvnx(b: &[u8]) -> Result<(), TestCaseError> {
+    let text = String::from_utf8_lossy(b);
+    let per_byte = Some(MOTION_BYTES_PER_INPUT_BYTE);
+    if let Ok(m) = probed("parse_mvnx", b, per_byte, || parse_mvnx(&text))? {
+        check_motion(&m)?;
+    }
+    Ok(())
+}
+
 /// The file readers: what the CLI and the daemon's replay open, by extension.
 fn check_file(extension: &str, b: &[u8]) -> Result<(), TestCaseError> {
     let dir = tempfile::tempdir().unwrap();
@@ -209,6 +258,7 @@ proptest! {
     fn bvh_on_noise(b in vec(any::<u8>(), 0..300)) {
         check_bvh(&b)?;
         check_deepmimic(&b)?;
+        check_mvnx(&b)?;
         let text = String::from_utf8_lossy(&b);
         let _ = probed("parse_joint_map", &b, None, || parse_joint_map(&text))?;
     }
@@ -221,6 +271,18 @@ proptest! {
     #[test]
     fn deepmimic_edited_from_valid_files(which in any::<prop::sample::Index>(), e in edits()) {
         check_deepmimic(&mutate(which.get::<Vec<u8>>(valid_deepmimic()), &e, TEXT_TOKENS))?;
+    }
+
+    #[test]
+    fn mvnx_on_noise(b in vec(any::<u8>(), 0..300), header in any::<bool>()) {
+        // Half the cases start as an MVNX file does, so the tree is walked.
+        let b = if header { [&b"<mvnx><subject frameRate=\"60\"><segments>"[..], &b].concat() } else { b };
+        check_mvnx(&b)?;
+    }
+
+    #[test]
+    fn mvnx_edited_from_valid_files(which in any::<prop::sample::Index>(), e in edits()) {
+        check_mvnx(&mutate(which.get::<Vec<u8>>(valid_mvnx()), &e, xml_tokens()))?;
     }
 
     #[test]
@@ -237,15 +299,17 @@ proptest! {
 
     #[test]
     fn file_readers_on_edited_files(
-        kind in 0usize..3,
+        kind in 0usize..4,
         which in any::<prop::sample::Index>(),
         e in edits(),
     ) {
         let (extension, valid) = match kind {
             0 => ("bvh", valid_bvh()),
             1 => ("npy", valid_npy()),
+            2 => ("mvnx", valid_mvnx()),
             _ => ("txt", valid_deepmimic()),
         };
-        check_file(extension, &mutate(which.get::<Vec<u8>>(valid), &e, TEXT_TOKENS))?;
+        let tokens = if extension == "mvnx" { xml_tokens() } else { TEXT_TOKENS };
+        check_file(extension, &mutate(which.get::<Vec<u8>>(valid), &e, tokens))?;
     }
 }

@@ -1,9 +1,9 @@
 //! Replay of a motion file as a partner source, paced by the injected clock.
 //!
-//! Any file [`read_motion_file`] reads (BVH, InterHuman `.npy`, DeepMimic `.txt`). Frame `i`
-//! of the file has source time `i / fps`; a looped replay goes on counting, so `seq` and the
-//! source time keep increasing across loops (loop `n`, frame `i`: `seq = n * len + i`, time
-//! `seq / fps`). Real time: the frame with source time `s` is due at
+//! Any file [`read_motion_file`] reads (BVH, InterHuman `.npy`, DeepMimic `.txt`, Xsens
+//! `.mvnx`). Frame `i` of the file has source time `i / fps`; a looped replay goes on
+//! counting, so `seq` and the source time keep increasing across loops (loop `n`, frame `i`:
+//! `seq = n * len + i`, time `seq / fps`). Real time: the frame with source time `s` is due at
 //! `start + (s - s_first) / speed` on the injected clock, where `start` is the clock's time at
 //! the first [`PartnerSource::next_frame`] call; under a `ManualClock` a sleep advances time at
 //! once, so tests replay faster than real time with the same timestamps.
