@@ -145,7 +145,7 @@ pub struct PartnerSection {
     /// `replay` (a motion file), `zenoh` (a live skeleton stream), `natnet` (OptiTrack
     /// Motive) or `mxtp` (Xsens MVN).
     pub source: PartnerSourceKind,
-    /// Replay: the motion file (.bvh, InterHuman .npy, DeepMimic .txt).
+    /// Replay: the motion file (.bvh, InterHuman .npy, DeepMimic .txt, Xsens .mvnx).
     #[serde(default)]
     pub file: Option<PathBuf>,
     /// Replay: playback speed, 1 = real time (0.1..=10).
@@ -663,7 +663,7 @@ impl DaemonConfig {
                     return Err(ConfigError::new(
                         "partner.file",
                         "(missing)",
-                        "a replay source needs a motion file (.bvh, .npy, .txt)",
+                        "a replay source needs a motion file (.bvh, .npy, .txt, .mvnx)",
                     ));
                 }
             }

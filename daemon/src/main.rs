@@ -27,7 +27,7 @@ enum Command {
     /// Motion data: generate the synthetic dataset, inspect files and folders.
     #[command(subcommand)]
     Data(cli::data::DataCommand),
-    /// Retarget a human motion file (.bvh, .npy, DeepMimic .txt) onto a robot (op3, g1) and
+    /// Retarget a human motion file (.bvh, .npy, DeepMimic .txt, Xsens .mvnx) onto a robot (op3, g1) and
     /// write its joint trajectory (.csv or .npz) with a quality report.
     Retarget(cli::retarget::RetargetArgs),
     /// Train the model: `vq` (motion tokens), then `flow` (the transformer).

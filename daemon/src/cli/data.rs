@@ -37,7 +37,7 @@ pub enum DataCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Print a summary of a motion file (.npy person file, .bvh, DeepMimic .txt) or of a
+    /// Print a summary of a motion file (.npy person file, .bvh, DeepMimic .txt, Xsens .mvnx) or of a
     /// dataset folder in the InterHuman layout: persons, frames, fps, joints, bone lengths,
     /// captions, and every file that fails to read.
     Inspect {

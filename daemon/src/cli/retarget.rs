@@ -40,7 +40,7 @@ pub struct RetargetArgs {
     /// Robot name: a folder of the robots directory holding `retarget.toml` (op3, g1).
     #[arg(long)]
     pub robot: String,
-    /// Human motion: .bvh, .npy (InterHuman person file) or .txt (DeepMimic).
+    /// Human motion: .bvh, .npy (InterHuman person file), .txt (DeepMimic) or .mvnx (Xsens MVN).
     #[arg(long)]
     pub input: PathBuf,
     /// Output joint trajectory: .csv or .npz.
