@@ -45,32 +45,8 @@ pub const MAX_PENDING_SAMPLES: usize = 4;
 /// Largest UDP payload.
 pub const MAX_DATAGRAM_BYTES: usize = 65_507;
 
-/// The 23 MVN body segments, by id - 1.
-pub const MVN_SEGMENTS: [&str; 23] = [
-    "Pelvis",
-    "L5",
-    "L3",
-    "T12",
-    "T8",
-    "Neck",
-    "Head",
-    "RightShoulder",
-    "RightUpperArm",
-    "RightForeArm",
-    "RightHand",
-    "LeftShoulder",
-    "LeftUpperArm",
-    "LeftForeArm",
-    "LeftHand",
-    "RightUpperLeg",
-    "RightLowerLeg",
-    "RightFoot",
-    "RightToe",
-    "LeftUpperLeg",
-    "LeftLowerLeg",
-    "LeftFoot",
-    "LeftToe",
-];
+/// The 23 MVN body segments, by id - 1 (the motion library's list, which MVNX files share).
+pub use symoflow_motion::mvnx::MVN_SEGMENTS;
 
 /// A datagram that is not a valid MXTP datagram.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
