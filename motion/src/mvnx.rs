@@ -3,12 +3,17 @@
 //! The parts this reader uses:
 //!
 //! ```xml
-//! <mvnx version="4">
-//!   <subject label="..." frameRate="60" segmentCount="23" ...>
+//! <mvnx version="4" xmlns="http://www.xsens.com/mvn/mvnx">
+//!   <mvn version="..." build="..."/>
+//!   <comment>...</comment>
+//!   <subject label="..." frameRate="60" segmentCount="23" recDate="..." ...>
+//!     <comment>...</comment>
 //!     <segments>
 //!       <segment label="Pelvis" id="1"> <points>...</points> </segment>
 //!       ... (23 body segments, then props if any)
 //!     </segments>
+//!     <sensors>...</sensors> <joints>...</joints> <ergonomicJointAngles>...</ergonomicJointAngles>
+//!     <footContactDefinition>...</footContactDefinition>
 //!     <frames segmentCount="23" ...>
 //!       <frame time="0" index="" type="identity"> ... </frame>   (calibration: skipped)
 //!       <frame time="0" index="" type="tpose"> ... </frame>      (calibration: skipped)
@@ -17,7 +22,15 @@
 //!         <position>x y z per segment</position>
 //!         ...
 //!       </frame>
+//!     </frames>
+//!   </subject>
+//!   <securityCode code="..."/>
+//! </mvnx>
 //! ```
+//!
+//! Elements are found by name (namespace ignored), so their order and the ones this reader does
+//! not use do not matter here; PyPI's `mvnx` 0.2 reader, which `motion/tests/mvnx.rs` checks
+//! this one against, finds them by position in that order.
 //!
 //! - Units and axes: positions in metres in MVN's world frame, **Z up**; this reader turns them
 //!   Y up with [`crate::frames::zup_to_yup`] (as the daemon's live MXTP stream does). A

@@ -84,13 +84,42 @@ pub fn venv_python() -> PathBuf {
     venv.join("bin").join("python")
 }
 
+/// MVN's 22 joints as MVNX lists them in `<joints>`: label, parent segment, child segment.
+const MVN_JOINTS: [(&str, &str, &str); 22] = [
+    ("jL5S1", "Pelvis", "L5"),
+    ("jL4L3", "L5", "L3"),
+    ("jL1T12", "L3", "T12"),
+    ("jT9T8", "T12", "T8"),
+    ("jT1C7", "T8", "Neck"),
+    ("jC1Head", "Neck", "Head"),
+    ("jRightT4Shoulder", "T8", "RightShoulder"),
+    ("jRightShoulder", "RightShoulder", "RightUpperArm"),
+    ("jRightElbow", "RightUpperArm", "RightForeArm"),
+    ("jRightWrist", "RightForeArm", "RightHand"),
+    ("jLeftT4Shoulder", "T8", "LeftShoulder"),
+    ("jLeftShoulder", "LeftShoulder", "LeftUpperArm"),
+    ("jLeftElbow", "LeftUpperArm", "LeftForeArm"),
+    ("jLeftWrist", "LeftForeArm", "LeftHand"),
+    ("jRightHip", "Pelvis", "RightUpperLeg"),
+    ("jRightKnee", "RightUpperLeg", "RightLowerLeg"),
+    ("jRightAnkle", "RightLowerLeg", "RightFoot"),
+    ("jRightBallFoot", "RightFoot", "RightToe"),
+    ("jLeftHip", "Pelvis", "LeftUpperLeg"),
+    ("jLeftKnee", "LeftUpperLeg", "LeftLowerLeg"),
+    ("jLeftAnkle", "LeftLowerLeg", "LeftFoot"),
+    ("jLeftBallFoot", "LeftFoot", "LeftToe"),
+];
+
 /// `m` as an MVNX recording the way MVN Analyze writes one (test support for the MVNX reader
 /// and the crates that replay files): the `<mvnx>` header with a `<subject>` at `m`'s frame
-/// rate, the 23 segments with a point each, the three calibration frames (`identity`, `tpose`,
+/// rate, the 23 segments with a point each, a sensor, the 22 joints, the ergonomic joint angles
+/// and foot contact definitions, the three calibration frames (`identity`, `tpose`,
 /// `tpose-isb`, which a reader skips), then one `normal` frame per motion frame (`time` in ms)
 /// with `orientation` (identity quaternions), `position` (each SMPL joint, turned Z-up, at its
 /// MVN segment of [`crate::mvnx::MVN_TO_SMPL`]; `L5` halfway from the pelvis to `L3`) and a
-/// zero `velocity`. Reading it back gives `m`'s positions exactly.
+/// zero `velocity`, and the closing `<securityCode>`. The subject's children and a frame's come
+/// in MVN's order, which PyPI's `mvnx` reader relies on (it indexes them by position; checked by
+/// `motion/tests/mvnx.rs`). Reading it back gives `m`'s positions exactly.
 pub fn mvnx_string(m: &Motion) -> String {
     use std::fmt::Write as _;
 
@@ -147,7 +176,41 @@ pub fn mvnx_string(m: &Motion) -> String {
             i + 1
         );
     }
-    s.push_str("</segments>\n<sensors>\n<sensor label=\"Pelvis\"/>\n</sensors>\n");
+    s.push_str("</segments>\n<sensors>\n<sensor label=\"Pelvis\"/>\n</sensors>\n<joints>\n");
+    for (label, parent, child) in MVN_JOINTS {
+        let _ = writeln!(
+            s,
+            "<joint label=\"{label}\">\n<connector1>{parent}/{label}</connector1>\n\
+             <connector2>{child}/{label}</connector2>\n</joint>"
+        );
+    }
+    s.push_str("</joints>\n<ergonomicJointAngles>\n");
+    for (label, parent, child) in [
+        ("T8_Head", "T8", "Head"),
+        ("T8_LeftUpperArm", "T8", "LeftUpperArm"),
+        ("T8_RightUpperArm", "T8", "RightUpperArm"),
+        ("Pelvis_T8", "Pelvis", "T8"),
+        ("Vertical_Pelvis", "Pelvis", "Pelvis"),
+        ("Vertical_T8", "T8", "T8"),
+    ] {
+        let _ = writeln!(
+            s,
+            "<ergonomicJointAngle label=\"{label}\" parentSegment=\"{parent}\" childSegment=\"{child}\"/>"
+        );
+    }
+    s.push_str("</ergonomicJointAngles>\n<footContactDefinition>\n");
+    for (i, label) in [
+        "LeftFoot_Heel",
+        "LeftFoot_Toe",
+        "RightFoot_Heel",
+        "RightFoot_Toe",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let _ = writeln!(s, "<contactDefinition index=\"{i}\" label=\"{label}\"/>");
+    }
+    s.push_str("</footContactDefinition>\n");
     let _ = writeln!(
         s,
         "<frames segmentCount=\"{n}\" sensorCount=\"1\" jointCount=\"22\">"
@@ -171,6 +234,6 @@ pub fn mvnx_string(m: &Motion) -> String {
             numbers(&mut pos.iter().flat_map(|v| v.to_array()))
         );
     }
-    s.push_str("</frames>\n</subject>\n</mvnx>\n");
+    s.push_str("</frames>\n</subject>\n<securityCode code=\"symoflow-test\"/>\n</mvnx>\n");
     s
 }

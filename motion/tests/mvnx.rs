@@ -3,17 +3,22 @@
 //! calibration frames are skipped; the frame rate comes from `frameRate` or the frame times;
 //! bad files (truncated XML, a frame with 22 segments' worth of numbers, NaN, an unknown segment
 //! label, a missing segment, a non-increasing time) are typed errors naming the file and the
-//! frame or line; the SMPL mapping is the daemon's `mvn` bone preset.
+//! frame or line; the SMPL mapping is the daemon's `mvn` bone preset; an independent reader,
+//! PyPI's `mvnx` 0.2 (`scripts/reference/mvnx_read.py`), reads the same recording to the same
+//! segment positions, frame for frame (needs the project venv, `scripts/setup-python.sh`; fails,
+//! never skips, without it).
 
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 use glam::Vec3;
+use symoflow_motion::frames::zup_to_yup;
 use symoflow_motion::io::{MotionFormat, MotionReadOptions, read_motion_file};
 use symoflow_motion::mvnx::{MVN_SEGMENTS, MVN_TO_SMPL, parse_mvnx, read_mvnx_file};
 use symoflow_motion::skeleton::{Joint, NUM_JOINTS};
-use symoflow_motion::testing::{mvnx_string, random_motion};
+use symoflow_motion::testing::{mvnx_string, random_motion, repo_root, venv_python};
 use symoflow_motion::{Motion, ReadErrorKind};
 
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
@@ -24,7 +29,8 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 
 /// Replaces the text of `element` in the normal frame with `index="i"`.
 fn edit_frame(text: &str, i: usize, element: &str, f: impl FnOnce(&str) -> String) -> String {
-    let frame = text.find(&format!("index=\"{i}\"")).unwrap();
+    // ` tc=` after it: `<contactDefinition index="..">` in the header has an index too.
+    let frame = text.find(&format!("index=\"{i}\" tc=")).unwrap();
     let open = format!("<{element}>");
     let start = frame + text[frame..].find(&open).unwrap() + open.len();
     let end = start + text[start..].find(&format!("</{element}>")).unwrap();
@@ -87,7 +93,7 @@ fn bad_files_are_errors_naming_the_file_and_the_frame() {
     let dir = tempfile::tempdir().unwrap();
 
     // Truncated inside the third normal frame.
-    let cut = good.find("index=\"2\"").unwrap() + 200;
+    let cut = good.find("index=\"2\" tc=").unwrap() + 200;
     let p = write(dir.path(), "truncated.mvnx", &good[..cut]);
     let e = read_motion_file(&p, &MotionReadOptions::default()).unwrap_err();
     assert_eq!(e.path, p);
@@ -258,5 +264,114 @@ fn the_mapping_is_the_daemons_mvn_preset() {
     }
     for (j, (joint, _)) in MVN_TO_SMPL.iter().enumerate() {
         assert_eq!(*joint as usize, j);
+    }
+}
+
+/// What `scripts/reference/mvnx_read.py` (PyPI's `mvnx` 0.2) reads from `path`.
+fn read_with_mvnx_package(path: &Path, out_dir: &Path) -> serde_json::Value {
+    let py = venv_python();
+    assert!(
+        py.exists(),
+        "{} is missing: run scripts/setup-python.sh first",
+        py.display()
+    );
+    let out = out_dir.join("out.json");
+    let run = Command::new(&py)
+        .arg(repo_root().join("scripts/reference/mvnx_read.py"))
+        .arg(path)
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "mvnx_read.py failed on {}: {}",
+        path.display(),
+        String::from_utf8_lossy(&run.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
+}
+
+fn strings(v: &serde_json::Value) -> Vec<String> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("not a list: {v}"))
+        .iter()
+        .map(|s| {
+            s.as_str()
+                .unwrap_or_else(|| panic!("not a string: {s}"))
+                .to_string()
+        })
+        .collect()
+}
+
+/// PyPI's `mvnx` reader (independent of this crate; it walks the XML by element position, so it
+/// also checks that the writer lays the file out as MVN does) reads the recording `mvnx_string`
+/// writes to the same header, the same frames and, frame for frame, the same segment positions
+/// as `parse_mvnx` (compared at the SMPL joints, the Python side turned Y-up the same way; `L5`,
+/// which SMPL-22 leaves out, against what the writer put there).
+#[test]
+fn the_mvnx_package_reads_the_same_segment_positions() {
+    let dir = tempfile::tempdir().unwrap();
+    for (seed, fps, frames) in [(11u64, 30.0f32, 7usize), (12, 60.0, 13)] {
+        let m = Motion::new(fps, random_motion(seed, frames).into_frames()).unwrap();
+        let text = mvnx_string(&m);
+        let p = write(dir.path(), &format!("take{seed}.mvnx"), &text);
+        let ours = read_mvnx_file(&p).unwrap();
+        let py = read_with_mvnx_package(&p, dir.path());
+
+        assert_eq!(py["version"], "2022.0.1");
+        assert_eq!(py["label"], "partner");
+        assert_eq!(py["configuration"], "FullBody");
+        assert_eq!(py["segment_count"], "23");
+        let rate: f32 = py["frame_rate"].as_str().unwrap().parse().unwrap();
+        assert_eq!(rate, ours.fps());
+        assert_eq!(ours.fps(), fps);
+        assert_eq!(strings(&py["segments"]), MVN_SEGMENTS.to_vec());
+        // The package drops the first three frames (by position): they must be the calibration
+        // frames our reader skips by type.
+        assert_eq!(
+            strings(&py["skipped_types"]),
+            ["identity", "tpose", "tpose-isb"]
+        );
+
+        let rows = py["position"].as_array().unwrap();
+        assert_eq!(rows.len(), ours.len(), "seed {seed}: frame count");
+        assert_eq!(ours.len(), frames);
+        let times = strings(&py["time"]);
+        let indices = strings(&py["index"]);
+        assert_eq!(times.len(), frames);
+        for (i, ((row, frame), src)) in rows.iter().zip(ours.frames()).zip(m.frames()).enumerate() {
+            // `time` is whole milliseconds since the start; `index` counts the normal frames.
+            let t: f64 = times[i].parse().unwrap();
+            assert_eq!(t, (i as f64 * 1000.0 / f64::from(fps)).round(), "frame {i}");
+            assert_eq!(indices[i], i.to_string());
+            let v: Vec<f64> = row
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            assert_eq!(v.len(), 3 * MVN_SEGMENTS.len(), "frame {i}");
+            let segment = |label: &str| {
+                let s = MVN_SEGMENTS.iter().position(|l| *l == label).unwrap();
+                Vec3::new(v[3 * s] as f32, v[3 * s + 1] as f32, v[3 * s + 2] as f32)
+            };
+            for (joint, label) in MVN_TO_SMPL {
+                let theirs = zup_to_yup(segment(label));
+                let got = frame.positions[joint as usize];
+                assert!(
+                    (theirs - got).abs().max_element() <= 1e-6,
+                    "seed {seed} frame {i} {label} ({}): mvnx {theirs} ours {got}",
+                    joint.name()
+                );
+                assert_eq!(got, src.positions[joint as usize]);
+            }
+            let pelvis = src.positions[Joint::Pelvis as usize];
+            let l3 = src.positions[Joint::Spine1 as usize];
+            let l5 = zup_to_yup(segment("L5"));
+            assert!(
+                (l5 - (pelvis + l3) * 0.5).abs().max_element() <= 1e-6,
+                "seed {seed} frame {i} L5: {l5}"
+            );
+        }
     }
 }
