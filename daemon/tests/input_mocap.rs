@@ -743,17 +743,29 @@ fn the_natnet_source_joins_the_multicast_group() {
     cfg.data_port = data_port;
     let mut source = NatNetSource::open(&cfg, &BTreeMap::new(), Arc::new(SystemClock)).unwrap();
     let mut ingest = Ingest::new(IngestConfig::default()).unwrap();
-    let frames = pull(&mut source, &mut ingest, 1.0);
+    // Pull until 60 frames came (a loaded machine is slower to answer the ping), 10 s at most.
+    let mut frames = Vec::new();
+    let t0 = Instant::now();
+    while frames.len() <= 60 && t0.elapsed() < Duration::from_secs(10) {
+        frames.extend(pull(&mut source, &mut ingest, 0.25));
+    }
     assert!(frames.len() > 60, "{} multicast frames", frames.len());
     let l = link(&source);
     assert_eq!(l.server_version.as_deref(), Some("3.1.0.0"));
     assert!(l.connected, "{l:?}");
-    // Frames that came before the ping reply or the model definitions are counted, not used.
+    // Frames that came before the ping reply or the model definitions are counted, not used:
+    // how many depends on how fast the handshake went, but they stop once it is done.
     let early: u64 = ["no_server_version", "no_model_definition"]
         .iter()
         .map(|k| l.drops.get(*k).copied().unwrap_or(0))
         .sum();
-    assert!(early < 20, "{l:?}");
+    let more = pull(&mut source, &mut ingest, 0.5);
+    let l2 = link(&source);
+    let early2: u64 = ["no_server_version", "no_model_definition"]
+        .iter()
+        .map(|k| l2.drops.get(*k).copied().unwrap_or(0))
+        .sum();
+    assert!(!more.is_empty() && early2 == early, "{l2:?}");
 }
 
 #[test]

@@ -268,14 +268,13 @@ pub fn summary(s: &Status) -> String {
     {
         out.push_str(&format!("partner link: {line}\n"));
     }
+    let hop_times = match (hop.p50, hop.p99) {
+        (Some(p50), Some(p99)) => format!("hop p50 {p50:.1} ms / p99 {p99:.1} ms"),
+        _ => "no hop timed".to_string(),
+    };
     out.push_str(&format!(
-        "engine: {} hops, {} plans, {} overruns, hop p50 {:.1} ms / p99 {:.1} ms; prompt {:?}\n",
-        s.engine.hops,
-        s.engine.plans_published,
-        s.engine.overruns,
-        hop.p50.unwrap_or(f64::NAN),
-        hop.p99.unwrap_or(f64::NAN),
-        s.engine.prompt
+        "engine: {} hops, {} plans, {} overruns, {hop_times}; prompt {:?}\n",
+        s.engine.hops, s.engine.plans_published, s.engine.overruns, s.engine.prompt
     ));
     out.push_str(&format!(
         "control: command latency p50 {:.3} / p99 {:.3} ms, tick jitter p99 {:.3} ms, {} range clamps, {} step limits, {} ticks past a plan's end\n",

@@ -173,6 +173,9 @@ pub struct MxtpSource {
     reassembler: Reassembler,
     last_counter: Option<u32>,
     last_heard: Option<Instant>,
+    /// When the source opened, and whether "nothing ever arrived" was logged.
+    opened: Instant,
+    silence_logged: bool,
     timeline: Timeline,
     link: LinkMonitor,
     pending: Vec<DropReason>,
@@ -222,6 +225,8 @@ impl MxtpSource {
             reassembler: Reassembler::default(),
             last_counter: None,
             last_heard: None,
+            opened: Instant::now(),
+            silence_logged: false,
             timeline: Timeline::default(),
             pending: Vec::new(),
             buf: vec![0u8; 65_536],
@@ -354,6 +359,17 @@ impl PartnerSource for MxtpSource {
         let link_timeout = Duration::from_millis(self.config.link_timeout_ms);
         loop {
             let now = Instant::now();
+            if self.last_heard.is_none()
+                && !self.silence_logged
+                && now.duration_since(self.opened) > 3 * link_timeout
+            {
+                self.silence_logged = true;
+                tracing::warn!(
+                    endpoint = %self.name,
+                    "no MXTP datagram yet (is MVN's network streamer sending UDP here, and is \
+                     the port open?)"
+                );
+            }
             if self.link.connected()
                 && self
                     .last_heard

@@ -314,6 +314,9 @@ pub struct NatNetSource {
     /// Skeletons (by id) the preset could not map, with the joint that failed.
     unmappable: Option<(i32, Joint)>,
     last_heard: Option<Instant>,
+    /// When the source opened, and whether "the server never answered" was logged.
+    opened: Instant,
+    silence_logged: bool,
     last_ping: Option<Instant>,
     last_modeldef_request: Option<Instant>,
     last_keep_alive: Option<Instant>,
@@ -392,6 +395,8 @@ impl NatNetSource {
             followed: None,
             unmappable: None,
             last_heard: None,
+            opened: Instant::now(),
+            silence_logged: false,
             last_ping: None,
             last_modeldef_request: None,
             last_keep_alive: None,
@@ -433,6 +438,20 @@ impl NatNetSource {
         let lost = self
             .last_heard
             .is_none_or(|t| now.duration_since(t) > timeout);
+        if self.last_heard.is_none()
+            && !self.silence_logged
+            && now.duration_since(self.opened) > 3 * timeout
+        {
+            self.silence_logged = true;
+            tracing::warn!(
+                server = %self.server,
+                transport = ?self.config.transport,
+                "no answer from the NatNet server yet (is Motive streaming, with the same \
+                 transmission type, and are UDP {} and {} open?); still pinging",
+                self.config.command_port,
+                self.config.data_port
+            );
+        }
         if lost && self.link.connected() {
             self.link.set_connected(false);
             // A restarted server may define its models anew.
