@@ -77,14 +77,6 @@ fn default_true() -> bool {
     true
 }
 
-fn bad(key: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> ConfigError {
-    ConfigError {
-        key: key.to_owned(),
-        value: value.to_string(),
-        allowed: allowed.into(),
-    }
-}
-
 fn subject_help(why: &str) -> String {
     format!("a subject is user:NAME, cert:COMMON_NAME, interface:NAME or zid:HEX ({why})")
 }
@@ -107,18 +99,18 @@ impl AccessSection {
                 let subject: Subject =
                     s.parse()
                         .map_err(|e: symoflow_drivers::zenoh::SubjectError| {
-                            bad(&key, format!("{s:?}"), subject_help(e.why))
+                            ConfigError::new(&key, format!("{s:?}"), subject_help(e.why))
                         })?;
                 match subject {
                     Subject::User(_) if self.users_file.is_none() => {
-                        return Err(bad(
+                        return Err(ConfigError::new(
                             &key,
                             format!("{s:?}"),
                             "a `user:` subject needs access.users_file (who may log in)",
                         ));
                     }
                     Subject::Cert(_) if !self.tls.as_ref().is_some_and(|t| t.mutual) => {
-                        return Err(bad(
+                        return Err(ConfigError::new(
                             &key,
                             format!("{s:?}"),
                             "a `cert:` subject needs [access.tls] with mutual = true",
@@ -130,7 +122,7 @@ impl AccessSection {
         }
         if let Some(f) = &self.users_file {
             check_users_file(&config.resolve(f)).map_err(|e| {
-                bad(
+                ConfigError::new(
                     "access.users_file",
                     f.display(),
                     e.to_string().replace("zenoh config `users_file`: ", ""),
@@ -139,14 +131,14 @@ impl AccessSection {
         }
         match (&self.user, &self.password_file) {
             (Some(_), None) => {
-                return Err(bad(
+                return Err(ConfigError::new(
                     "access.password_file",
                     "(missing)",
                     "access.user needs a password file",
                 ));
             }
             (None, Some(_)) => {
-                return Err(bad(
+                return Err(ConfigError::new(
                     "access.user",
                     "(missing)",
                     "access.password_file needs a user name",
@@ -164,11 +156,11 @@ impl AccessSection {
                 ("access.tls.private_key_file", &t.private_key_file),
             ] {
                 if !config.resolve(p).is_file() {
-                    return Err(bad(key, p.display(), "a readable PEM file"));
+                    return Err(ConfigError::new(key, p.display(), "a readable PEM file"));
                 }
             }
             if !symoflow_drivers::zenoh::TLS_BUILT {
-                return Err(bad(
+                return Err(ConfigError::new(
                     "access.tls",
                     "(set)",
                     "this build has no TLS transport: build symoflow with `--features tls`",
@@ -177,7 +169,7 @@ impl AccessSection {
         }
         self.rules(config)?.validate().map_err(|e| {
             let text = e.to_string();
-            bad("access", "(rules)", text)
+            ConfigError::new("access", "(rules)", text)
         })?;
         Ok(())
     }
@@ -188,10 +180,10 @@ impl AccessSection {
         };
         let path = config.resolve(file);
         let text = std::fs::read_to_string(&path)
-            .map_err(|e| bad("access.password_file", path.display(), e.to_string()))?;
+            .map_err(|e| ConfigError::new("access.password_file", path.display(), e.to_string()))?;
         let password = text.lines().next().unwrap_or("").trim_end().to_owned();
         if password.is_empty() {
-            return Err(bad(
+            return Err(ConfigError::new(
                 "access.password_file",
                 path.display(),
                 "its first line (the password) is empty",
@@ -212,7 +204,7 @@ impl AccessSection {
                 .map(|(i, s)| {
                     s.parse()
                         .map_err(|e: symoflow_drivers::zenoh::SubjectError| {
-                            bad(
+                            ConfigError::new(
                                 &format!("access.{key}[{i}]"),
                                 format!("{s:?}"),
                                 subject_help(e.why),
@@ -242,7 +234,7 @@ impl AccessSection {
         if let Some(g) = zenoh_robot_keys(config) {
             let keys = |r: Result<String, _>| {
                 r.map_err(|e: symoflow_drivers::zenoh::ZenohError| {
-                    bad("driver.namespace", "(keys)", e.to_string())
+                    ConfigError::new("driver.namespace", "(keys)", e.to_string())
                 })
             };
             rules.push(AccessRule {

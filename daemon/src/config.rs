@@ -62,7 +62,12 @@ pub struct ConfigError {
 }
 
 impl ConfigError {
-    fn new(key: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
+    /// The error for `key` = `value`, saying what is allowed.
+    pub(crate) fn new(
+        key: &str,
+        value: impl std::fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
         Self {
             key: key.to_string(),
             value: value.to_string(),

@@ -105,37 +105,29 @@ impl Default for MxtpConfig {
     }
 }
 
-fn config_error(key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
-    ConfigError {
-        key: key.to_string(),
-        value: value.to_string(),
-        allowed: allowed.to_string(),
-    }
-}
-
 impl MxtpConfig {
     /// Every value checked; errors name the key under `prefix` (`partner.mxtp.`).
     pub fn validate(&self, prefix: &str) -> Result<SocketAddr, ConfigError> {
         let key = |k: &str| format!("{prefix}{k}");
         let listen: SocketAddr = self.listen.parse().map_err(|_| {
-            config_error(
+            ConfigError::new(
                 &key("listen"),
                 format!("{:?}", self.listen),
                 "an address and port such as \"0.0.0.0:9763\"",
             )
         })?;
         if self.position_unit.is_none() {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("position_unit"),
                 "(missing)",
                 "say what unit MVN streams positions in: \"cm\" (the MVN spec) or \"m\" (some streamers)",
             ));
         }
         BonePreset::builtin(&self.preset).map_err(|e| {
-            config_error(&key("preset"), format!("{:?}", self.preset), &e.to_string())
+            ConfigError::new(&key("preset"), format!("{:?}", self.preset), e.to_string())
         })?;
         if !(100..=60_000).contains(&self.link_timeout_ms) {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("link_timeout_ms"),
                 self.link_timeout_ms,
                 "must be in 100..=60000",
@@ -194,18 +186,18 @@ impl MxtpSource {
             .map_err(InputError::Config)?;
         let preset = BonePreset::builtin(&config.preset)
             .map_err(|e| {
-                InputError::Config(config_error(
+                InputError::Config(ConfigError::new(
                     "partner.mxtp.preset",
                     &config.preset,
-                    &e.to_string(),
+                    e.to_string(),
                 ))
             })?
             .with_joint_map(joint_map);
         let map = segment_map(&preset).map_err(|joint| {
-            InputError::Config(config_error(
+            InputError::Config(ConfigError::new(
                 &format!("partner.joint_map.{}", joint.name()),
                 "(none)",
-                &format!("a segment of MVN's 23: {}", MVN_SEGMENTS.join(", ")),
+                format!("a segment of MVN's 23: {}", MVN_SEGMENTS.join(", ")),
             ))
         })?;
         let socket = UdpSocket::bind(listen).map_err(|source| InputError::Socket {

@@ -181,27 +181,19 @@ pub struct NatNetAddresses {
     pub group: Ipv4Addr,
 }
 
-fn config_error(key: &str, value: impl std::fmt::Display, allowed: &str) -> ConfigError {
-    ConfigError {
-        key: key.to_string(),
-        value: value.to_string(),
-        allowed: allowed.to_string(),
-    }
-}
-
 impl NatNetConfig {
     /// Every value checked; errors name the key under `prefix` (`partner.natnet.`).
     pub fn validate(&self, prefix: &str) -> Result<NatNetAddresses, ConfigError> {
         let key = |k: &str| format!("{prefix}{k}");
         let server: IpAddr = self.server.parse().map_err(|_| {
-            config_error(
+            ConfigError::new(
                 &key("server"),
                 format!("{:?}", self.server),
                 "Motive's IP address, e.g. \"192.168.1.10\" (host names are not looked up)",
             )
         })?;
         let local: IpAddr = self.local.parse().map_err(|_| {
-            config_error(
+            ConfigError::new(
                 &key("local"),
                 format!("{:?}", self.local),
                 "this machine's IP address on Motive's network, or \"0.0.0.0\"",
@@ -213,52 +205,52 @@ impl NatNetConfig {
             .ok()
             .filter(Ipv4Addr::is_multicast)
             .ok_or_else(|| {
-                config_error(
+                ConfigError::new(
                     &key("multicast_group"),
                     format!("{:?}", self.multicast_group),
                     "an IPv4 multicast group (224.0.0.0/4), Motive's default 239.255.42.99",
                 )
             })?;
         if self.command_port == 0 {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("command_port"),
                 0,
                 "Motive's command port, 1510 by default",
             ));
         }
         if self.transport == NatNetTransport::Multicast && self.data_port == 0 {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("data_port"),
                 0,
                 "Motive's data port, 1511 by default",
             ));
         }
         if self.up_axis.is_none() {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("up_axis"),
                 "(missing)",
                 "say which axis Motive streams up (streaming pane, Up Axis): \"y\" (Motive's default) or \"z\"",
             ));
         }
         if self.bone_poses.is_none() {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("bone_poses"),
                 "(missing)",
                 "say how Motive streams skeleton bones (streaming pane, Skeleton Coordinates): \"global\" or \"local\"",
             ));
         }
         if self.skeleton.as_ref().is_some_and(|s| s.trim().is_empty()) {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("skeleton"),
                 "\"\"",
                 "a skeleton asset's name in Motive, or leave it out for the first",
             ));
         }
         BonePreset::builtin(&self.preset).map_err(|e| {
-            config_error(&key("preset"), format!("{:?}", self.preset), &e.to_string())
+            ConfigError::new(&key("preset"), format!("{:?}", self.preset), e.to_string())
         })?;
         if !(100..=60_000).contains(&self.link_timeout_ms) {
-            return Err(config_error(
+            return Err(ConfigError::new(
                 &key("link_timeout_ms"),
                 self.link_timeout_ms,
                 "must be in 100..=60000",
@@ -368,10 +360,10 @@ impl NatNetSource {
         };
         let preset = BonePreset::builtin(&config.preset)
             .map_err(|e| {
-                InputError::Config(config_error(
+                InputError::Config(ConfigError::new(
                     "partner.natnet.preset",
                     &config.preset,
-                    &e.to_string(),
+                    e.to_string(),
                 ))
             })?
             .with_joint_map(joint_map);
