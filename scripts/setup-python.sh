@@ -46,6 +46,33 @@ HERMES_MVN_PKG="pysio-hermes-mvn==0.2.1"
 # Python 2 era backport of the standard library module: installed --no-deps.
 MVNX_PKG="mvnx==0.2"
 
+# Debian GL libraries for MuJoCo's headless offscreen rendering (python -m symoflow_sim.render):
+# MUJOCO_GL=egl needs libegl1 libegl-mesa0 libgbm1 libgl1-mesa-dri (Mesa renders on the CPU),
+# MUJOCO_GL=osmesa needs libosmesa6. Checked on every run (dpkg -s is cheap), installed only
+# when missing. SYMOFLOW_SKIP_GL_PACKAGES=1 skips this (e.g. off Debian, where the GL libraries
+# come from elsewhere).
+GL_PACKAGES=(libegl1 libegl-mesa0 libgbm1 libgl1-mesa-dri libosmesa6)
+if [ "${SYMOFLOW_SKIP_GL_PACKAGES:-0}" != 1 ]; then
+  gl_need=()
+  for p in "${GL_PACKAGES[@]}"; do
+    dpkg -s "$p" >/dev/null 2>&1 || gl_need+=("$p")
+  done
+  if [ ${#gl_need[@]} -gt 0 ]; then
+    command -v apt-get >/dev/null 2>&1 \
+      || die "missing GL packages ${gl_need[*]} and no apt-get to install them (install them by hand, or set SYMOFLOW_SKIP_GL_PACKAGES=1)"
+    sudo_cmd=()
+    if [ "$(id -u)" != 0 ]; then
+      sudo -n true 2>/dev/null \
+        || die "missing GL packages ${gl_need[*]}: run 'apt-get install ${gl_need[*]}' as root (or set SYMOFLOW_SKIP_GL_PACKAGES=1)"
+      sudo_cmd=(sudo -n)
+    fi
+    echo "setup-python: installing Debian GL packages for offscreen rendering: ${gl_need[*]}"
+    { "${sudo_cmd[@]}" apt-get update -qq \
+      && "${sudo_cmd[@]}" env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${gl_need[@]}"; } \
+      || die "apt-get install ${gl_need[*]} failed"
+  fi
+fi
+
 # The stamp covers the interpreter too: a venv built by another Python must be rebuilt.
 want="$(sha256sum "$REQ" | cut -d' ' -f1) $MINILM_PKG $HERMES_MVN_PKG $MVNX_PKG $("$PYTHON" -c 'import sys; print(sys.version.split()[0])')"
 
