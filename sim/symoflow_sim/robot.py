@@ -30,6 +30,8 @@ from .servo import (
 LIMIT_TOLERANCE_RAD = 0.02
 # Torque constant of an XM430-W350 (stall 4.1 N m at 2.3 A), as the Rust driver assumes.
 TORQUE_CONSTANT_NM_PER_A = 1.78
+# How often the commanded pose is checked for self-contacts (physics steps).
+COMMANDED_CHECK_STEPS = 10
 
 
 def repo_root() -> Path:
@@ -55,13 +57,23 @@ def scene_path(robot: str, scene: str) -> Path:
     return repo_root() / "robots" / robot / name
 
 
+def load_model(robot: str, scene: str, edit_spec=None) -> mujoco.MjModel:
+    """The robot's scene; `edit_spec(spec)` may add to it first (the partner's capsules)."""
+    path = scene_path(robot, scene)
+    if edit_spec is None:
+        return mujoco.MjModel.from_xml_path(str(path))
+    spec = mujoco.MjSpec.from_file(str(path))
+    edit_spec(spec)
+    return spec.compile()
+
+
 class DynamixelRobot:
     """MuJoCo model + data, the servos of its bus, and the run statistics."""
 
-    def __init__(self, robot: str, scene: str) -> None:
+    def __init__(self, robot: str, scene: str, edit_spec=None) -> None:
         self.robot = robot
         self.scene = scene
-        self.model = mujoco.MjModel.from_xml_path(str(scene_path(robot, scene)))
+        self.model = load_model(robot, scene, edit_spec)
         self.data = mujoco.MjData(self.model)
         cfg = tomllib.loads((repo_root() / "robots" / robot / "driver.toml").read_text())
         if cfg.get("bus") != "dynamixel":
@@ -195,8 +207,65 @@ class RunStats:
         self.self_contacts = 0
         self.self_contact_steps = 0
         self.self_pairs: set[tuple[str, str]] = set()
+        # Called after every physics step (the partner scene's measurements).
+        self.observers: list = []
+        # The commanded pose (goals of the driven joints, the rest as measured), checked for
+        # self-contacts every COMMANDED_CHECK_STEPS: tells a command that collides (the
+        # controller's fault) from a tracking lag that does (the physics').
+        self.scratch: mujoco.MjData | None = None
+        self.commanded_checks = 0
+        self.commanded_self_contact_checks = 0
+        self.commanded_self_pairs: set[tuple[str, str]] = set()
 
     def after_step(self) -> None:
+        self._count()
+        if self.steps % COMMANDED_CHECK_STEPS == 0 and self.r.driven_mask.any():
+            self._check_commanded()
+        for f in self.observers:
+            f()
+
+    def _self_pairs(self, m: mujoco.MjModel, d: mujoco.MjData) -> list[tuple[str, str]]:
+        ncon = d.ncon
+        if not ncon:
+            return []
+        out = []
+        b1s = m.geom_bodyid[d.contact.geom1[:ncon]]
+        b2s = m.geom_bodyid[d.contact.geom2[:ncon]]
+        for b1, b2 in zip(b1s.tolist(), b2s.tolist()):
+            # Body 0 is the world (floor); every other contact is the robot touching itself.
+            if b1 != 0 and b2 != 0:
+                n1 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b1) or str(b1)
+                n2 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b2) or str(b2)
+                out.append(tuple(sorted((n1, n2))))
+        return out
+
+    def _check_commanded(self) -> None:
+        r, m = self.r, self.r.model
+        if self.scratch is None:
+            self.scratch = mujoco.MjData(m)
+        sd = self.scratch
+        sd.qpos[:] = r.data.qpos
+        sd.mocap_pos[:] = r.data.mocap_pos
+        sd.mocap_quat[:] = r.data.mocap_quat
+        idx = r.qpos_idx[r.driven_mask]
+        sd.qpos[idx] = r.goal_rad[r.driven_mask]
+        mujoco.mj_kinematics(m, sd)
+        mujoco.mj_collision(m, sd)
+        self.commanded_checks += 1
+        pairs = self._self_pairs(m, sd)
+        if pairs:
+            self.commanded_self_contact_checks += 1
+            self.commanded_self_pairs.update(pairs)
+
+    def commanded_report(self) -> dict:
+        return {
+            "checked_every_steps": COMMANDED_CHECK_STEPS,
+            "checks": self.commanded_checks,
+            "self_collision_checks": self.commanded_self_contact_checks,
+            "self_collision_pairs": sorted(list(p) for p in self.commanded_self_pairs),
+        }
+
+    def _count(self) -> None:
         r, d, m = self.r, self.r.data, self.r.model
         self.steps += 1
         q = d.qpos[r.qpos_idx]
@@ -260,24 +329,30 @@ class MotorMap:
     dof_adr: int
     actuator: int
     range_rad: tuple[float, float]
+    bus: str = ""
 
 
 class MitRobot:
-    """MuJoCo model whose joints on one CAN bus are driven by emulated MIT motors.
+    """MuJoCo model whose joints on some CAN buses are driven by emulated MIT motors.
 
-    The bus's joints get the MIT torque (`motor.torque_nm`, mapped through direction and
+    `buses` is one bus name or a list of them. Motor ids are unique per bus only, so a motor is
+    addressed by (bus, id). The buses' joints get the MIT torque (`motor.torque_nm`, mapped through direction and
     zero offset: motor angle = direction * (joint + zero_offset)) as an applied generalised
     force, with their MJCF position actuators switched off; every other joint is held at 0
     rad by its position actuator (the buses the sidecar does not emulate).
     """
 
-    def __init__(self, robot: str, scene: str, bus: str) -> None:
+    def __init__(self, robot: str, scene: str, buses: str | list[str], edit_spec=None) -> None:
         from .can_mit import MitLimits, MitMotor
 
         self.robot = robot
         self.scene = scene
-        self.bus = bus
-        self.model = mujoco.MjModel.from_xml_path(str(scene_path(robot, scene)))
+        self.buses: list[str] = [buses] if isinstance(buses, str) else list(buses)
+        if not self.buses or len(set(self.buses)) != len(self.buses):
+            raise ValueError(f"CAN buses {self.buses}: none or one given twice")
+        # The one-bus case's name (None with several buses).
+        self.bus = self.buses[0] if len(self.buses) == 1 else None
+        self.model = load_model(robot, scene, edit_spec)
         self.data = mujoco.MjData(self.model)
         cfg = tomllib.loads((repo_root() / "robots" / robot / "driver.toml").read_text())
         if cfg.get("bus") != "can" or cfg.get("protocol") != "mit":
@@ -290,7 +365,7 @@ class MitRobot:
         self.map: list[MotorMap] = []
         self.motors: list[MitMotor] = []
         for s in cfg["motor"]:
-            if s["bus"] != bus:
+            if s["bus"] not in self.buses:
                 continue
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, s["joint"])
             if j < 0:
@@ -306,11 +381,22 @@ class MitRobot:
                     dof_adr=int(m.jnt_dofadr[j]),
                     actuator=acts[0] if acts else -1,
                     range_rad=(float(m.jnt_range[j, 0]), float(m.jnt_range[j, 1])),
+                    bus=s["bus"],
                 )
             )
             self.motors.append(MitMotor(int(s["id"]), models[s["model"]]))
-        if not self.map:
-            raise ValueError(f"robots/{robot}/driver.toml has no motor on bus {bus!r}")
+        # (bus, motor id) -> index into map / motors; bus -> its indices.
+        self.index: dict[tuple[str, int], int] = {}
+        self.bus_motors: dict[str, list[int]] = {b: [] for b in self.buses}
+        for k, mm in enumerate(self.map):
+            if (mm.bus, mm.motor_id) in self.index:
+                raise ValueError(f"robots/{robot}/driver.toml: motor id {mm.motor_id} twice "
+                                 f"on bus {mm.bus!r}")
+            self.index[(mm.bus, mm.motor_id)] = k
+            self.bus_motors[mm.bus].append(k)
+        for b, ks in self.bus_motors.items():
+            if not ks:
+                raise ValueError(f"robots/{robot}/driver.toml has no motor on bus {b!r}")
         for mm in self.map:
             if mm.actuator >= 0:
                 m.actuator_gainprm[mm.actuator, 0] = 0.0
@@ -334,11 +420,13 @@ class MitRobot:
         q = mm.direction * (float(d.qpos[mm.qpos_adr]) + mm.zero_offset_rad)
         return q, mm.direction * float(d.qvel[mm.dof_adr])
 
-    def motor_index(self, motor_id: int) -> int | None:
-        for k, mm in enumerate(self.map):
-            if mm.motor_id == motor_id:
-                return k
-        return None
+    def motor_index(self, motor_id: int, bus: str | None = None) -> int | None:
+        """Index of motor `motor_id` on `bus` (may be left out with one bus), or None."""
+        if bus is None:
+            if len(self.buses) != 1:
+                raise ValueError("motor_index needs the bus when several are emulated")
+            bus = self.buses[0]
+        return self.index.get((bus, motor_id))
 
     def step(self, n: int = 1) -> None:
         d = self.data
@@ -360,4 +448,5 @@ class MitRobot:
 
     def joint_extras(self, k: int) -> dict:
         mo = self.motors[k]
-        return {"motor_id": mo.id, "torque_on": mo.enabled, "commands": mo.commands}
+        return {"can_bus": self.map[k].bus, "motor_id": mo.id, "torque_on": mo.enabled,
+                "commands": mo.commands}

@@ -7,6 +7,8 @@ the controller talks) or in real time (physics follows the wall clock). Bus_Watc
 the wall clock in both modes, like the servo's own timer. On SIGTERM / SIGINT or at the end of
 `--duration-s`, the JSON report is written atomically and the link removed.
 With `--zenoh` the bus is zenoh JointState instead of a pty (see zenoh_bridge.py).
+With `--slcan-pty` (one bus) or `--slcan BUS=LINK` (repeatable: several buses, one pty each,
+one physics) the ptys are SLCAN adapters with the MIT motors of those CAN buses behind them.
 """
 
 from __future__ import annotations
@@ -19,12 +21,14 @@ import select
 import signal
 import sys
 import time
+import tomllib
 import tty
 from pathlib import Path
 
 from . import can_mit
+from . import partner as partner_mod
 from . import protocol as p
-from .robot import DynamixelRobot, MitRobot
+from .robot import DynamixelRobot, MitRobot, repo_root
 from .servo import DynamixelBusEmulator
 
 DEFAULT_STEPS_PER_SYNC = 5
@@ -64,31 +68,81 @@ class PtyLink:
                 pass
 
 
+class CanChannel:
+    """One emulated SLCAN adapter: its pty, line protocol and counters, the motors of one bus."""
+
+    def __init__(self, bus: str, link: Path) -> None:
+        self.bus = bus
+        self.adapter = can_mit.SlcanAdapter()
+        self.unknown_motor = 0
+        self.register_writes = 0
+        self.link = PtyLink(link)
+
+    def slcan_report(self) -> dict:
+        return {**self.adapter.counters.__dict__, "bitrate": self.adapter.bitrate,
+                "open": self.adapter.open, "unknown_motor": self.unknown_motor,
+                "register_writes": self.register_writes}
+
+
+def can_links(args: argparse.Namespace) -> list[tuple[str, Path]]:
+    """(bus, link) of every emulated SLCAN adapter: `--slcan BUS=LINK`s or `--slcan-pty`."""
+    if getattr(args, "slcan", None):
+        return [parse_slcan_spec(v) for v in args.slcan]
+    if args.slcan_pty is not None:
+        return [(args.can_bus, Path(args.slcan_pty))]
+    return []
+
+
+def parse_slcan_spec(value: str) -> tuple[str, Path]:
+    bus, sep, link = value.partition("=")
+    if not sep or not bus or not link:
+        raise ValueError(f"--slcan {value!r}: expected BUS=LINK")
+    return bus, Path(link)
+
+
 class Sidecar:
-    """Bus emulator + robot + link, and the counters of the run."""
+    """Bus emulator + robot + link(s), and the counters of the run."""
 
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.can = args.slcan_pty is not None
+        links = can_links(args)
+        self.can = bool(links)
         self.robot: DynamixelRobot | MitRobot
+        self.partner = partner_mod.PartnerScene(args) if args.partner_file else None
+        edit = self.partner.edit_spec if self.partner else None
+        self.channels: list[CanChannel] = []
         if self.can:
-            self.robot = MitRobot(args.robot, args.scene, args.can_bus)
-            self.adapter = can_mit.SlcanAdapter()
-            self.commanded: set[int] = set()
-            self.unknown_motor = 0
-            self.register_writes = 0
+            self.robot = MitRobot(args.robot, args.scene, [b for b, _ in links], edit)
+            # (bus, motor id) of the motors commanded since the last lock-step round.
+            self.commanded: set[tuple[str, int]] = set()
         else:
-            self.robot = DynamixelRobot(args.robot, args.scene)
+            self.robot = DynamixelRobot(args.robot, args.scene, edit)
             self.bus = DynamixelBusEmulator(self.robot.servos)
             for spec in args.hardware_error:
                 sid, bits = (int(x, 0) for x in spec.split(":"))
                 self.bus.servos[sid].set_hardware_error(bits)
             self.robot.publish_present()
+        if self.partner:
+            self.partner.bind(self.robot.model, self.robot.data)
+            self.robot.stats.observers.append(self.partner.after_step)
+            self.partner.open_publisher()
         self.decoder = p.Decoder()
         self.latencies_s: list[float] = []
         self.stop = False
         self.started_s = time.monotonic()
-        self.link = PtyLink(Path(args.slcan_pty if self.can else args.dynamixel_pty))
+        if self.can:
+            try:
+                for bus, link in links:
+                    self.channels.append(CanChannel(bus, link))
+            except OSError:
+                for ch in self.channels:
+                    ch.link.close()
+                raise
+            self.by_fd = {ch.link.master: ch for ch in self.channels}
+            self.link = self.channels[0].link
+            self.adapter = self.channels[0].adapter  # the one-bus case's
+        else:
+            self.link = PtyLink(Path(args.dynamixel_pty))
         # Line-buffered: a killed sidecar still leaves its trace up to the last packet.
         self.trace = open(args.trace, "w", buffering=1) if args.trace else None  # noqa: SIM115
 
@@ -100,6 +154,7 @@ class Sidecar:
         dt = float(self.robot.model.opt.timestep)
         t0 = time.monotonic()
         steps_done = 0
+        fds = list(self.by_fd) if self.can else [self.link.master]
         while not self.stop:
             now = time.monotonic()
             if a.duration_s is not None and now - t0 >= a.duration_s:
@@ -107,9 +162,9 @@ class Sidecar:
             timeout = IDLE_POLL_S
             if not a.lock_step:
                 timeout = max(0.0, min(timeout, t0 + (steps_done + 1) * dt - now))
-            ready, _, _ = select.select([self.link.master], [], [], timeout)
-            if ready:
-                self._serve(time.monotonic())
+            ready, _, _ = select.select(fds, [], [], timeout)
+            for fd in ready:
+                self._serve(time.monotonic(), fd)
             now = time.monotonic()
             servos = [] if self.can else self.robot.servos
             for s in servos:
@@ -127,17 +182,20 @@ class Sidecar:
                 # The frozen goal must reach the actuators even if no sync write comes again.
                 self.robot.apply_goals()
 
-    def _serve(self, t_read: float) -> None:
+    def _serve(self, t_read: float, fd: int | None = None) -> None:
+        fd = self.link.master if fd is None else fd
         try:
-            data = os.read(self.link.master, 4096)
+            data = os.read(fd, 4096)
         except OSError as e:
             if e.errno in (errno.EIO, errno.EAGAIN):
                 return
             raise
+        ch = self.by_fd[fd] if self.can else None
         if self.trace:
-            self.trace.write(f"{t_read:.6f} rx {data.hex(' ')}\n")
-        if self.can:
-            self._serve_slcan(data, t_read)
+            tag = f"[{ch.bus}]" if ch is not None and len(self.channels) > 1 else ""
+            self.trace.write(f"{t_read:.6f} rx{tag} {data.hex(' ')}\n")
+        if ch is not None:
+            self._serve_slcan(ch, data, t_read)
             return
         replies: list[bytes] = []
         for ins in self.decoder.feed(data):
@@ -152,9 +210,10 @@ class Sidecar:
                 self.trace.write(f"{t_read:.6f} tx {b''.join(replies).hex(' ')}\n")
             self.latencies_s.append(time.monotonic() - t_read)
 
-    def _serve_slcan(self, data: bytes, t_read: float) -> None:
+    def _serve_slcan(self, ch: CanChannel, data: bytes, t_read: float) -> None:
+        """Frames from one adapter; the replies go back on that adapter's pty."""
         r = self.robot
-        frames, out = self.adapter.feed(data)
+        frames, out = ch.adapter.feed(data)
         replies = bytearray(out)
         for can_id, extended, payload in frames:
             write = None
@@ -162,15 +221,15 @@ class Sidecar:
                 write = can_mit.parse_register_write(payload)
             if write is not None:
                 mid, rid, value = write
-                km = r.motor_index(mid)
+                km = r.motor_index(mid, ch.bus)
                 if km is None or not r.motors[km].write_register(rid, value):
-                    self.unknown_motor += 1
+                    ch.unknown_motor += 1
                 else:
-                    self.register_writes += 1
+                    ch.register_writes += 1
                 continue
-            k = None if extended else r.motor_index(can_id)
+            k = None if extended else r.motor_index(can_id, ch.bus)
             if k is None or len(payload) != 8:
-                self.unknown_motor += 1
+                ch.unknown_motor += 1
                 continue
             motor = r.motors[k]
             q, dq = r.motor_angle(k)
@@ -182,21 +241,25 @@ class Sidecar:
                 motor.torque_nm(q, dq), motor.limits,
             )
             replies += can_mit.encode_frame(self.args.can_feedback_id, fb)
-            self.adapter.counters.replies += 1
+            ch.adapter.counters.replies += 1
             if is_command and motor.enabled:
-                self.commanded.add(motor.id)
-                # Lock-step: one round = a command to every motor of the bus.
+                self.commanded.add((ch.bus, motor.id))
+                # Lock-step: one round = a command to every motor of every emulated bus.
                 if self.args.lock_step and len(self.commanded) == len(r.motors):
                     r.step(self.args.steps_per_sync)
                     self.commanded.clear()
         if replies:
-            os.write(self.link.master, bytes(replies))
+            os.write(ch.link.master, bytes(replies))
             self.latencies_s.append(time.monotonic() - t_read)
             if self.trace:
-                self.trace.write(f"{t_read:.6f} tx {bytes(replies)!r}\n")
+                tag = f"[{ch.bus}]" if len(self.channels) > 1 else ""
+                self.trace.write(f"{t_read:.6f} tx{tag} {bytes(replies)!r}\n")
 
     def report(self) -> dict:
-        return self._report_can() if self.can else self._report_dynamixel()
+        out = self._report_can() if self.can else self._report_dynamixel()
+        if self.partner:
+            out["partner"] = self.partner.report()
+        return out
 
     def _latency(self) -> dict:
         lat = sorted(self.latencies_s)
@@ -213,23 +276,47 @@ class Sidecar:
         }
 
     def _report_can(self) -> dict:
-        r, c = self.robot, self.adapter.counters
+        r = self.robot
         joints = r.stats.joints()
+        per_bus = {ch.bus: ch.slcan_report() for ch in self.channels}
+        if len(self.channels) == 1:
+            slcan = per_bus[self.channels[0].bus]
+            can_bus, pty = self.channels[0].bus, self.link.slave_path
+        else:
+            # Several buses: the counters summed, bitrate where all agree, open where all are.
+            slcan = {k: sum(v[k] for v in per_bus.values())
+                     for k in next(iter(per_bus.values())) if k not in ("bitrate", "open")}
+            rates = {v["bitrate"] for v in per_bus.values()}
+            slcan["bitrate"] = rates.pop() if len(rates) == 1 else None
+            slcan["open"] = all(v["open"] for v in per_bus.values())
+            can_bus = [ch.bus for ch in self.channels]
+            pty = {ch.bus: ch.link.slave_path for ch in self.channels}
         return {
             "robot": r.robot,
             "scene": r.scene,
-            "can_bus": r.bus,
+            "can_bus": can_bus,
             "mode": "lock_step" if self.args.lock_step else "real_time",
             "steps_per_sync": self.args.steps_per_sync,
             "timestep_s": float(r.model.opt.timestep),
             "sim_time_s": float(r.data.time),
             "physics_steps": r.stats.steps,
-            "pty": self.link.slave_path,
-            "slcan": {**c.__dict__, "bitrate": self.adapter.bitrate, "open": self.adapter.open,
-                      "unknown_motor": self.unknown_motor,
-                      "register_writes": self.register_writes},
-            "motor_timeouts": {str(m.id): {"timeout_s": m.timeout_s, "tripped": m.timeouts}
-                               for m in r.motors},
+            "pty": pty,
+            "slcan": slcan,
+            "can_buses": {
+                ch.bus: {
+                    "pty": ch.link.slave_path,
+                    "link": str(ch.link.link),
+                    "slcan": per_bus[ch.bus],
+                    "unknown_motor": ch.unknown_motor,
+                    "register_writes": ch.register_writes,
+                    "motors": {str(r.map[k].motor_id): r.map[k].joint
+                               for k in r.bus_motors[ch.bus]},
+                }
+                for ch in self.channels
+            },
+            "motor_timeouts": {f"{mm.bus}/{m.id}": {"timeout_s": m.timeout_s,
+                                                    "tripped": m.timeouts}
+                               for mm, m in zip(r.map, r.motors)},
             "reply_latency_us": self._latency(),
             "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
             "self_collision_contacts": r.stats.self_contacts,
@@ -268,6 +355,7 @@ class Sidecar:
             "limit_tolerance_rad": 0.02,
             "self_collision_contacts": r.stats.self_contacts,
             "self_collision_steps": r.stats.self_contact_steps,
+            "commanded_pose": r.stats.commanded_report(),
             "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
             "tracking_rms_error_rad_max": max(rms) if rms else None,
             "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
@@ -275,6 +363,11 @@ class Sidecar:
         }
 
     def close(self) -> None:
+        if self.partner:
+            self.partner.close()
+        for ch in self.channels:
+            if ch.link is not self.link:
+                ch.link.close()
         self.link.close()
         if self.trace:
             self.trace.close()
@@ -296,6 +389,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     bus.add_argument("--slcan-pty", metavar="LINK_PATH",
                      help="symlink to create, pointing at an emulated SLCAN adapter with the "
                           "MIT motors of --can-bus behind it")
+    bus.add_argument("--slcan", action="append", default=None, metavar="BUS=LINK_PATH",
+                     help="emulate the SLCAN adapter of CAN bus BUS of driver.toml on a pty "
+                          "published as LINK_PATH (repeatable: several buses, one physics)")
     bus.add_argument("--zenoh", action="store_true",
                      help="serve JointState commands and feedback over zenoh (see zenoh_bridge.py) "
                           "instead of a pty bus")
@@ -314,12 +410,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--ready-file", type=Path, default=None, metavar="PATH",
                     help="create PATH once the bus is serving (for scripts and tests)")
     ap.add_argument("--can-bus", default="can3",
-                    help="which bus of driver.toml the SLCAN adapter carries (default can3)")
+                    help="which bus of driver.toml the --slcan-pty adapter carries (default can3)")
     ap.add_argument("--can-feedback-id", type=lambda v: int(v, 0), default=0,
                     help="CAN id of the motors' replies (Damiao MST_ID, default 0)")
     ap.add_argument("--lock-step", action="store_true",
                     help="advance physics only on sync writes of goal positions (Dynamixel) "
-                         "or once every motor of the bus got a MIT command (SLCAN)")
+                         "or once every motor of every emulated CAN bus got a MIT command "
+                         "(SLCAN)")
     ap.add_argument("--steps-per-sync", type=int, default=DEFAULT_STEPS_PER_SYNC,
                     help="physics steps per sync write in lock-step mode (default 5 = 10 ms)")
     ap.add_argument("--duration-s", type=float, default=None, help="stop after this many seconds")
@@ -328,14 +425,54 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="log every received and sent byte chunk in hex (debugging)")
     ap.add_argument("--hardware-error", action="append", default=[], metavar="ID:BITS",
                     help="start servo ID with Hardware_Error_Status BITS (fault injection)")
+    partner_mod.add_arguments(ap)
     args = ap.parse_args(argv)
+    partner_mod.check_arguments(ap, args)
     if args.steps_per_sync < 1:
         ap.error("--steps-per-sync must be >= 1")
     if args.zenoh and not (args.zenoh_listen or args.zenoh_connect):
         ap.error("--zenoh needs --zenoh-listen or --zenoh-connect (scouting is off)")
     if not 0.0 < args.zenoh_rate_hz <= 10_000.0:
         ap.error("--zenoh-rate-hz must be in (0, 10000]")
+    if args.slcan:
+        check_slcan(ap, args)
     return args
+
+
+def check_slcan(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """`--slcan BUS=LINK`s: each BUS of driver.toml's [buses] once, each LINK once."""
+    toml = repo_root() / "robots" / args.robot / "driver.toml"
+    try:
+        cfg = tomllib.loads(toml.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        ap.error(f"--slcan: robot {args.robot!r}: {e}")
+    known = set(cfg.get("buses", {})) | {m.get("bus") for m in cfg.get("motor", [])}
+    if cfg.get("bus") != "can":
+        ap.error(f"--slcan: robots/{args.robot}/driver.toml is not a CAN robot")
+    buses: set[str] = set()
+    links: dict[str, str] = {}
+    for value in args.slcan:
+        try:
+            bus, link = parse_slcan_spec(value)
+        except ValueError as e:
+            ap.error(str(e))
+        if bus not in known:
+            ap.error(f"--slcan {value}: bus {bus!r} is not in robots/{args.robot}/driver.toml "
+                     f"(buses: {', '.join(sorted(b for b in known if b))})")
+        if bus in buses:
+            ap.error(f"--slcan {value}: bus {bus!r} given twice")
+        buses.add(bus)
+        key = os.path.abspath(link)
+        if key in links:
+            ap.error(f"--slcan {value}: link {str(link)!r} already carries bus {links[key]!r}")
+        links[key] = bus
+
+
+def write_trajectory(args: argparse.Namespace, partner) -> None:
+    if partner is not None and args.record_trajectory is not None:
+        partner.write_trajectory(args.record_trajectory, args.robot, args.scene)
+        print(f"symoflow_sim: trajectory {args.record_trajectory} "
+              f"({len(partner.traj_t)} samples)", flush=True)
 
 
 def touch_ready(path: Path | None) -> None:
@@ -369,6 +506,7 @@ def main_zenoh(args: argparse.Namespace) -> int:
     finally:
         if args.report is not None:
             write_json_atomic(args.report, bridge.report())
+        write_trajectory(args, bridge.partner)
         bridge.close()
         if args.ready_file is not None and args.ready_file.exists():
             args.ready_file.unlink()
@@ -381,17 +519,19 @@ def main(argv: list[str] | None = None) -> int:
         return main_zenoh(args)
     try:
         sidecar = Sidecar(args)
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, partner_mod.PartnerFileError) as e:
         print(f"symoflow_sim: {e}", file=sys.stderr)
         return 2
     signal.signal(signal.SIGTERM, sidecar.request_stop)
     signal.signal(signal.SIGINT, sidecar.request_stop)
-    print(f"symoflow_sim: {sidecar.link.link} -> {sidecar.link.slave_path}", flush=True)
+    for link in [ch.link for ch in sidecar.channels] or [sidecar.link]:
+        print(f"symoflow_sim: {link.link} -> {link.slave_path}", flush=True)
     touch_ready(args.ready_file)
     try:
         sidecar.run()
     finally:
         if args.report is not None:
             write_json_atomic(args.report, sidecar.report())
+        write_trajectory(args, sidecar.partner)
         sidecar.close()
     return 0

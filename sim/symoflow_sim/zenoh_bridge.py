@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from . import jointstate as js
-from .robot import LIMIT_TOLERANCE_RAD, RunStats, scene_path
+from .robot import LIMIT_TOLERANCE_RAD, RunStats, load_model
 
 IDLE_FEEDBACK_S = 0.05
 # On stop, commands still arriving are applied until none came for STOP_QUIET_S (bounded).
@@ -66,10 +66,10 @@ class ZenohCounters:
 class PositionRobot:
     """Every joint of the scene that has a position actuator, addressed by name."""
 
-    def __init__(self, robot: str, scene: str) -> None:
+    def __init__(self, robot: str, scene: str, edit_spec=None) -> None:
         self.robot = robot
         self.scene = scene
-        self.model = mujoco.MjModel.from_xml_path(str(scene_path(robot, scene)))
+        self.model = load_model(robot, scene, edit_spec)
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.names: list[str] = []
@@ -178,7 +178,14 @@ class ZenohBridge:
         import zenoh
 
         self.args = args
-        self.robot = PositionRobot(args.robot, args.scene)
+        from .partner import PartnerScene
+
+        self.partner = PartnerScene(args) if args.partner_file else None
+        self.robot = PositionRobot(args.robot, args.scene,
+                                   self.partner.edit_spec if self.partner else None)
+        if self.partner:
+            self.partner.bind(self.robot.model, self.robot.data)
+            self.robot.stats.observers.append(self.partner.after_step)
         self.counters = ZenohCounters()
         self.queue: queue.Queue[tuple[str, bytes]] = queue.Queue(QUEUE_DEPTH)
         self.compact_in = js.CompactDecoder()
@@ -199,6 +206,8 @@ class ZenohBridge:
                                 k, congestion_control=zenoh.CongestionControl.BLOCK, express=True))
                            for enc, k in self.feedback_keys]
         self.latencies_s: list[float] = []
+        if self.partner:
+            self.partner.open_publisher(self.session)
 
     def _on_sample(self, sample) -> None:
         try:
@@ -312,7 +321,7 @@ class ZenohBridge:
         rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
         mx = [j["max_error_rad"] for j in joints.values() if j["max_error_rad"] is not None]
         lat = sorted(self.latencies_s)
-        return {
+        out = {
             "robot": r.robot,
             "scene": r.scene,
             "bus": "zenoh",
@@ -333,13 +342,20 @@ class ZenohBridge:
             "limit_tolerance_rad": LIMIT_TOLERANCE_RAD,
             "self_collision_contacts": r.stats.self_contacts,
             "self_collision_steps": r.stats.self_contact_steps,
+            "commanded_pose": r.stats.commanded_report(),
+            "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
             "tracking_rms_error_rad_max": max(rms) if rms else None,
             "tracking_max_error_rad": max(mx) if mx else None,
             "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
             "joints": joints,
         }
+        if self.partner:
+            out["partner"] = self.partner.report()
+        return out
 
     def close(self) -> None:
+        if self.partner:
+            self.partner.close()
         for s in self.subscribers:
             s.undeclare()
         for _, p in self.publishers:

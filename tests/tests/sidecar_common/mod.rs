@@ -25,24 +25,33 @@ impl Sidecar {
     /// Starts `python -m symoflow_sim` with `args` (robot, scene, mode) and a report in
     /// `dir`; `link_flag` names the pty link option (`--dynamixel-pty` or `--slcan-pty`).
     pub fn start(dir: &Path, link_flag: &str, args: &[&str]) -> Self {
+        let link = dir.join("bus");
+        let mut all: Vec<String> = args.iter().map(|a| (*a).to_owned()).collect();
+        all.push(link_flag.to_owned());
+        all.push(link.to_str().unwrap().to_owned());
+        let mut s = Self::spawn(dir, &all, &link);
+        s.link = link;
+        s
+    }
+
+    /// Starts `python -m symoflow_sim ARGS --report DIR/report.json` and waits (bounded) until
+    /// `ready` exists (a pty link or a `--ready-file`).
+    pub fn spawn(dir: &Path, args: &[String], ready: &Path) -> Self {
         let python = venv_python();
         assert!(
             python.exists(),
             "{} is missing: run scripts/setup-python.sh to create the sidecar's venv",
             python.display()
         );
-        let link = dir.join("bus");
         let report = dir.join("report.json");
         let stderr = dir.join("sidecar.stderr");
         let child = Command::new(&python)
             .args(["-m", "symoflow_sim"])
             .args(args)
-            .arg(link_flag)
-            .arg(&link)
             .arg("--report")
             .arg(&report)
             // A bound on the child's life even if this process is killed.
-            .args(["--duration-s", "120"])
+            .args(["--duration-s", "180"])
             .current_dir(repo_root().join("sim"))
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&stderr).unwrap())
@@ -50,25 +59,27 @@ impl Sidecar {
             .expect("start the sidecar");
         let mut s = Self {
             child,
-            link,
+            link: ready.to_path_buf(),
             report,
             stderr,
         };
         let deadline = Instant::now() + START_TIMEOUT;
-        while std::fs::symlink_metadata(&s.link).is_err() {
+        while std::fs::symlink_metadata(ready).is_err() {
             if let Some(status) = s.child.try_wait().unwrap() {
                 panic!("sidecar exited with {status}: {}", s.stderr_text());
             }
             assert!(
                 Instant::now() < deadline,
-                "no pty link within {START_TIMEOUT:?}"
+                "the sidecar was not ready ({}) within {START_TIMEOUT:?}: {}",
+                ready.display(),
+                s.stderr_text()
             );
             std::thread::sleep(Duration::from_millis(20));
         }
         s
     }
 
-    fn stderr_text(&self) -> String {
+    pub fn stderr_text(&self) -> String {
         std::fs::read_to_string(&self.stderr).unwrap_or_default()
     }
 
