@@ -28,7 +28,7 @@ from pathlib import Path
 from . import can_mit
 from . import partner as partner_mod
 from . import protocol as p
-from .robot import DynamixelRobot, MitRobot, repo_root
+from .robot import LIMIT_TOLERANCE_RAD, DynamixelRobot, MitRobot, repo_root
 from .servo import DynamixelBusEmulator
 
 DEFAULT_STEPS_PER_SYNC = 5
@@ -278,6 +278,7 @@ class Sidecar:
     def _report_can(self) -> dict:
         r = self.robot
         joints = r.stats.joints()
+        rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
         per_bus = {ch.bus: ch.slcan_report() for ch in self.channels}
         if len(self.channels) == 1:
             slcan = per_bus[self.channels[0].bus]
@@ -319,7 +320,12 @@ class Sidecar:
                                for mm, m in zip(r.map, r.motors)},
             "reply_latency_us": self._latency(),
             "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
+            "limit_tolerance_rad": LIMIT_TOLERANCE_RAD,
             "self_collision_contacts": r.stats.self_contacts,
+            "self_collision_steps": r.stats.self_contact_steps,
+            "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
+            "commanded_pose": r.stats.commanded_report(),
+            "tracking_rms_error_rad_max": max(rms) if rms else None,
             "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
             "joints": joints,
         }

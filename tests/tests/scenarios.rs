@@ -38,7 +38,11 @@ enum Bus {
     Dynamixel,
     /// JointState over zenoh (the sidecar's bridge, namespace /g1).
     Zenoh,
+    /// The G1's MIT motors behind four SLCAN adapters (can0..can3), each on a pseudo-terminal.
+    Slcan,
 }
+
+const CAN_BUSES: [&str; 4] = ["can0", "can1", "can2", "can3"];
 
 struct Spec {
     name: &'static str,
@@ -64,6 +68,10 @@ fn partner_file(name: &str) -> PathBuf {
     repo_root().join("daemon/configs/partners").join(name)
 }
 
+fn can_link(dir: &Path, bus: &str) -> PathBuf {
+    dir.join(format!("{bus}-link"))
+}
+
 fn daemon_config(spec: &Spec, link: &Path, port: u16) -> String {
     let [x, y, z] = spec.position_m;
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -77,6 +85,16 @@ fn daemon_config(spec: &Spec, link: &Path, port: u16) -> String {
              session = {{ connect = [\"{endpoint}\"] }}\nstop_action = \"damp\"\n",
             spec.robot
         ),
+        Bus::Slcan => {
+            let dir = link.parent().unwrap();
+            let mut t = "kind = \"can\"\ntransport = \"slcan\"\nslcan_baud_rate = 115200\n\
+                         stop_action = \"damp\"\n\n[driver.buses]\n"
+                .to_owned();
+            for bus in CAN_BUSES {
+                t.push_str(&format!("{bus} = \"{}\"\n", can_link(dir, bus).display()));
+            }
+            t
+        }
     };
     format!(
         "[robot]\nname = \"{robot}\"\nmode = \"upper_body\"\n\n\
@@ -122,6 +140,15 @@ fn run(spec: &Spec) -> Outcome {
             "--zenoh-feedback-encoding".into(),
             "cdr".into(),
         ]),
+        Bus::Slcan => {
+            for bus in CAN_BUSES {
+                args.extend([
+                    "--slcan".into(),
+                    format!("{bus}={}", can_link(dir.path(), bus).display()),
+                ]);
+            }
+            args.extend(["--partner-listen".into(), endpoint.clone()]);
+        }
     }
     args.extend([
         "--partner-file".into(),
@@ -255,7 +282,20 @@ fn assert_common(spec: &Spec, o: &Outcome) {
         spec.name, s["self_collision_pairs"], s["commanded_pose"]
     );
     let rms = f(&s["tracking_rms_error_rad_max"], "tracking");
-    assert!(rms < TRACKING_RMS_BOUND_RAD, "{}: tracking RMS {rms}", spec.name);
+    let worst: Vec<String> = s["joints"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter_map(|(name, j)| {
+            let e = j["rms_error_rad"].as_f64()?;
+            (e >= TRACKING_RMS_BOUND_RAD).then(|| format!("{name} {e:.3} (max {})", j["max_error_rad"]))
+        })
+        .collect();
+    assert!(
+        rms < TRACKING_RMS_BOUND_RAD,
+        "{}: tracking RMS {rms}: {worst:?}",
+        spec.name
+    );
     // The separation rule: no contact but the allowed ones.
     assert_eq!(
         p["disallowed_contacts"], 0,
@@ -332,4 +372,32 @@ fn g1_over_zenoh_never_touches_a_punching_partner() {
     let o = run(&spec);
     assert_common(&spec, &o);
     assert_eq!(o.sidecar["partner"]["contacts"], serde_json::json!([]));
+}
+
+#[test]
+fn g1_over_slcan_mit_motors_shakes_a_replayed_hand() {
+    let spec = Spec {
+        name: "g1-slcan-handshake",
+        robot: "g1",
+        bus: Bus::Slcan,
+        partner: "handshake.npy",
+        prompt: "Two people shake hands.",
+        position_m: [1.0, 0.0, 0.0],
+        cue_frame: 33,
+        allowed_contact: &[
+            "right_wrist_yaw_link:right_wrist",
+            "right_elbow_link:right_wrist",
+        ],
+    };
+    let o = run(&spec);
+    assert_common(&spec, &o);
+    let buses = o.sidecar["can_buses"].as_object().unwrap();
+    assert_eq!(buses.len(), 4, "{buses:?}");
+    for (bus, b) in buses {
+        assert_eq!(b["unknown_motor"], 0, "{bus}");
+        assert!(b["slcan"]["frames"].as_u64().unwrap_or(0) > 0, "{bus}: {b}");
+    }
+    for (motor, t) in o.sidecar["motor_timeouts"].as_object().unwrap() {
+        assert_eq!(t["tripped"], 0, "motor {motor} timed out");
+    }
 }
