@@ -357,7 +357,7 @@ impl Daemon {
                         if let Err(e) = telemetry_thread(
                             session,
                             &keys,
-                            &telemetry_latch,
+                            telemetry_latch,
                             period,
                             status,
                             &prompts,
@@ -599,21 +599,22 @@ struct TelemetryKeys {
 fn telemetry_thread(
     session: symoflow_drivers::zenoh::Session,
     keys: &TelemetryKeys,
-    latch: &SafetyLatch,
+    latch: Arc<SafetyLatch>,
     period: Duration,
     status: impl Fn() -> Status,
     prompts: &mpsc::Sender<EngineCommand>,
     stop: &AtomicBool,
 ) -> Result<(), symoflow_drivers::zenoh::ZenohError> {
-    use symoflow_drivers::zenoh::{ZenohPublisher, ZenohSubscriber};
+    use symoflow_drivers::zenoh::{ZenohCallbackSubscriber, ZenohPublisher, ZenohSubscriber};
     let publisher = ZenohPublisher::declare(&session, &keys.status)?;
     let prompt_sub = ZenohSubscriber::declare(&session, &keys.prompt, 8)?;
-    let estop_sub = ZenohSubscriber::declare(&session, &keys.estop, 8)?;
+    // The e-stop latches on zenoh's receive thread the moment it arrives: the control loop's
+    // next tick stops the robot (polled here, it waited for the status period).
+    let _estop_sub = ZenohCallbackSubscriber::declare(&session, &keys.estop, move |p| {
+        crate::safety::socket::apply_estop_message(&latch, &p.payload);
+    })?;
     let mut next = std::time::Instant::now();
     loop {
-        while let Some(p) = estop_sub.try_recv()? {
-            crate::safety::socket::apply_estop_message(latch, &p.payload);
-        }
         let s = status();
         if let Ok(text) = serde_json::to_vec(&s)
             && let Err(e) = publisher.put(&text)
@@ -678,6 +679,18 @@ impl DaemonHandle {
             cfg.driver.kind(),
             self.clock.now().saturating_sub(self.started),
         )
+    }
+
+    /// Counts a reload that never reached [`Self::reload`]: the file did not read or parse (the
+    /// running config stays). `symoflow run` calls it, so the status's `reload_errors` counts
+    /// every refused reload, not only those that failed validation.
+    pub fn reload_unreadable(&self, error: &dyn std::fmt::Display) {
+        self.shared
+            .reloads
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .1 += 1;
+        tracing::error!(error = %error, "reload refused: the running config stays");
     }
 
     /// Applies a new config's live keys (prompt, safety limits, the CAN motors' `driver.kp` /

@@ -95,6 +95,31 @@ def place(raw_zup: np.ndarray, position: tuple[float, float, float], yaw: float,
     return np.stack([x, y, robot[..., 2]], axis=-1) + np.asarray(position, dtype=np.float64)
 
 
+# How long the commanded goals are watched after an e-stop, s; and how close to their final
+# (held) value they must be to count as stopped, rad.
+ESTOP_WATCH_S = 0.5
+ESTOP_SETTLED_RAD = 0.005
+
+# The broken messages `--partner-corrupt-every` sends in turn, in place of a frame.
+CORRUPTIONS = ("not_json", "nan_token", "wrong_joint_count", "far_jump")
+
+
+def corrupt(kind: str, seq: int, stamp_s: float, joints: np.ndarray) -> bytes:
+    """One broken skeleton message of `kind` (a glitching mocap system's output)."""
+    if kind == "not_json":
+        return b"\x00\xff{garbage" + bytes(range(16))
+    if kind == "nan_token":
+        bad = joints.tolist()
+        bad[21][0] = float("nan")
+        return json.dumps({"seq": seq, "stamp_s": stamp_s, "up": "z", "joints": bad}).encode()
+    if kind == "wrong_joint_count":
+        return json.dumps({"seq": seq, "stamp_s": stamp_s, "up": "z",
+                           "joints": joints[:21].tolist()}).encode()
+    far = joints.copy()
+    far[21, 0] += 5.0  # the right wrist 5 m away: an implausible jump
+    return json.dumps({"seq": seq, "stamp_s": stamp_s, "up": "z", "joints": far.tolist()}).encode()
+
+
 def detect_cue(raw_zup: np.ndarray, threshold_m: float) -> int | None:
     """The first frame where a wrist has moved more than `threshold_m` from its frame-0
     position relative to the pelvis (the partner starts the interaction), or None."""
@@ -194,6 +219,15 @@ class PartnerScene:
         self.wall0 = time.time()
         self.shown = -1  # index of the last frame shown (counting across loops)
         self.published = 0
+        self.withheld = 0
+        self.stopped_at_s: float | None = None
+        self.corrupted: dict[str, int] = {}
+        self.estop_sent_s: float | None = None
+        self.estop_released_s: float | None = None
+        # The robot's commanded goals for ESTOP_WATCH_S after the e-stop was sent (the
+        # sidecar wires goal_source to the robot's present goals).
+        self.goal_source = None
+        self.estop_goals: list[tuple[float, np.ndarray]] = []
         self.finished = False
         self.sample_dt = 1.0 / float(args.trajectory_hz)
         self.next_sample_s = 0.0
@@ -311,6 +345,10 @@ class PartnerScene:
             self.shown = k
             self.finished = not self.loop and k >= self.frames - 1
             self._show(self.placed[self.pose_index(k)])
+        self._estop(t)
+        if (self.estop_sent_s is not None and self.goal_source is not None
+                and t <= self.estop_sent_s + ESTOP_WATCH_S):
+            self.estop_goals.append((t, np.array(self.goal_source(), dtype=np.float64)))
         if self.cue_s is not None and self.cue_pose is None and t >= self.cue_s:
             self.cue_pose = d.qpos[self.joint_qpos].copy()
         if self.cue_pose is not None:
@@ -338,9 +376,36 @@ class PartnerScene:
             return
         from .partner_pub import message
 
+        a = self.args
         t = self.start_s + k / self.fps
-        self.publisher.put(message(k, self.wall0 + t, "z", self.raw[self.pose_index(k)]))
+        if a.partner_stop_at_s is not None and t >= a.partner_stop_at_s:
+            # The stream stops (a mocap system that lost the person); the person goes on.
+            if self.stopped_at_s is None:
+                self.stopped_at_s = t
+            self.withheld += 1
+            return
+        pose = self.raw[self.pose_index(k)]
+        n = a.partner_corrupt_every
+        if n is not None and k % n == n - 1:
+            kind = CORRUPTIONS[(k // n) % len(CORRUPTIONS)]
+            self.publisher.put(corrupt(kind, k, self.wall0 + t, pose))
+            self.corrupted[kind] = self.corrupted.get(kind, 0) + 1
+            return
+        self.publisher.put(message(k, self.wall0 + t, "z", pose))
         self.published += 1
+
+    def _estop(self, t: float) -> None:
+        a = self.args
+        if self.session is None or a.estop_at_s is None:
+            return
+        if self.estop_sent_s is None and t >= a.estop_at_s:
+            self.session.put(f"symoflow/{a.robot}/estop", b"pressed")
+            self.estop_sent_s = t
+        if (a.estop_release_at_s is not None and self.estop_sent_s is not None
+                and self.estop_released_s is None and t >= a.estop_release_at_s):
+            # The button released: the daemon stays latched until `symoflow reset`.
+            self.session.put(f"symoflow/{a.robot}/estop", b"released")
+            self.estop_released_s = t
 
     def _show(self, p: np.ndarray) -> None:
         d = self.data
@@ -412,6 +477,12 @@ class PartnerScene:
             "file_finished": self.finished,
             "published": self.published,
             "key": self.args.partner_key if self.publisher is not None else None,
+            "stream_stopped_at_s": self.stopped_at_s,
+            "withheld": self.withheld,
+            "corrupted": self.corrupted,
+            "estop_sent_at_s": self.estop_sent_s,
+            "estop_released_at_s": self.estop_released_s,
+            "estop_response": self._estop_response(),
             "cue_frame": self.cue_frame,
             "cue_source": self.cue_source,
             "cue_s": self.cue_s,
@@ -439,6 +510,29 @@ class PartnerScene:
             "disallowed_contacts": sum(c["samples"] for c in contacts if not c["allowed"]),
         }
 
+    def _estop_response(self) -> dict | None:
+        """When the commanded goals reached the pose they then held after the e-stop."""
+        if self.estop_sent_s is None or not self.estop_goals:
+            return None
+        final = self.estop_goals[-1][1]
+        settled = None
+        for t, g in reversed(self.estop_goals):
+            if float(np.max(np.abs(g - final), initial=0.0)) >= ESTOP_SETTLED_RAD:
+                break
+            settled = t
+        first = self.estop_goals[0][1]
+        return {
+            "watched_s": ESTOP_WATCH_S,
+            "settled_within_rad": ESTOP_SETTLED_RAD,
+            "goals_settled_at_s": settled,
+            "settled_after_s": None if settled is None else settled - self.estop_sent_s,
+            "goal_travel_after_press_rad": float(np.max(np.abs(final - first), initial=0.0)),
+            # The first 0.1 s: (s after the press, largest distance of a goal from its final).
+            "deviation_rad": [[round(t - self.estop_sent_s, 4),
+                               round(float(np.max(np.abs(g - final), initial=0.0)), 5)]
+                              for t, g in self.estop_goals if t <= self.estop_sent_s + 0.1],
+        }
+
     def write_trajectory(self, path: Path, robot: str, scene: str) -> None:
         n = len(self.traj_t)
         nq = self.model.nq if self.model is not None else 0
@@ -448,7 +542,9 @@ class PartnerScene:
             time_s=np.array(self.traj_t, dtype=np.float64),
             qpos=np.array(self.traj_qpos, dtype=np.float64).reshape(n, nq),
             partner=np.array(self.traj_partner, dtype=np.float64).reshape(n, NUM_JOINTS, 3),
-            min_separation_m=np.array(self.traj_sep, dtype=np.float64),
+            # Beyond MEASURE_WITHIN_M nothing is measured: unknown (NaN) in the file.
+            min_separation_m=np.nan_to_num(np.array(self.traj_sep, dtype=np.float64),
+                                           nan=np.nan, posinf=np.nan),
             caption=np.array(self.args.partner_caption or ""),
             report=np.array(json.dumps(self.report())))
         tmp.replace(path)
@@ -462,9 +558,14 @@ class PartnerScene:
             self.own_session = None
 
 
+# The options add_arguments declared (check_arguments refuses them without --partner-file).
+PARTNER_GROUP_ACTIONS: list = []
+
+
 def add_arguments(ap) -> None:
     """The partner options of `python -m symoflow_sim`."""
     g = ap.add_argument_group("the partner (a person in the scene, published to the daemon)")
+    PARTNER_GROUP_ACTIONS.clear()
     g.add_argument("--partner-file", type=Path, default=None, metavar="PERSON.npy",
                    help="InterHuman processed person file (T, 492) to play on simulation time")
     g.add_argument("--partner-position", type=_vec3, default=(1.2, 0.0, 0.0), metavar="X,Y,Z",
@@ -494,19 +595,31 @@ def add_arguments(ap) -> None:
     g.add_argument("--allowed-contact", action="append", default=[], metavar="BODY:JOINT",
                    help="a robot body that may touch the partner's capsule ending at an SMPL "
                         "joint (e.g. right_wrist_yaw_link:right_wrist), repeatable")
+    g.add_argument("--partner-stop-at-s", type=float, default=None, metavar="S",
+                   help="fault: stop publishing at this simulation time (the person goes on)")
+    g.add_argument("--partner-corrupt-every", type=int, default=None, metavar="N",
+                   help="fault: every N-th message is broken instead (not JSON, a NaN, 21 "
+                        "joints, a 5 m jump, in turn)")
+    g.add_argument("--estop-at-s", type=float, default=None, metavar="S",
+                   help="press the daemon's e-stop (zenoh, symoflow/<robot>/estop) at this "
+                        "simulation time")
+    g.add_argument("--estop-release-at-s", type=float, default=None, metavar="S",
+                   help="release the e-stop button at this simulation time (the daemon stays "
+                        "latched until symoflow reset)")
     g.add_argument("--record-trajectory", type=Path, default=None, metavar="FILE.npz",
                    help="write robot qpos + person joints for symoflow_sim.render")
     g.add_argument("--trajectory-hz", type=float, default=30.0,
                    help="rate of the trajectory and separation samples (default 30)")
+    PARTNER_GROUP_ACTIONS.extend(g._group_actions)
 
 
 def check_arguments(ap, a) -> None:
     if a.partner_file is None:
-        for flag in ("partner_listen", "partner_connect", "allowed_contact"):
-            if getattr(a, flag):
-                ap.error(f"--{flag.replace('_', '-')} needs --partner-file")
-        if a.record_trajectory is not None:
-            ap.error("--record-trajectory needs --partner-file")
+        # Every other option of the group acts through the partner scene: refused without it
+        # rather than silently ignored.
+        for action in PARTNER_GROUP_ACTIONS:
+            if action.dest != "partner_file" and getattr(a, action.dest) != action.default:
+                ap.error(f"{action.option_strings[0]} needs --partner-file")
         return
     if not (a.partner_fps > 0 and math.isfinite(a.partner_fps)):
         ap.error(f"--partner-fps {a.partner_fps}: must be a positive number")
@@ -516,6 +629,12 @@ def check_arguments(ap, a) -> None:
         ap.error(f"--partner-yaw {a.partner_yaw}: must be finite")
     if not 0 < a.trajectory_hz <= 1000:
         ap.error(f"--trajectory-hz {a.trajectory_hz}: must be in (0, 1000]")
+    if a.partner_corrupt_every is not None and a.partner_corrupt_every < 2:
+        ap.error(f"--partner-corrupt-every {a.partner_corrupt_every}: must be >= 2")
+    if (a.estop_at_s is not None and not a.partner_listen and not a.partner_connect
+            and not getattr(a, "zenoh", False)):
+        ap.error("--estop-at-s needs a zenoh session: --partner-listen / --partner-connect "
+                 "or --zenoh")
     if not (a.onset_threshold_rad > 0 and a.cue_threshold_m > 0):
         ap.error("--onset-threshold-rad and --cue-threshold-m must be > 0")
 

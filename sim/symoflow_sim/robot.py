@@ -32,6 +32,12 @@ LIMIT_TOLERANCE_RAD = 0.02
 TORQUE_CONSTANT_NM_PER_A = 1.78
 # How often the commanded pose is checked for self-contacts (physics steps).
 COMMANDED_CHECK_STEPS = 10
+# Goal changes closer together than this belong to one interval of commanded motion, s.
+MOTION_MERGE_GAP_S = 0.05
+# A goal that moved more than this since the previous step counts as commanded motion, rad.
+GOAL_CHANGE_RAD = 1e-6
+# The timelines keep at most this many entries (a run that flips more is summarised by counts).
+TIMELINE_MAX = 2000
 
 
 def repo_root() -> Path:
@@ -216,13 +222,51 @@ class RunStats:
         self.commanded_checks = 0
         self.commanded_self_contact_checks = 0
         self.commanded_self_pairs: set[tuple[str, str]] = set()
+        # What the controller commanded over time: intervals of changing goals, and the number
+        # of driven (torque on, position-controlled) joints whenever it changes.
+        self.goal_prev: np.ndarray | None = None
+        self.moving: list[list[float]] = []
+        self.driven_timeline: list[list[float]] = []
+        self.timeline_dropped = 0
 
     def after_step(self) -> None:
         self._count()
+        self._timeline()
         if self.steps % COMMANDED_CHECK_STEPS == 0 and self.r.driven_mask.any():
             self._check_commanded()
         for f in self.observers:
             f()
+
+    def _timeline(self) -> None:
+        r = self.r
+        t = float(r.data.time)
+        n = int(r.driven_mask.sum())
+        if not self.driven_timeline or self.driven_timeline[-1][1] != n:
+            self._append(self.driven_timeline, [t, n])
+        goal = r.goal_rad
+        if self.goal_prev is not None and r.driven_mask.any():
+            changed = np.abs(goal - self.goal_prev)[r.driven_mask]
+            if changed.size and float(changed.max()) > GOAL_CHANGE_RAD:
+                if self.moving and t - self.moving[-1][1] <= MOTION_MERGE_GAP_S:
+                    self.moving[-1][1] = t
+                else:
+                    self._append(self.moving, [t, t])
+        self.goal_prev = goal.copy()
+
+    def _append(self, timeline: list, entry: list) -> None:
+        if len(timeline) < TIMELINE_MAX:
+            timeline.append(entry)
+        else:
+            self.timeline_dropped += 1
+
+    def timeline_report(self) -> dict:
+        return {
+            "goal_change_rad": GOAL_CHANGE_RAD,
+            "merge_gap_s": MOTION_MERGE_GAP_S,
+            "moving_intervals_s": [[round(a, 4), round(b, 4)] for a, b in self.moving],
+            "driven_joints": [[round(t, 4), n] for t, n in self.driven_timeline],
+            "dropped_entries": self.timeline_dropped,
+        }
 
     def _self_pairs(self, m: mujoco.MjModel, d: mujoco.MjData) -> list[tuple[str, str]]:
         ncon = d.ncon

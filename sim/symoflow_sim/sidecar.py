@@ -34,6 +34,9 @@ from .servo import DynamixelBusEmulator
 DEFAULT_STEPS_PER_SYNC = 5
 # How often the loop wakes without traffic (watchdog checks, stop flag), s.
 IDLE_POLL_S = 0.002
+# Lock-step: with no goal sync write for this long (s, wall clock), each sync read advances one
+# round instead, so time goes on for a controller that only reads (damped or holding servos).
+IDLE_ROUND_S = 0.05
 # Real-time mode never runs more than this many steps to catch up after a stall.
 MAX_CATCH_UP_STEPS = 50
 
@@ -124,9 +127,12 @@ class Sidecar:
             self.robot.publish_present()
         if self.partner:
             self.partner.bind(self.robot.model, self.robot.data)
+            self.partner.goal_source = lambda: self.robot.goal_rad
             self.robot.stats.observers.append(self.partner.after_step)
             self.partner.open_publisher()
         self.decoder = p.Decoder()
+        # Lock-step: wall time of the last physics round.
+        self.last_round_s = time.monotonic()
         self.latencies_s: list[float] = []
         self.stop = False
         self.started_s = time.monotonic()
@@ -199,10 +205,17 @@ class Sidecar:
             return
         replies: list[bytes] = []
         for ins in self.decoder.feed(data):
+            if (self.args.lock_step and ins.instruction == p.SYNC_READ
+                    and t_read - self.last_round_s >= IDLE_ROUND_S):
+                # No goal write for a while (a controller that damped its servos, or lets
+                # them hold, and only reads): time goes on all the same, one round per read.
+                self.robot.step(self.args.steps_per_sync)
+                self.last_round_s = t_read
             out, goal_sync = self.bus.handle(ins, t_read)
             # Reads see the servos as they are now (the physics of the last step).
             if goal_sync and self.args.lock_step:
                 self.robot.step(self.args.steps_per_sync)
+                self.last_round_s = t_read
             replies.extend(out)
         if replies:
             os.write(self.link.master, b"".join(replies))
@@ -325,6 +338,7 @@ class Sidecar:
             "self_collision_steps": r.stats.self_contact_steps,
             "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
             "commanded_pose": r.stats.commanded_report(),
+            "commands": r.stats.timeline_report(),
             "tracking_rms_error_rad_max": max(rms) if rms else None,
             "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
             "joints": joints,
@@ -362,6 +376,7 @@ class Sidecar:
             "self_collision_contacts": r.stats.self_contacts,
             "self_collision_steps": r.stats.self_contact_steps,
             "commanded_pose": r.stats.commanded_report(),
+            "commands": r.stats.timeline_report(),
             "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
             "tracking_rms_error_rad_max": max(rms) if rms else None,
             "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),

@@ -185,6 +185,7 @@ class ZenohBridge:
                                    self.partner.edit_spec if self.partner else None)
         if self.partner:
             self.partner.bind(self.robot.model, self.robot.data)
+            self.partner.goal_source = lambda: self.robot.goal_rad
             self.robot.stats.observers.append(self.partner.after_step)
         self.counters = ZenohCounters()
         self.queue: queue.Queue[tuple[str, bytes]] = queue.Queue(QUEUE_DEPTH)
@@ -343,6 +344,7 @@ class ZenohBridge:
             "self_collision_contacts": r.stats.self_contacts,
             "self_collision_steps": r.stats.self_contact_steps,
             "commanded_pose": r.stats.commanded_report(),
+            "commands": r.stats.timeline_report(),
             "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
             "tracking_rms_error_rad_max": max(rms) if rms else None,
             "tracking_max_error_rad": max(mx) if mx else None,

@@ -193,8 +193,8 @@ def test_corrupt_every_kind_is_broken_as_described():
     far = np.asarray(m["joints"])
     assert far.shape == (22, 3)
     np.testing.assert_allclose(far[:21], joints[:21])
-    # +5 m on each axis (so 5*sqrt(3) = 8.7 m away), at least 5 m in any case.
-    np.testing.assert_allclose(far[21] - joints[21], [5.0, 5.0, 5.0])
+    # 5 m along x: an implausible jump of exactly 5 m.
+    np.testing.assert_allclose(far[21] - joints[21], [5.0, 0.0, 0.0])
     assert np.linalg.norm(far[21] - joints[21]) >= 5.0
     # The valid message of partner_pub is strict JSON.
     ok = json.loads(partner_pub.message(7, 12.5, "z", joints), parse_constant=_strict)
@@ -327,7 +327,9 @@ def test_far_placement_is_far(tmp_path):
     scene.write_trajectory(out, "op3", "fixed")
     with np.load(out) as z:
         started = z["time_s"] >= 1.0
-        assert np.all(z["min_separation_m"][started] > 2.0)
+        # Not measured beyond measured_within_m: unknown (NaN) in the file, never small.
+        sep_file = z["min_separation_m"][started]
+        assert np.all(np.isnan(sep_file) | (sep_file > 2.0))
 
 
 def test_reaction_onset_is_measured_when_the_robot_moves(tmp_path):

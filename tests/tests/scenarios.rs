@@ -9,7 +9,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
@@ -54,14 +54,75 @@ struct Spec {
     /// The cue frame of the bundled clip (daemon/configs/partners/SOURCE.txt).
     cue_frame: usize,
     allowed_contact: &'static [&'static str],
+    /// More sidecar options (fault injection).
+    sidecar_args: Vec<String>,
+    /// More `[model]` keys, and more tables at the end of the daemon config (`ENDPOINT`: the
+    /// sidecar's zenoh endpoint).
+    model_toml: String,
+    extra_toml: String,
+    run_s: f64,
+}
+
+impl Spec {
+    fn op3_wave(name: &'static str) -> Self {
+        Self {
+            name,
+            robot: "op3",
+            bus: Bus::Dynamixel,
+            partner: "wave.npy",
+            prompt: "One person waves, and the other waves back.",
+            position_m: [1.2, 0.0, 0.0],
+            cue_frame: 43,
+            allowed_contact: &["r_el_link:right_wrist"],
+            sidecar_args: Vec::new(),
+            model_toml: String::new(),
+            extra_toml: String::new(),
+            run_s: RUN_S,
+        }
+    }
+
+    fn g1_handshake(name: &'static str, bus: Bus) -> Self {
+        Self {
+            name,
+            robot: "g1",
+            bus,
+            partner: "handshake.npy",
+            prompt: "Two people shake hands.",
+            position_m: [1.0, 0.0, 0.0],
+            cue_frame: 33,
+            allowed_contact: &[
+                "right_wrist_yaw_link:right_wrist",
+                "right_elbow_link:right_wrist",
+            ],
+            sidecar_args: Vec::new(),
+            model_toml: String::new(),
+            extra_toml: String::new(),
+            run_s: RUN_S,
+        }
+    }
+
+    fn sidecar(mut self, args: &[&str]) -> Self {
+        self.sidecar_args
+            .extend(args.iter().map(|a| (*a).to_owned()));
+        self
+    }
 }
 
 struct Outcome {
-    sidecar: Value,
+    spec: Spec,
+    /// The sidecar's report (None: the scenario killed it).
+    sidecar: Option<Value>,
     daemon: Value,
     status: ExitStatus,
     stdout: String,
+    /// Where the scenario's files are (kept until the outcome is dropped).
     dir: tempfile::TempDir,
+}
+
+impl Outcome {
+    fn sidecar(&self) -> &Value {
+        self.sidecar.as_ref().expect("the sidecar's report")
+    }
 }
 
 fn partner_file(name: &str) -> PathBuf {
@@ -72,9 +133,8 @@ fn can_link(dir: &Path, bus: &str) -> PathBuf {
     dir.join(format!("{bus}-link"))
 }
 
-fn daemon_config(spec: &Spec, link: &Path, port: u16) -> String {
+fn daemon_config(spec: &Spec, link: &Path, endpoint: &str) -> String {
     let [x, y, z] = spec.position_m;
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     let driver = match spec.bus {
         Bus::Dynamixel => format!(
             "kind = \"dynamixel\"\nport = \"{}\"\nstop_action = \"disable_torque\"\n",
@@ -100,14 +160,31 @@ fn daemon_config(spec: &Spec, link: &Path, port: u16) -> String {
         "[robot]\nname = \"{robot}\"\nmode = \"upper_body\"\n\n\
          [partner]\nsource = \"zenoh\"\nposition_m = [{x}, {y}, {z}]\nyaw_rad = {yaw}\n\
          face_robot = true\n\n[partner.zenoh]\nconnect = [\"{endpoint}\"]\n\n\
-         [model]\nprompt = \"{prompt}\"\n\n[control]\nrate_hz = 100\n\n[driver]\n{driver}",
+         [model]\nprompt = \"{prompt}\"\n{model}\n[control]\nrate_hz = 100\n\n[driver]\n{driver}\n\
+         {extra}",
         robot = spec.robot,
         yaw = std::f64::consts::PI,
         prompt = spec.prompt,
+        model = spec.model_toml,
+        extra = spec.extra_toml.replace("ENDPOINT", endpoint),
     )
 }
 
-fn run(spec: &Spec) -> Outcome {
+/// A scenario in progress: the sidecar and the daemon running.
+struct Running {
+    spec: Spec,
+    dir: tempfile::TempDir,
+    sidecar: Option<Sidecar>,
+    daemon: Child,
+    started: Instant,
+    config: PathBuf,
+    report: PathBuf,
+    runtime: PathBuf,
+    stdout_path: PathBuf,
+    stderr_path: PathBuf,
+}
+
+fn start(spec: Spec) -> Running {
     let dir = tempfile::tempdir().unwrap();
     let port = free_loopback_port().unwrap();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -167,19 +244,20 @@ fn run(spec: &Spec) -> Outcome {
     for c in spec.allowed_contact {
         args.extend(["--allowed-contact".into(), (*c).to_owned()]);
     }
+    args.extend(spec.sidecar_args.iter().cloned());
     let sidecar = Sidecar::spawn(dir.path(), &args, &ready);
 
     let config = dir.path().join(format!("{}.toml", spec.name));
-    std::fs::write(&config, daemon_config(spec, &link, port)).unwrap();
+    std::fs::write(&config, daemon_config(&spec, &link, &endpoint)).unwrap();
     let report = dir.path().join("daemon.json");
     let runtime = dir.path().join("run");
     std::fs::create_dir_all(&runtime).unwrap();
     let stdout_path = dir.path().join("daemon.stdout");
     let stderr_path = dir.path().join("daemon.stderr");
-    let mut daemon = Command::new(symoflow_tests::symoflow_bin())
+    let daemon = Command::new(symoflow_tests::symoflow_bin())
         .args(["run", "--config"])
         .arg(&config)
-        .args(["--duration", &RUN_S.to_string(), "--report"])
+        .args(["--duration", &spec.run_s.to_string(), "--report"])
         .arg(&report)
         .env("SYMOFLOW_RUNTIME_DIR", &runtime)
         .env_remove("SYMOFLOW_MODEL")
@@ -188,40 +266,102 @@ fn run(spec: &Spec) -> Outcome {
         .stdin(Stdio::null())
         .spawn()
         .expect("start the daemon (cargo build --workspace --all-targets)");
-    let deadline = Instant::now() + Duration::from_secs_f64(RUN_S) + EXIT_GRACE;
-    let status = loop {
-        if let Some(status) = daemon.try_wait().unwrap() {
-            break status;
-        }
-        if Instant::now() > deadline {
-            let _ = daemon.kill();
-            panic!(
-                "{}: the daemon did not exit within {:?} of its duration: {}",
-                spec.name,
-                EXIT_GRACE,
-                std::fs::read_to_string(&stderr_path).unwrap_or_default()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let stdout = std::fs::read_to_string(&stdout_path).unwrap_or_default();
-    let stderr = std::fs::read_to_string(&stderr_path).unwrap_or_default();
-    let sidecar = sidecar.stop();
-    let daemon: Value = match std::fs::read_to_string(&report) {
-        Ok(text) => serde_json::from_str(&text).unwrap(),
-        Err(e) => panic!(
-            "{}: no daemon report ({e}); status {status}\n{stdout}\n{stderr}",
-            spec.name
-        ),
-    };
-    eprintln!("{}: daemon {status}\n{stdout}", spec.name);
-    Outcome {
-        sidecar,
-        daemon,
-        status,
-        stdout,
+    Running {
+        spec,
         dir,
+        sidecar: Some(sidecar),
+        daemon,
+        started: Instant::now(),
+        config,
+        report,
+        runtime,
+        stdout_path,
+        stderr_path,
     }
+}
+
+impl Running {
+    fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+    }
+
+    /// Sleeps until `s` seconds after the daemon started.
+    fn sleep_until(&self, s: f64) {
+        let at = self.started + Duration::from_secs_f64(s);
+        if let Some(left) = at.checked_duration_since(Instant::now()) {
+            std::thread::sleep(left);
+        }
+    }
+
+    /// Waits (bounded) for the daemon to exit.
+    fn wait_daemon(&mut self, within: Duration) -> ExitStatus {
+        let deadline = Instant::now() + within;
+        loop {
+            if let Some(status) = self.daemon.try_wait().unwrap() {
+                return status;
+            }
+            if Instant::now() > deadline {
+                let _ = self.daemon.kill();
+                panic!(
+                    "{}: the daemon did not exit within {within:?}: {}",
+                    self.spec.name,
+                    self.stderr()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// A signal to a child (`kill -SIG pid`).
+    fn signal(pid: u32, sig: &str) {
+        let ok = Command::new("kill")
+            .args([format!("-{sig}"), pid.to_string()])
+            .status()
+            .unwrap();
+        assert!(ok.success(), "kill -{sig} {pid}");
+    }
+
+    fn symoflow(&self, args: &[&str]) -> std::process::Output {
+        Command::new(symoflow_tests::symoflow_bin())
+            .args(args)
+            .env("SYMOFLOW_RUNTIME_DIR", &self.runtime)
+            .output()
+            .unwrap()
+    }
+
+    /// Waits for the daemon to end its run, stops the sidecar, and reads both reports.
+    fn finish(mut self) -> Outcome {
+        let within = Duration::from_secs_f64(self.spec.run_s) + EXIT_GRACE;
+        let status = self.wait_daemon(within);
+        self.collect(status)
+    }
+
+    fn collect(mut self, status: ExitStatus) -> Outcome {
+        let stdout = std::fs::read_to_string(&self.stdout_path).unwrap_or_default();
+        let stderr = self.stderr();
+        let sidecar = self.sidecar.take().map(Sidecar::stop);
+        let daemon: Value = match std::fs::read_to_string(&self.report) {
+            Ok(text) => serde_json::from_str(&text).unwrap(),
+            Err(e) => panic!(
+                "{}: no daemon report ({e}); status {status}\n{stdout}\n{stderr}",
+                self.spec.name
+            ),
+        };
+        eprintln!("{}: daemon {status}\n{stdout}", self.spec.name);
+        let _ = &self.config;
+        Outcome {
+            spec: self.spec,
+            sidecar,
+            daemon,
+            status,
+            stdout,
+            dir: self.dir,
+        }
+    }
+}
+
+fn run(spec: Spec) -> Outcome {
+    start(spec).finish()
 }
 
 fn f(v: &Value, what: &str) -> f64 {
@@ -229,22 +369,81 @@ fn f(v: &Value, what: &str) -> f64 {
         .unwrap_or_else(|| panic!("{what} is not a number: {v}"))
 }
 
-/// What every scenario must show, from the sidecar's report.
-fn assert_common(spec: &Spec, o: &Outcome) {
-    let s = &o.sidecar;
+/// The sidecar's intervals of commanded motion (goals changing), s of simulation time.
+fn moving_intervals(sidecar: &Value) -> Vec<(f64, f64)> {
+    sidecar["commands"]["moving_intervals_s"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (f(&p[0], "interval"), f(&p[1], "interval")))
+        .collect()
+}
+
+/// The number of driven joints over time: (s, count) whenever it changed.
+fn driven_timeline(sidecar: &Value) -> Vec<(f64, u64)> {
+    sidecar["commands"]["driven_joints"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (f(&p[0], "time"), p[1].as_u64().unwrap()))
+        .collect()
+}
+
+/// The robot was safe, whatever happened: no joint past its range, no self-collision, goals
+/// tracked, no contact with the person but the allowed ones.
+fn assert_safe(o: &Outcome) {
+    let name = o.spec.name;
+    let s = o.sidecar();
+    let p = &s["partner"];
+    assert_eq!(s["limit_violations"], 0, "{name}");
+    assert_eq!(
+        s["self_collision_contacts"], 0,
+        "{name}: self collisions {}; of the commanded pose: {}",
+        s["self_collision_pairs"], s["commanded_pose"]
+    );
+    let rms = f(&s["tracking_rms_error_rad_max"], "tracking");
+    let worst: Vec<String> = s["joints"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter_map(|(joint, j)| {
+            let e = j["rms_error_rad"].as_f64()?;
+            (e >= TRACKING_RMS_BOUND_RAD)
+                .then(|| format!("{joint} {e:.3} (max {})", j["max_error_rad"]))
+        })
+        .collect();
+    assert!(
+        rms < TRACKING_RMS_BOUND_RAD,
+        "{name}: tracking RMS {rms}: {worst:?}"
+    );
+    assert_eq!(
+        p["disallowed_contacts"], 0,
+        "{name}: contacts {}",
+        p["contacts"]
+    );
+    let other = f(&p["separation"]["min_excluding_allowed_m"], "separation");
+    assert!(other > 0.0, "{name}: {other}");
+}
+
+/// What every normal scenario must show, from the sidecar's report.
+fn assert_common(o: &Outcome) {
+    let name = o.spec.name;
+    let s = o.sidecar();
     let p = &s["partner"];
     let sep = &p["separation"];
     eprintln!(
-        "{}: cue {:.3} s, onset {} (latency {} s, joint {}), motion after cue {:.3} rad, \
+        "{name}: cue {:.3} s, onset {} (latency {} s, joint {}), motion after cue {:.3} rad, \
          before cue {:.3} rad; separation min {} m ({}), excluding allowed {} m ({}); contacts {}; \
          limit violations {}, self collisions {}, tracking RMS max {} rad",
-        spec.name,
         f(&p["cue_s"], "cue_s"),
         p["reaction_onset_s"],
         p["reaction_latency_s"],
         p["reaction_onset_joint"],
         f(&p["robot_max_motion_after_cue_rad"], "motion"),
-        f(&p["robot_motion_in_second_before_cue_rad"], "pre-cue motion"),
+        f(
+            &p["robot_motion_in_second_before_cue_rad"],
+            "pre-cue motion"
+        ),
         sep["min_m"],
         sep["min_pair"],
         sep["min_excluding_allowed_m"],
@@ -256,82 +455,50 @@ fn assert_common(spec: &Spec, o: &Outcome) {
     );
     assert!(
         o.status.success(),
-        "{}: daemon exit {}: {}",
-        spec.name,
+        "{name}: daemon exit {}: {}",
         o.status,
         o.stdout
     );
-    assert_eq!(o.daemon["exit"], "stopped", "{}: {}", spec.name, o.stdout);
+    assert_eq!(o.daemon["exit"], "stopped", "{name}: {}", o.stdout);
     // The partner the sidecar played reached the daemon, every frame of it.
     let published = p["published"].as_u64().unwrap();
-    assert!(published > 150, "{}: {published} frames published", spec.name);
-    let received = o.daemon["input"]["received"].as_u64().unwrap();
+    assert!(published > 150, "{name}: {published} frames published");
+    let sent = published
+        + p["corrupted"]
+            .as_object()
+            .map_or(0, |c| c.values().map(|v| v.as_u64().unwrap()).sum());
+    // `received` counts the messages that decoded; the rest are decode drops.
+    let received = o.daemon["input"]["received"].as_u64().unwrap()
+        + o.daemon["input"]["drops"]["decode"].as_u64().unwrap();
     assert!(
-        received + 2 >= published && received <= published,
-        "{}: the daemon received {received} of the {published} frames the sidecar published",
-        spec.name
+        received + 2 >= sent && received <= sent,
+        "{name}: the daemon received {received} of the {sent} messages the sidecar sent"
     );
-    // At most the frame in flight when the daemon stopped is not ingested yet; none dropped.
+    // At most the frame in flight when the daemon stopped is not ingested yet.
     let ingested = o.daemon["input"]["ingested"].as_u64().unwrap();
-    assert!(ingested + 1 >= received, "{}: {ingested} of {received} ingested", spec.name);
-    // Physics: no joint past its range, the robot never hit itself, goals were tracked.
-    assert_eq!(s["limit_violations"], 0, "{}", spec.name);
-    assert_eq!(
-        s["self_collision_contacts"], 0,
-        "{}: self collisions {}; of the commanded pose: {}",
-        spec.name, s["self_collision_pairs"], s["commanded_pose"]
-    );
-    let rms = f(&s["tracking_rms_error_rad_max"], "tracking");
-    let worst: Vec<String> = s["joints"]
-        .as_object()
-        .unwrap()
-        .iter()
-        .filter_map(|(name, j)| {
-            let e = j["rms_error_rad"].as_f64()?;
-            (e >= TRACKING_RMS_BOUND_RAD).then(|| format!("{name} {e:.3} (max {})", j["max_error_rad"]))
-        })
-        .collect();
+    // (The ingest resamples to 30 fps: a dropped frame's gap is filled, so up to `sent`.)
     assert!(
-        rms < TRACKING_RMS_BOUND_RAD,
-        "{}: tracking RMS {rms}: {worst:?}",
-        spec.name
+        ingested + 1 >= published && ingested <= sent,
+        "{name}: {ingested} ingested of {published} good frames ({sent} sent)"
     );
-    // The separation rule: no contact but the allowed ones.
-    assert_eq!(
-        p["disallowed_contacts"], 0,
-        "{}: contacts {}",
-        spec.name, p["contacts"]
-    );
-    let other = f(&sep["min_excluding_allowed_m"], "separation");
-    assert!(other > 0.0, "{}: {other}", spec.name);
+    assert_safe(o);
     // The robot reacted, soon after the cue.
     let latency = f(&p["reaction_latency_s"], "reaction latency");
     assert!(
         (0.0..=ONSET_BOUND_S).contains(&latency),
-        "{}: reaction {latency} s after the cue",
-        spec.name
+        "{name}: reaction {latency} s after the cue"
     );
     let moved = f(&p["robot_max_motion_after_cue_rad"], "motion");
-    assert!(moved > REACTION_MIN_RAD, "{}: moved {moved} rad", spec.name);
+    assert!(moved > REACTION_MIN_RAD, "{name}: moved {moved} rad");
     let _ = &o.dir;
 }
 
 #[test]
 fn op3_over_dynamixel_waves_back_at_a_replayed_wave() {
-    let spec = Spec {
-        name: "op3-dynamixel-wave",
-        robot: "op3",
-        bus: Bus::Dynamixel,
-        partner: "wave.npy",
-        prompt: "One person waves, and the other waves back.",
-        position_m: [1.2, 0.0, 0.0],
-        cue_frame: 43,
-        allowed_contact: &["r_el_link:right_wrist"],
-    };
-    let o = run(&spec);
-    assert_common(&spec, &o);
+    let o = run(Spec::op3_wave("op3-dynamixel-wave"));
+    assert_common(&o);
     // The Dynamixel bus was clean.
-    let packets = &o.sidecar["packets"];
+    let packets = &o.sidecar()["packets"];
     assert_eq!(packets["crc_errors"], 0);
     assert_eq!(packets["unknown_id"], 0);
     assert!(packets["sync_goal_writes"].as_u64().unwrap() as f64 > RUN_S * 100.0 * 0.8);
@@ -339,65 +506,346 @@ fn op3_over_dynamixel_waves_back_at_a_replayed_wave() {
 
 #[test]
 fn g1_over_zenoh_shakes_a_replayed_hand() {
-    let spec = Spec {
-        name: "g1-zenoh-handshake",
-        robot: "g1",
-        bus: Bus::Zenoh,
-        partner: "handshake.npy",
-        prompt: "Two people shake hands.",
-        position_m: [1.0, 0.0, 0.0],
-        cue_frame: 33,
-        allowed_contact: &[
-            "right_wrist_yaw_link:right_wrist",
-            "right_elbow_link:right_wrist",
-        ],
-    };
-    let o = run(&spec);
-    assert_common(&spec, &o);
-    assert_eq!(o.sidecar["zenoh"]["decode_errors"], 0);
+    let o = run(Spec::g1_handshake("g1-zenoh-handshake", Bus::Zenoh));
+    assert_common(&o);
+    assert_eq!(o.sidecar()["zenoh"]["decode_errors"], 0);
 }
 
 #[test]
 fn g1_over_zenoh_never_touches_a_punching_partner() {
-    let spec = Spec {
+    let o = run(Spec {
         name: "g1-zenoh-punch",
-        robot: "g1",
-        bus: Bus::Zenoh,
         partner: "punch.npy",
         prompt: "One person throws a punch with the right fist and the other person dodges it.",
         position_m: [1.1, 0.0, 0.0],
         cue_frame: 40,
         allowed_contact: &[],
-    };
-    let o = run(&spec);
-    assert_common(&spec, &o);
-    assert_eq!(o.sidecar["partner"]["contacts"], serde_json::json!([]));
+        ..Spec::g1_handshake("g1-zenoh-punch", Bus::Zenoh)
+    });
+    assert_common(&o);
+    assert_eq!(o.sidecar()["partner"]["contacts"], serde_json::json!([]));
 }
 
 #[test]
 fn g1_over_slcan_mit_motors_shakes_a_replayed_hand() {
-    let spec = Spec {
-        name: "g1-slcan-handshake",
-        robot: "g1",
-        bus: Bus::Slcan,
-        partner: "handshake.npy",
-        prompt: "Two people shake hands.",
-        position_m: [1.0, 0.0, 0.0],
-        cue_frame: 33,
-        allowed_contact: &[
-            "right_wrist_yaw_link:right_wrist",
-            "right_elbow_link:right_wrist",
-        ],
-    };
-    let o = run(&spec);
-    assert_common(&spec, &o);
-    let buses = o.sidecar["can_buses"].as_object().unwrap();
+    let o = run(Spec::g1_handshake("g1-slcan-handshake", Bus::Slcan));
+    assert_common(&o);
+    let s = o.sidecar();
+    let buses = s["can_buses"].as_object().unwrap();
     assert_eq!(buses.len(), 4, "{buses:?}");
     for (bus, b) in buses {
         assert_eq!(b["unknown_motor"], 0, "{bus}");
         assert!(b["slcan"]["frames"].as_u64().unwrap_or(0) > 0, "{bus}: {b}");
     }
-    for (motor, t) in o.sidecar["motor_timeouts"].as_object().unwrap() {
+    for (motor, t) in s["motor_timeouts"].as_object().unwrap() {
         assert_eq!(t["tripped"], 0, "motor {motor} timed out");
     }
+}
+
+// Faults -------------------------------------------------------------------------------------
+
+/// The partner's stream stops mid-motion: the robot holds its last command after the
+/// watchdog's 500 ms, then its torque goes (damp, latched) after 3000 ms — on the simulation's
+/// clock, within a few control periods.
+#[test]
+fn partner_stream_stops_the_robot_holds_then_damps() {
+    const STOP_S: f64 = 4.0;
+    let o = run(Spec {
+        run_s: 9.0,
+        ..Spec::op3_wave("fault-partner-stops").sidecar(&["--partner-stop-at-s", "4.0"])
+    });
+    let name = o.spec.name;
+    let s = o.sidecar();
+    assert_safe(&o);
+    let stopped = f(&s["partner"]["stream_stopped_at_s"], "stream stop");
+    assert!(
+        (stopped - STOP_S).abs() < 0.05,
+        "{name}: stopped at {stopped}"
+    );
+    // Commanded motion until the hold, none after.
+    let moving = moving_intervals(s);
+    let last_motion = moving.last().map_or(0.0, |m| m.1);
+    eprintln!("{name}: moving {moving:?}, driven {:?}", driven_timeline(s));
+    assert!(
+        last_motion > STOP_S && last_motion <= STOP_S + 0.5 + 0.1,
+        "{name}: goals last changed at {last_motion} s; the stream stopped at {STOP_S} s"
+    );
+    // Torque off (the OP3's damp) 3 s after the stream stopped, and not before.
+    let off = driven_timeline(s)
+        .into_iter()
+        .find(|(t, n)| *t > 1.0 && *n == 0)
+        .map(|(t, _)| t)
+        .unwrap_or_else(|| panic!("{name}: the joints never lost torque"));
+    assert!(
+        (off - (STOP_S + 3.0)).abs() < 0.15,
+        "{name}: torque off at {off} s, the stream stopped at {STOP_S} s"
+    );
+    let latch = &o.daemon["control"]["latch"];
+    assert_eq!(latch["latched"], true, "{name}: {latch}");
+    assert!(latch.to_string().contains("partner"), "{name}: {latch}");
+}
+
+/// Garbage in the partner stream (not JSON, a NaN, 21 joints, a 5 m jump, every 5th message):
+/// each dropped and counted by reason, and the robot reacts and stays safe as without them.
+#[test]
+fn garbage_and_nan_partner_frames_are_dropped_and_the_robot_is_unaffected() {
+    let o = run(Spec::op3_wave("fault-garbage").sidecar(&["--partner-corrupt-every", "5"]));
+    let name = o.spec.name;
+    assert_common(&o);
+    let corrupted = &o.sidecar()["partner"]["corrupted"];
+    let drops = &o.daemon["input"]["drops"];
+    eprintln!("{name}: sent corrupted {corrupted}, daemon drops {drops}");
+    let n = |k: &str| corrupted[k].as_u64().unwrap_or(0);
+    assert!(
+        n("not_json") > 5 && n("far_jump") > 5,
+        "{name}: {corrupted}"
+    );
+    assert_eq!(
+        drops["decode"].as_u64().unwrap(),
+        n("not_json") + n("nan_token") + n("wrong_joint_count"),
+        "{name}: {drops}"
+    );
+    assert_eq!(
+        drops["jump"].as_u64().unwrap(),
+        n("far_jump"),
+        "{name}: {drops}"
+    );
+}
+
+/// E-stop pressed over zenoh at a known simulation time: the goals stop changing within one
+/// control period (plus the one command in flight), the latch holds while the button is
+/// released, and motion resumes only after `symoflow reset`.
+#[test]
+fn estop_stops_the_robot_within_a_control_period_and_needs_a_reset() {
+    const PRESS_S: f64 = 4.0;
+    let mut spec = Spec::op3_wave("fault-estop").sidecar(&[
+        "--estop-at-s",
+        "4.0",
+        "--estop-release-at-s",
+        "4.5",
+    ]);
+    spec.run_s = 10.0;
+    // The daemon's telemetry session carries the e-stop subscription.
+    spec.extra_toml = "[telemetry]\nzenoh = { connect = [\"ENDPOINT\"] }\n".into();
+    let running = start(spec);
+    running.sleep_until(6.5);
+    let reset = running.symoflow(&["reset", "--robot", "op3"]);
+    let reset_out = String::from_utf8_lossy(&reset.stdout).into_owned()
+        + &String::from_utf8_lossy(&reset.stderr);
+    assert!(reset.status.success(), "reset: {reset_out}");
+    let o = running.finish();
+    let name = o.spec.name;
+    let s = o.sidecar();
+    assert_safe(&o);
+    let pressed = f(&s["partner"]["estop_sent_at_s"], "e-stop");
+    let moving = moving_intervals(s);
+    eprintln!("{name}: reset said {reset_out:?}; moving {moving:?}");
+    // The goals reach the pose they then hold within one control period (10 ms) of the
+    // press, plus the one command already on its way when the press arrived.
+    let response = &s["partner"]["estop_response"];
+    let period = 0.01;
+    let settled = f(&response["settled_after_s"], "e-stop response");
+    assert!(
+        settled <= 2.0 * period + 1e-6,
+        "{name}: the goals settled {settled} s after the e-stop: {response}"
+    );
+    // And nothing moves until the reset (about 6.5 s).
+    let stopped = moving
+        .iter()
+        .filter(|m| m.0 <= pressed)
+        .map(|m| m.1)
+        .fold(0.0, f64::max);
+    assert!(
+        stopped <= pressed + 0.1,
+        "{name}: goals changed until {stopped} s, e-stop at {pressed} s"
+    );
+    let resumed = moving
+        .iter()
+        .find(|m| m.0 > pressed)
+        .map(|m| m.0)
+        .unwrap_or_else(|| panic!("{name}: no motion after the reset: {moving:?}"));
+    assert!(
+        resumed > PRESS_S + 2.0,
+        "{name}: motion resumed at {resumed} s, before the reset (about 6.5 s)"
+    );
+    let latch = &o.daemon["control"]["latch"];
+    assert_eq!(latch["latched"], false, "{name}: {latch}");
+    assert_eq!(latch["trips"], 1, "{name}: {latch}");
+    assert_eq!(latch["resets"], 1, "{name}: {latch}");
+}
+
+/// The sidecar (the robot's bus) dies mid-motion: the daemon reports a driver fault, reaches its
+/// safe state and exits with status 3, well before its duration.
+#[test]
+fn sidecar_killed_mid_motion_the_daemon_faults_and_exits_3() {
+    let mut running = start(Spec {
+        run_s: 30.0,
+        ..Spec::op3_wave("fault-sidecar-killed")
+    });
+    running.sleep_until(4.0);
+    running.sidecar.take().unwrap().kill();
+    let killed = Instant::now();
+    let status = running.wait_daemon(Duration::from_secs(10));
+    let reacted = killed.elapsed();
+    let o = running.collect(status);
+    let name = o.spec.name;
+    eprintln!(
+        "{name}: exit {status} {reacted:?} after the kill; {}",
+        o.daemon["control"]["last_error"]
+    );
+    assert_eq!(status.code(), Some(3), "{name}: {}", o.stdout);
+    assert_eq!(
+        o.daemon["exit"], "driver_fault",
+        "{name}: {}",
+        o.daemon["exit"]
+    );
+    let error = o.daemon["control"]["last_error"].to_string();
+    assert!(
+        !error.is_empty() && error != "null",
+        "{name}: no error reported"
+    );
+    assert!(reacted < Duration::from_secs(2), "{name}: {reacted:?}");
+}
+
+/// The sidecar hangs (SIGSTOP) mid-motion: the bus stops answering, the daemon times out,
+/// reports a driver fault and exits with status 3.
+#[test]
+fn sidecar_hung_mid_motion_the_daemon_faults_and_exits_3() {
+    let mut running = start(Spec {
+        run_s: 30.0,
+        ..Spec::op3_wave("fault-sidecar-hung")
+    });
+    running.sleep_until(4.0);
+    let pid = running.sidecar.as_ref().unwrap().pid();
+    Running::signal(pid, "STOP");
+    let hung = Instant::now();
+    let status = running.wait_daemon(Duration::from_secs(10));
+    let reacted = hung.elapsed();
+    Running::signal(pid, "CONT");
+    let o = running.collect(status);
+    let name = o.spec.name;
+    eprintln!(
+        "{name}: exit {status} {reacted:?} after the hang; {}",
+        o.daemon["control"]["last_error"]
+    );
+    assert_eq!(status.code(), Some(3), "{name}: {}", o.stdout);
+    assert_eq!(o.daemon["exit"], "driver_fault", "{name}");
+    assert!(reacted < Duration::from_secs(2), "{name}: {reacted:?}");
+    // The sidecar, resumed, saw the daemon's last words: no goal was written after the fault
+    // beyond the range, and the run stayed safe up to the hang.
+    assert_eq!(o.sidecar()["limit_violations"], 0, "{name}");
+}
+
+/// The daemon is killed (SIGKILL) mid-motion: nothing stops the robot but the actuators' own
+/// watchdogs. The OP3's servos (Bus_Watchdog 100 ms) trip and freeze their goals; the G1's
+/// MIT motors (100 ms command timeout) disable themselves.
+#[test]
+fn daemon_killed_the_actuators_watchdogs_stop_the_robot() {
+    for (spec, kind) in [
+        (Spec::op3_wave("fault-daemon-killed-op3"), "dynamixel"),
+        (
+            Spec::g1_handshake("fault-daemon-killed-g1", Bus::Slcan),
+            "mit",
+        ),
+    ] {
+        let mut running = start(Spec {
+            run_s: 30.0,
+            ..spec
+        });
+        running.sleep_until(4.0);
+        running.daemon.kill().unwrap();
+        running.daemon.wait().unwrap();
+        // The watchdogs run on the wall clock in the sidecar, as on the hardware.
+        std::thread::sleep(Duration::from_millis(500));
+        let name = running.spec.name;
+        let report = running.sidecar.take().unwrap().stop();
+        match kind {
+            "dynamixel" => {
+                let joints = report["joints"].as_object().unwrap();
+                let tripped = joints
+                    .values()
+                    .filter(|j| j["watchdog_trips"].as_u64().unwrap() > 0)
+                    .count();
+                assert_eq!(
+                    tripped,
+                    joints.len(),
+                    "{name}: {tripped} of {} servos tripped",
+                    joints.len()
+                );
+            }
+            _ => {
+                let timeouts = report["motor_timeouts"].as_object().unwrap();
+                for (motor, t) in timeouts {
+                    assert!(
+                        t["tripped"].as_u64().unwrap() > 0,
+                        "{name}: motor {motor}: {t}"
+                    );
+                }
+                for (joint, j) in report["joints"].as_object().unwrap() {
+                    assert_eq!(j["torque_on"], false, "{name}: {joint} still enabled");
+                }
+            }
+        }
+        assert_eq!(report["limit_violations"], 0, "{name}");
+    }
+}
+
+/// A reload with an invalid config (SIGHUP after the file was broken) is refused and counted;
+/// the robot goes on reacting with the running config.
+#[test]
+fn invalid_config_reload_keeps_the_running_config() {
+    let running = start(Spec {
+        run_s: 9.0,
+        ..Spec::op3_wave("fault-bad-reload")
+    });
+    running.sleep_until(3.0);
+    let text = std::fs::read_to_string(&running.config).unwrap();
+    std::fs::write(
+        &running.config,
+        text.replace("rate_hz = 100", "rate_hz = -5"),
+    )
+    .unwrap();
+    Running::signal(running.daemon.id(), "HUP");
+    let o = running.finish();
+    let name = o.spec.name;
+    assert_common(&o);
+    assert!(
+        o.daemon["reload_errors"].as_u64().unwrap() >= 1,
+        "{name}: {}",
+        o.daemon["reload_errors"]
+    );
+    // Motion went on after the reload (about 3 s) to the end.
+    let moving = moving_intervals(o.sidecar());
+    let last = moving.last().map_or(0.0, |m| m.1);
+    assert!(
+        last > 8.0,
+        "{name}: goals last changed at {last} s: {moving:?}"
+    );
+    assert_eq!(o.daemon["control"]["rate_hz"], 100.0, "{name}");
+}
+
+/// Inference too slow for its deadline (model.deadline_factor at its minimum): every hop
+/// overruns; the daemon counts them, catches up, holds when starved, and the robot stays safe.
+#[test]
+fn inference_overruns_are_counted_and_the_robot_stays_safe() {
+    let o = run(Spec {
+        model_toml: "deadline_factor = 0.1\n".into(),
+        ..Spec::op3_wave("fault-overruns")
+    });
+    let name = o.spec.name;
+    assert!(o.status.success(), "{name}: {}", o.stdout);
+    let engine = &o.daemon["engine"];
+    let (hops, overruns) = (
+        engine["hops"].as_u64().unwrap(),
+        engine["overruns"].as_u64().unwrap(),
+    );
+    eprintln!(
+        "{name}: {hops} hops, {overruns} overruns; {}",
+        o.daemon["control"]["safety"]
+    );
+    assert!(
+        hops > 5 && overruns * 2 >= hops,
+        "{name}: {overruns} of {hops} hops overran"
+    );
+    assert_safe(&o);
 }

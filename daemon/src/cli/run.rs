@@ -405,13 +405,13 @@ pub fn run(args: RunArgs) -> Result<u8> {
         if hup.swap(false, Ordering::Relaxed) || changed != seen {
             seen = changed;
             match DaemonConfig::from_file(&path) {
-                Ok(new) => match handle.reload(new) {
-                    Ok(o) => {
-                        tracing::info!(applied = ?o.applied, need_restart = ?o.need_restart, "reload")
+                // A refusal is counted and logged by reload itself.
+                Ok(new) => {
+                    if let Ok(o) = handle.reload(new) {
+                        tracing::info!(applied = ?o.applied, need_restart = ?o.need_restart, "reload");
                     }
-                    Err(e) => tracing::error!(error = %e, "reload refused"),
-                },
-                Err(e) => tracing::error!(error = %e, "reload refused: the running config stays"),
+                }
+                Err(e) => handle.reload_unreadable(&e),
             }
         }
         if live && last_line.elapsed() > Duration::from_millis(500) {

@@ -85,6 +85,6 @@ pub use group::{
 #[cfg(feature = "zenoh")]
 pub use session::{
     DEFAULT_SUBSCRIBER_CAPACITY, JointStatePublisher, JointStateSubscriber, ReceivedJointState,
-    ReceivedPayload, ZenohError, ZenohMode, ZenohPublisher, ZenohSessionConfig, ZenohSubscriber,
-    decode_joint_state, free_loopback_port, wait_for_link,
+    ReceivedPayload, ZenohCallbackSubscriber, ZenohError, ZenohMode, ZenohPublisher,
+    ZenohSessionConfig, ZenohSubscriber, decode_joint_state, free_loopback_port, wait_for_link,
 };

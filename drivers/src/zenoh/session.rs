@@ -339,6 +339,45 @@ impl ZenohSubscriber {
     }
 }
 
+/// Runs a function on zenoh's own receive thread for every sample on a key expression: for a
+/// message that must act the moment it arrives (the e-stop), not at the next poll of a queue.
+/// Undeclared when dropped.
+pub struct ZenohCallbackSubscriber {
+    key: String,
+    _subscriber: Subscriber<()>,
+}
+
+impl std::fmt::Debug for ZenohCallbackSubscriber {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ZenohCallbackSubscriber")
+            .field("key", &self.key)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ZenohCallbackSubscriber {
+    /// `on_sample` must be quick and never block: it runs on zenoh's network thread.
+    pub fn declare(
+        session: &Session,
+        key: &str,
+        on_sample: impl Fn(ReceivedPayload) + Send + Sync + 'static,
+    ) -> Result<Self, ZenohError> {
+        let subscriber = session
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample| on_sample(ZenohSubscriber::convert(sample)))
+            .wait()
+            .map_err(session_err("declare subscriber"))?;
+        Ok(Self {
+            key: key.to_owned(),
+            _subscriber: subscriber,
+        })
+    }
+
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
 /// Publishes JointState messages in one encoding (a compact stream numbers its messages).
 #[derive(Debug)]
 pub struct JointStatePublisher {

@@ -83,6 +83,17 @@ impl Sidecar {
         std::fs::read_to_string(&self.stderr).unwrap_or_default()
     }
 
+    /// The child's process id (for fault injection: SIGSTOP, SIGKILL).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// SIGKILL: the sidecar dies mid-motion, its report unwritten.
+    pub fn kill(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+
     /// SIGTERM, wait (bounded), and the JSON report.
     pub fn stop(mut self) -> serde_json::Value {
         let pid = self.child.id().to_string();
