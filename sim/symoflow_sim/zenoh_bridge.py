@@ -35,6 +35,11 @@ STOP_DRAIN_MAX_S = 2.0
 QUEUE_DEPTH = 1024
 # Damping gain of a damped joint, as a fraction of its position gain (N m s/rad per N m/rad).
 DAMP_KV_PER_KP = 0.1
+# Velocity gain of a position-driven joint, as a fraction of its position gain: a joint
+# position controller is a PD, not a bare spring. 0.025 is the ratio of the G1's MIT gains in
+# robots/g1/driver.toml (arms kp 60 / kd 1.5). Without it (joint damping alone) the G1's arms
+# overshot their commands and the wrists hit the hips in the end-to-end scenarios.
+DRIVE_KV_PER_KP = 0.025
 
 
 def ros_key(namespace: str, topic: str) -> str:
@@ -111,18 +116,23 @@ class PositionRobot:
 
     def _release(self, k: int) -> None:
         m, a = self.model, self.act_idx[k]
+        self.data.qfrc_applied[self.dof_idx[k]] = 0.0
         m.actuator_gainprm[a, 0] = 0.0
         m.actuator_biasprm[a, 1] = 0.0
         m.actuator_biasprm[a, 2] = 0.0
         self.driven_mask[k] = False
         self.damped[k] = False
 
-    def drive(self, k: int, goal: float) -> None:
+    def drive(self, k: int, goal: float, velocity: float = 0.0) -> None:
+        """PD toward `goal` with `velocity` as feed-forward:
+        force = kp (goal - q) + kv (velocity - dq), kv = DRIVE_KV_PER_KP kp."""
         m, a = self.model, self.act_idx[k]
+        kv = DRIVE_KV_PER_KP * self.kp[k]
         m.actuator_gainprm[a, 0] = self.kp[k]
         m.actuator_biasprm[a, 1] = -self.kp[k]
-        m.actuator_biasprm[a, 2] = 0.0
+        m.actuator_biasprm[a, 2] = -kv
         self.data.ctrl[a] = goal
+        self.data.qfrc_applied[self.dof_idx[k]] = kv * velocity
         self.goal_rad[k] = goal
         self.driven_mask[k] = True
         self.damped[k] = False
@@ -242,7 +252,8 @@ class ZenohBridge:
                 c.unknown_joints += 1
                 continue
             if m.position:
-                r.drive(k, m.position[i])
+                ff = m.velocity[i] if len(m.velocity) == len(m.name) else 0.0
+                r.drive(k, m.position[i], ff if math.isfinite(ff) else 0.0)
             elif m.velocity and m.velocity[i] == 0.0:
                 r.damp(k)
             elif not m.velocity and not m.effort:

@@ -152,7 +152,15 @@ impl SupervisedGroup {
         let action = self.supervisor.step(&input);
         let sent = match action {
             GroupAction::Send(t) => {
-                let r = self.group.send_targets(&JointTargets::positions(t.clone()));
+                // With the command's own velocity as feed-forward (a PD joint controller or a
+                // MIT motor then follows a moving target without the lag of a bare spring;
+                // position servos ignore it).
+                let targets = JointTargets {
+                    positions_rad: t.clone(),
+                    velocities_rad_s: Some(self.supervisor.last_velocity().to_vec()),
+                    torques_nm: None,
+                };
+                let r = self.group.send_targets(&targets);
                 self.check(r)?;
                 Some(t)
             }

@@ -311,6 +311,12 @@ impl Supervisor {
         self.state
     }
 
+    /// The velocity of the last command (its change over the last tick, rad/s; zero while
+    /// holding): sent with the positions as the drivers' velocity feed-forward.
+    pub fn last_velocity(&self) -> &[f64] {
+        &self.last_vel
+    }
+
     /// The last command (group order).
     pub fn last_command(&self) -> &[f64] {
         &self.last
