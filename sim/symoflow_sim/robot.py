@@ -11,6 +11,7 @@ zeroed, so the joint is limp (joint damping and friction loss remain, like a bac
 from __future__ import annotations
 
 import math
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -225,11 +226,15 @@ class RunStats:
         # What the controller commanded over time: intervals of changing goals, and the number
         # of driven (torque on, position-controlled) joints whenever it changes.
         self.goal_prev: np.ndarray | None = None
+        # Wall clock at the first physics step (the real-time factor counts from there).
+        self.first_step_wall_s: float | None = None
         self.moving: list[list[float]] = []
         self.driven_timeline: list[list[float]] = []
         self.timeline_dropped = 0
 
     def after_step(self) -> None:
+        if self.first_step_wall_s is None:
+            self.first_step_wall_s = time.monotonic()
         self._count()
         self._timeline()
         if self.steps % COMMANDED_CHECK_STEPS == 0 and self.r.driven_mask.any():
@@ -258,6 +263,13 @@ class RunStats:
             timeline.append(entry)
         else:
             self.timeline_dropped += 1
+
+    def real_time_factor(self) -> float | None:
+        """Simulated seconds per wall-clock second since the first step."""
+        if self.first_step_wall_s is None:
+            return None
+        wall = time.monotonic() - self.first_step_wall_s
+        return float(self.r.data.time) / wall if wall > 0 else None
 
     def timeline_report(self) -> dict:
         return {

@@ -270,6 +270,8 @@ class Sidecar:
 
     def report(self) -> dict:
         out = self._report_can() if self.can else self._report_dynamixel()
+        out["wall_time_s"] = time.monotonic() - self.started_s
+        out["real_time_factor"] = self.robot.stats.real_time_factor()
         if self.partner:
             out["partner"] = self.partner.report()
         return out

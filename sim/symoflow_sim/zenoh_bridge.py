@@ -217,6 +217,7 @@ class ZenohBridge:
                                 k, congestion_control=zenoh.CongestionControl.BLOCK, express=True))
                            for enc, k in self.feedback_keys]
         self.latencies_s: list[float] = []
+        self.started_s = time.monotonic()
         if self.partner:
             self.partner.open_publisher(self.session)
 
@@ -362,6 +363,8 @@ class ZenohBridge:
             "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
             "joints": joints,
         }
+        out["wall_time_s"] = time.monotonic() - self.started_s
+        out["real_time_factor"] = self.robot.stats.real_time_factor()
         if self.partner:
             out["partner"] = self.partner.report()
         return out

@@ -12,8 +12,24 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+use glam::Vec3;
 use serde_json::Value;
+use symoflow_daemon::input::natnet::decode::{
+    BonePoses, FrameOfData, ModelDefinitions, NAT_CONNECT, NAT_REQUEST_MODELDEF, NatNetVersion,
+    ServerInfo, split_message,
+};
+use symoflow_daemon::input::natnet::encode::{
+    encode_frame, encode_model_definitions, encode_server_info,
+};
+use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose};
+use symoflow_daemon::input::zenoh::decode_partner_message;
 use symoflow_drivers::zenoh::free_loopback_port;
+use symoflow_drivers::zenoh::{ZenohSessionConfig, ZenohSubscriber};
+use symoflow_motion::frames::zup_to_yup;
 
 mod sidecar_common;
 use sidecar_common::{Sidecar, repo_root};
@@ -68,6 +84,16 @@ struct Spec {
     model_toml: String,
     extra_toml: String,
     run_s: f64,
+    /// How the partner reaches the daemon.
+    partner_via: PartnerVia,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum PartnerVia {
+    /// The sidecar's zenoh skeleton messages, straight to the daemon.
+    Zenoh,
+    /// OptiTrack NatNet: a Motive stand-in relays each of the sidecar's frames (unicast UDP).
+    NatNet,
 }
 
 impl Spec {
@@ -85,6 +111,7 @@ impl Spec {
             model_toml: String::new(),
             extra_toml: String::new(),
             run_s: RUN_S,
+            partner_via: PartnerVia::Zenoh,
         }
     }
 
@@ -105,6 +132,7 @@ impl Spec {
             model_toml: String::new(),
             extra_toml: String::new(),
             run_s: RUN_S,
+            partner_via: PartnerVia::Zenoh,
         }
     }
 
@@ -117,6 +145,8 @@ impl Spec {
 
 struct Outcome {
     spec: Spec,
+    /// NatNet frames the relay sent to the daemon (0 without it).
+    relayed: u64,
     /// The sidecar's report (None: the scenario killed it).
     sidecar: Option<Value>,
     daemon: Value,
@@ -140,8 +170,12 @@ fn can_link(dir: &Path, bus: &str) -> PathBuf {
     dir.join(format!("{bus}-link"))
 }
 
-fn daemon_config(spec: &Spec, link: &Path, endpoint: &str) -> String {
+fn daemon_config(spec: &Spec, link: &Path, endpoint: &str, natnet_port: u16) -> String {
     let [x, y, z] = spec.position_m;
+    let place = format!(
+        "position_m = [{x}, {y}, {z}]\nyaw_rad = {}\nface_robot = true\n",
+        std::f64::consts::PI
+    );
     let driver = match spec.bus {
         Bus::Dynamixel => format!(
             "kind = \"dynamixel\"\nport = \"{}\"\nstop_action = \"disable_torque\"\n",
@@ -163,23 +197,159 @@ fn daemon_config(spec: &Spec, link: &Path, endpoint: &str) -> String {
             t
         }
     };
+    let source = match spec.partner_via {
+        PartnerVia::Zenoh => {
+            format!("source = \"zenoh\"\n{place}\n[partner.zenoh]\nconnect = [\"{endpoint}\"]\n")
+        }
+        PartnerVia::NatNet => format!(
+            "source = \"natnet\"\n{place}\n[partner.natnet]\nserver = \"127.0.0.1\"\n\
+             local = \"127.0.0.1\"\ncommand_port = {natnet_port}\ntransport = \"unicast\"\n\
+             up_axis = \"y\"\nbone_poses = \"global\"\nskeleton = \"Partner\"\n"
+        ),
+    };
     format!(
         "[robot]\nname = \"{robot}\"\nmode = \"upper_body\"\n\n\
-         [partner]\nsource = \"zenoh\"\nposition_m = [{x}, {y}, {z}]\nyaw_rad = {yaw}\n\
-         face_robot = true\n\n[partner.zenoh]\nconnect = [\"{endpoint}\"]\n\n\
+         [partner]\n{source}\n\
          [model]\nprompt = \"{prompt}\"\n{model}\n[control]\nrate_hz = 100\n\n[driver]\n{driver}\n\
          {extra}",
         robot = spec.robot,
-        yaw = std::f64::consts::PI,
         prompt = spec.prompt,
         model = spec.model_toml,
         extra = spec.extra_toml.replace("ENDPOINT", endpoint),
     )
 }
 
+/// A Motive stand-in fed by the sidecar: every skeleton message the sidecar publishes on zenoh
+/// goes out at once as one NatNet 4.1 frame (skeleton "Partner", global bone poses) to the
+/// client that pinged it, so the partner keeps the sidecar's clock. It answers pings and
+/// model-definition requests as Motive does.
+struct NatNetRelay {
+    command_port: u16,
+    stop: Arc<AtomicBool>,
+    sent: Arc<AtomicU64>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl NatNetRelay {
+    fn start(zenoh_port: u16) -> Self {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        socket
+            .set_read_timeout(Some(Duration::from_millis(1)))
+            .unwrap();
+        let command_port = socket.local_addr().unwrap().port();
+        let stop = Arc::new(AtomicBool::new(false));
+        let sent = Arc::new(AtomicU64::new(0));
+        let (st, se) = (stop.clone(), sent.clone());
+        let thread = std::thread::spawn(move || relay(socket, zenoh_port, &st, &se));
+        Self {
+            command_port,
+            stop,
+            sent,
+            thread: Some(thread),
+        }
+    }
+
+    fn stop(mut self) -> u64 {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.join().unwrap();
+        }
+        self.sent.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for NatNetRelay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn relay(socket: UdpSocket, zenoh_port: u16, stop: &AtomicBool, sent: &AtomicU64) {
+    let version = NatNetVersion::new(4, 1);
+    let session = ZenohSessionConfig::loopback_connector(zenoh_port)
+        .open()
+        .unwrap();
+    let sub = ZenohSubscriber::declare(&session, "symoflow/partner/skeleton", 256).unwrap();
+    let info = ServerInfo {
+        app_name: "Motive".into(),
+        app_version: [3, 1, 0, 0],
+        natnet_version: version,
+        clock_hz: Some(10_000_000),
+        data_port: Some(1511),
+        multicast: Some(false),
+        multicast_group: Some([239, 255, 42, 99]),
+    };
+    let models = encode_model_definitions(
+        &ModelDefinitions {
+            marker_sets: vec!["all".into()],
+            rigid_bodies: vec![],
+            skeletons: vec![motive_description(1, "Partner", false)],
+            other_count: 0,
+        },
+        version,
+    );
+    let mut client: Option<SocketAddr> = None;
+    let mut buf = [0u8; 2048];
+    let mut frame = 0i32;
+    while !stop.load(Ordering::Relaxed) {
+        while let Ok((n, from)) = socket.recv_from(&mut buf) {
+            match split_message(&buf[..n]) {
+                Ok((NAT_CONNECT, _)) => {
+                    client = Some(from);
+                    let _ = socket.send_to(&encode_server_info(&info), from);
+                }
+                Ok((NAT_REQUEST_MODELDEF, _)) => {
+                    let _ = socket.send_to(&models, from);
+                }
+                _ => {}
+            }
+        }
+        while let Ok(Some(p)) = sub.recv_timeout(Duration::from_millis(1)) {
+            // Broken messages (the garbage scenario's) are not a Motive's to send.
+            let Ok(m) = decode_partner_message(&p.payload) else {
+                continue;
+            };
+            let Ok(joints): Result<[[f32; 3]; 22], _> = m.joints.try_into() else {
+                continue;
+            };
+            let pose = joints.map(|[x, y, z]| zup_to_yup(Vec3::new(x, y, z)));
+            let Some(to) = client else { continue };
+            let t = m.stamp_s;
+            let mid = (t * 1e7) as u64;
+            let data = FrameOfData {
+                frame_number: frame,
+                marker_sets: vec![],
+                unlabeled_markers: vec![],
+                rigid_bodies: vec![],
+                skeletons: vec![motive_pose(1, &pose, BonePoses::Global, 0.0)],
+                asset_count: 0,
+                labeled_markers: vec![],
+                force_plate_count: 0,
+                device_count: 0,
+                timecode: 0,
+                timecode_sub: 0,
+                timestamp_s: t,
+                camera_mid_exposure: mid,
+                camera_data_received: mid + 20_000,
+                transmit: mid + 40_000,
+                precision_timestamp: Some((t as u32, 0)),
+                params: 0,
+            };
+            frame += 1;
+            if socket.send_to(&encode_frame(&data, version), to).is_ok() {
+                sent.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
 /// A scenario in progress: the sidecar and the daemon running.
 struct Running {
     spec: Spec,
+    relay: Option<NatNetRelay>,
     dir: tempfile::TempDir,
     sidecar: Option<Sidecar>,
     daemon: Child,
@@ -254,8 +424,10 @@ fn start(spec: Spec) -> Running {
     args.extend(spec.sidecar_args.iter().cloned());
     let sidecar = Sidecar::spawn(dir.path(), &args, &ready);
 
+    let relay = (spec.partner_via == PartnerVia::NatNet).then(|| NatNetRelay::start(port));
+    let natnet_port = relay.as_ref().map_or(0, |r| r.command_port);
     let config = dir.path().join(format!("{}.toml", spec.name));
-    std::fs::write(&config, daemon_config(&spec, &link, &endpoint)).unwrap();
+    std::fs::write(&config, daemon_config(&spec, &link, &endpoint, natnet_port)).unwrap();
     let report = dir.path().join("daemon.json");
     let runtime = dir.path().join("run");
     std::fs::create_dir_all(&runtime).unwrap();
@@ -275,6 +447,7 @@ fn start(spec: Spec) -> Running {
         .expect("start the daemon (cargo build --workspace --all-targets)");
     Running {
         spec,
+        relay,
         dir,
         sidecar: Some(sidecar),
         daemon,
@@ -347,6 +520,7 @@ impl Running {
         let stdout = std::fs::read_to_string(&self.stdout_path).unwrap_or_default();
         let stderr = self.stderr();
         let sidecar = self.sidecar.take().map(Sidecar::stop);
+        let relayed = self.relay.take().map_or(0, NatNetRelay::stop);
         let daemon: Value = match std::fs::read_to_string(&self.report) {
             Ok(text) => serde_json::from_str(&text).unwrap(),
             Err(e) => panic!(
@@ -355,9 +529,11 @@ impl Running {
             ),
         };
         eprintln!("{}: daemon {status}\n{stdout}", self.spec.name);
+        write_figures(&self.spec, sidecar.as_ref(), &daemon);
         let _ = &self.config;
         Outcome {
             spec: self.spec,
+            relayed,
             sidecar,
             daemon,
             status,
@@ -365,6 +541,48 @@ impl Running {
             dir: self.dir,
         }
     }
+}
+
+/// With `SYMOFLOW_SCENARIO_FIGURES=DIR` (scripts/bench-scenarios.sh), each scenario writes
+/// its figures to `DIR/<name>.json`: the benchmark's numbers, never asserted on.
+fn write_figures(spec: &Spec, sidecar: Option<&Value>, daemon: &Value) {
+    let Some(dir) = std::env::var_os("SYMOFLOW_SCENARIO_FIGURES") else {
+        return;
+    };
+    let dir = PathBuf::from(dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let uptime = daemon["uptime_s"].as_f64().unwrap_or(f64::NAN);
+    let episodes: u64 = daemon["control"]["safety"]["interventions"]
+        .as_object()
+        .map_or(0, |m| {
+            m.values().filter_map(|v| v["episodes"].as_u64()).sum()
+        });
+    let side = sidecar.cloned().unwrap_or(Value::Null);
+    let figures = serde_json::json!({
+        "scenario": spec.name,
+        "robot": spec.robot,
+        "partner": spec.partner,
+        "reaction_latency_s": side["partner"]["reaction_latency_s"],
+        "robot_motion_in_second_before_cue_rad": side["partner"]["robot_motion_in_second_before_cue_rad"],
+        "command_latency_ms": daemon["control"]["command_latency_ms"],
+        "missed_ticks": daemon["control"]["missed_ticks"],
+        "ticks": daemon["control"]["ticks"],
+        "interventions_per_minute": episodes as f64 * 60.0 / uptime,
+        "interventions": daemon["control"]["safety"]["interventions"],
+        "hop_ms": daemon["engine"]["hop_ms"],
+        "overruns": daemon["engine"]["overruns"],
+        "sidecar_real_time_factor": side["real_time_factor"],
+        "min_separation_m": side["partner"]["separation"]["min_m"],
+        "tracking_rms_error_rad_max": side["tracking_rms_error_rad_max"],
+        "self_collision_steps": side["self_collision_steps"],
+        "physics_steps": side["physics_steps"],
+        "limit_violations": side["limit_violations"],
+    });
+    std::fs::write(
+        dir.join(format!("{}.json", spec.name)),
+        serde_json::to_string_pretty(&figures).unwrap(),
+    )
+    .unwrap();
 }
 
 fn run(spec: Spec) -> Outcome {
@@ -877,4 +1095,34 @@ fn inference_overruns_are_counted_and_the_robot_stays_safe() {
         "{name}: {overruns} of {hops} hops overran"
     );
     assert_safe(&o);
+}
+
+/// The partner arrives over OptiTrack NatNet (a Motive stand-in relays the sidecar's frames as
+/// NatNet skeleton frames over unicast UDP): the OP3 reacts to the wave as it does over zenoh.
+#[test]
+fn op3_reacts_to_a_partner_arriving_over_natnet() {
+    let o = run(Spec {
+        partner_via: PartnerVia::NatNet,
+        ..Spec::op3_wave("op3-natnet-wave")
+    });
+    let name = o.spec.name;
+    let published = o.sidecar()["partner"]["published"].as_u64().unwrap();
+    eprintln!(
+        "{name}: {} NatNet frames relayed of {published}; input {}",
+        o.relayed, o.daemon["input"]
+    );
+    assert!(
+        o.relayed + 2 >= published,
+        "{name}: relayed {} of {published}",
+        o.relayed
+    );
+    assert_eq!(
+        o.daemon["input"]["source"]
+            .as_str()
+            .map(|s| s.starts_with("natnet")),
+        Some(true),
+        "{name}: {}",
+        o.daemon["input"]["source"]
+    );
+    assert_common(&o);
 }
