@@ -186,6 +186,9 @@ class PartnerScene:
         self.raw = raw
         self.frames = len(raw)
         self.fps = float(args.partner_fps)
+        # Messages per second (a mocap system streams faster than the file's frame rate: the
+        # pose shown is the file's frame at that time).
+        self.rate = float(args.partner_rate_hz or self.fps)
         self.start_s = float(args.partner_start_s)
         self.loop = bool(args.partner_loop)
         self.placed = place(raw, tuple(args.partner_position), float(args.partner_yaw),
@@ -328,12 +331,13 @@ class PartnerScene:
         loop, on past the end while the last pose is held), or None before the start."""
         if t < self.start_s:
             return None
-        return int(math.floor((t - self.start_s) * self.fps + 1e-9))
+        return int(math.floor((t - self.start_s) * self.rate + 1e-9))
 
     def pose_index(self, k: int) -> int:
-        """The file's frame shown as the k-th: looped, or the last one held after the end
-        (a person who stopped moving is still tracked, and still streamed)."""
-        return k % self.frames if self.loop else min(k, self.frames - 1)
+        """The file's frame shown with the k-th message: looped, or the last one held after
+        the end (a person who stopped moving is still tracked, and still streamed)."""
+        j = int(math.floor(k * self.fps / self.rate + 1e-9))
+        return j % self.frames if self.loop else min(j, self.frames - 1)
 
     def after_step(self) -> None:
         d = self.data
@@ -343,7 +347,7 @@ class PartnerScene:
             for kk in range(self.shown + 1, k + 1):
                 self._publish(kk)
             self.shown = k
-            self.finished = not self.loop and k >= self.frames - 1
+            self.finished = not self.loop and self.pose_index(k) >= self.frames - 1
             self._show(self.placed[self.pose_index(k)])
         self._estop(t)
         if (self.estop_sent_s is not None and self.goal_source is not None
@@ -377,7 +381,7 @@ class PartnerScene:
         from .partner_pub import message
 
         a = self.args
-        t = self.start_s + k / self.fps
+        t = self.start_s + k / self.rate
         if a.partner_stop_at_s is not None and t >= a.partner_stop_at_s:
             # The stream stops (a mocap system that lost the person); the person goes on.
             if self.stopped_at_s is None:
@@ -468,6 +472,7 @@ class PartnerScene:
             "file": str(self.file),
             "frames_in_file": self.frames,
             "fps": self.fps,
+            "rate_hz": self.rate,
             "start_s": self.start_s,
             "loop": self.loop,
             "position_m": list(self.args.partner_position),
@@ -577,7 +582,10 @@ def add_arguments(ap) -> None:
                         "before placing it, as the daemon's partner.face_robot (default on)")
     g.add_argument("--partner-start-s", type=float, default=1.0,
                    help="simulation time of the file's first frame, s (default 1)")
-    g.add_argument("--partner-fps", type=float, default=30.0)
+    g.add_argument("--partner-fps", type=float, default=30.0, help="the file's frame rate")
+    g.add_argument("--partner-rate-hz", type=float, default=None,
+                   help="messages per second (default: the file's frame rate; e.g. 120 as a "
+                        "mocap system streams)")
     g.add_argument("--partner-loop", action="store_true", help="start again after the last frame")
     g.add_argument("--partner-listen", action="append", default=[], metavar="ENDPOINT",
                    help="zenoh endpoint the partner's publisher listens on (default: the "
@@ -623,6 +631,8 @@ def check_arguments(ap, a) -> None:
         return
     if not (a.partner_fps > 0 and math.isfinite(a.partner_fps)):
         ap.error(f"--partner-fps {a.partner_fps}: must be a positive number")
+    if a.partner_rate_hz is not None and not 0 < a.partner_rate_hz <= 1000:
+        ap.error(f"--partner-rate-hz {a.partner_rate_hz}: must be in (0, 1000]")
     if not (a.partner_start_s >= 0 and math.isfinite(a.partner_start_s)):
         ap.error(f"--partner-start-s {a.partner_start_s}: must be >= 0")
     if not math.isfinite(a.partner_yaw):
