@@ -182,6 +182,11 @@ pub struct ControlCore {
     partner: Option<PartnerSnapshot>,
     gain_updates: Option<GainSlot>,
     limit_updates: Option<LimitsSlot>,
+    /// `symoflow run --record`: what to record, and what was recorded last.
+    recorder: Option<crate::record::Recorder>,
+    recorded_plan: Option<u64>,
+    recorded_state: Option<(ControlState, bool)>,
+    last_sent_tick: Option<u64>,
     pub stats: ControlStats,
 }
 
@@ -241,6 +246,10 @@ impl ControlCore {
             partner: None,
             gain_updates: None,
             limit_updates: None,
+            recorder: None,
+            recorded_plan: None,
+            recorded_state: None,
+            last_sent_tick: None,
             stats,
         })
     }
@@ -332,9 +341,21 @@ impl ControlCore {
         Ok(())
     }
 
+    /// Records every command, measured state, plan taken and state change to `recorder`.
+    pub fn with_recorder(mut self, recorder: crate::record::Recorder) -> Self {
+        self.recorder = Some(recorder);
+        self
+    }
+
     /// The target from the plan at `now`, in group order (None: no plan yet).
     fn plan_target(&mut self, now: Duration) -> Option<Vec<f64>> {
         if let Some(p) = self.setup.plans.try_latest() {
+            if let Some(r) = &self.recorder
+                && self.recorded_plan != Some(p.id)
+            {
+                self.recorded_plan = Some(p.id);
+                r.plan(now, p.clone());
+            }
             self.follower.offer(&p, now);
         }
         self.stats.plans_taken = self.follower.plans_taken;
@@ -425,6 +446,7 @@ impl ControlCore {
             }
         };
         if let Some(target) = sent {
+            self.last_sent_tick = Some(self.stats.ticks);
             for (i, v) in target.iter().enumerate() {
                 self.stats.travel_rad[i] += (v - self.last[i]).abs();
                 self.stats.min_rad[i] = self.stats.min_rad[i].min(*v);
@@ -436,8 +458,31 @@ impl ControlCore {
         if let Some(g) = &self.group {
             self.stats.measured_rad = g.measured().positions_rad.clone();
         }
+        self.record(now);
         self.stats.ticks += 1;
         Ok(())
+    }
+
+    /// This tick's command (when one was sent), the measured state, and the control state and
+    /// latch when they changed.
+    fn record(&mut self, now: Duration) {
+        let (Some(r), Some(g)) = (&self.recorder, &self.group) else {
+            return;
+        };
+        if self.last_sent_tick == Some(self.stats.ticks) {
+            r.command(now, &self.last, g.supervisor().last_velocity());
+        }
+        r.measured(now, g.measured());
+        let latched = g.supervisor().latch().is_latched();
+        if self.recorded_state != Some((self.stats.state, latched)) {
+            self.recorded_state = Some((self.stats.state, latched));
+            r.event(
+                now,
+                "state",
+                serde_json::json!({"control": self.stats.state, "latched": latched,
+                                   "latch": g.supervisor().latch().state()}),
+            );
+        }
     }
 
     fn fault(&mut self, e: &DriverError) {

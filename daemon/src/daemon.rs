@@ -54,6 +54,8 @@ pub enum StartError {
     Telemetry(String),
     #[error("e-stop socket: {0}")]
     Socket(String),
+    #[error("{0}")]
+    Record(String),
 }
 
 /// Why the daemon ended.
@@ -166,6 +168,16 @@ pub struct DaemonHandle {
     gains: crate::control::GainSlot,
     commands: Mutex<mpsc::Sender<EngineCommand>>,
     threads: Mutex<Vec<(String, JoinHandle<()>)>>,
+    /// `--record`: the daemon's own handle (the status) and the writer, finished at shutdown.
+    recorder: Mutex<Option<crate::record::Recorder>>,
+    recording: Mutex<Option<crate::record::RecordingThread>>,
+}
+
+/// How [`Daemon::start_with`] runs beyond its config.
+#[derive(Debug, Clone, Default)]
+pub struct StartOptions {
+    /// Record the run to this MCAP file ([`crate::record`]).
+    pub record: Option<std::path::PathBuf>,
 }
 
 /// What a reload needs to resolve new safety limits: the model, the group's joints and the
@@ -194,6 +206,15 @@ impl Daemon {
     /// Starts everything the config names. Returns once the threads run (the model loads on
     /// its own thread; until its first plan the robot holds its measured pose).
     pub fn start(config: DaemonConfig, clock: Arc<dyn Clock>) -> Result<DaemonHandle, StartError> {
+        Self::start_with(config, clock, &StartOptions::default())
+    }
+
+    /// [`Self::start`] with options (a recording).
+    pub fn start_with(
+        config: DaemonConfig,
+        clock: Arc<dyn Clock>,
+        options: &StartOptions,
+    ) -> Result<DaemonHandle, StartError> {
         config.validate()?;
         let robots_dir = config
             .robot
@@ -272,6 +293,22 @@ impl Daemon {
         )?
         .with_gain_updates(gains.clone())
         .with_limit_updates(limit_updates.clone());
+        let (recorder, recording) = match &options.record {
+            Some(path) => {
+                let epoch = std::time::SystemTime::now()
+                    .checked_sub(clock.now())
+                    .unwrap_or(std::time::UNIX_EPOCH);
+                let (r, t) =
+                    crate::record::start(path, &config.robot.name, safety.joints.clone(), epoch)
+                        .map_err(|e| StartError::Record(e.to_string()))?;
+                tracing::info!(path = %path.display(), "recording");
+                (Some(r), Some(t))
+            }
+            None => (None, None),
+        };
+        if let Some(r) = &recorder {
+            control = control.with_recorder(r.clone());
+        }
         control.start()?;
         {
             let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
@@ -315,6 +352,7 @@ impl Daemon {
         // Partner input.
         {
             let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
+            let input_recorder = recorder.clone();
             threads.push((
                 "input".to_string(),
                 std::thread::Builder::new()
@@ -325,6 +363,7 @@ impl Daemon {
                             ingest,
                             &frame_tx,
                             &partner_slot,
+                            input_recorder.as_ref(),
                             clock,
                             &shared,
                             &stop,
@@ -400,6 +439,8 @@ impl Daemon {
             gains,
             commands: Mutex::new(cmd_tx),
             threads: Mutex::new(threads),
+            recorder: Mutex::new(recorder),
+            recording: Mutex::new(recording),
         })
     }
 }
@@ -457,6 +498,7 @@ fn input_thread(
     mut ingest: Ingest,
     frames: &SyncSender<EngineFrame>,
     partner: &PartnerSlot,
+    recorder: Option<&crate::record::Recorder>,
     clock: Arc<dyn Clock>,
     shared: &Shared,
     stop: &AtomicBool,
@@ -484,6 +526,9 @@ fn input_thread(
         }
         for f in ingest.drain() {
             stats.ingested += 1;
+            if let Some(r) = recorder {
+                r.partner(f.receive_time, f.frame.positions);
+            }
             if let Ok(mut slot) = partner.lock() {
                 *slot = Some(PartnerFrame {
                     receive_time: f.receive_time,
@@ -810,7 +855,48 @@ impl DaemonHandle {
         if let Ok(mut s) = self.socket.lock() {
             s.take();
         }
-        self.status()
+        let status = self.status();
+        // Every thread's recorder is gone with its thread; the last status, then the summary.
+        if let Some(r) = self
+            .recorder
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
+        {
+            r.status(self.clock.now(), &status);
+            if r.dropped() > 0 {
+                tracing::warn!(
+                    dropped = r.dropped(),
+                    "the recording lost records (the disk was slow)"
+                );
+            }
+        }
+        if let Some(t) = self
+            .recording
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
+        {
+            match t.finish() {
+                Ok(s) => {
+                    tracing::info!(path = %s.path.display(), messages = s.messages, "recording finished")
+                }
+                Err(e) => tracing::error!(error = %e, "recording failed"),
+            }
+        }
+        status
+    }
+
+    /// Records the status (`symoflow run --record` calls it once a second).
+    pub fn record_status(&self) {
+        if let Some(r) = self
+            .recorder
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .as_ref()
+        {
+            r.status(self.clock.now(), &self.status());
+        }
     }
 }
 

@@ -23,6 +23,7 @@ pub mod input;
 pub mod partner;
 pub mod paths;
 pub mod plan;
+pub mod record;
 pub mod robot;
 pub mod safety;
 pub mod stats;

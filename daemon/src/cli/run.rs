@@ -39,6 +39,10 @@ pub struct RunArgs {
     /// No live status line on the terminal.
     #[arg(long)]
     pub quiet: bool,
+    /// Record the run to this MCAP file (partner frames, plans, commands and measured joint
+    /// states in ROS 2 CDR, supervisor events, the status once a second; Foxglove opens it).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -384,7 +388,10 @@ pub fn run(args: RunArgs) -> Result<u8> {
     }
     signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&hup))
         .context("signal handler")?;
-    let handle = Daemon::start(config, Arc::new(SystemClock))
+    let options = symoflow_daemon::daemon::StartOptions {
+        record: args.record.clone(),
+    };
+    let handle = Daemon::start_with(config, Arc::new(SystemClock), &options)
         .with_context(|| format!("starting the daemon from {}", path.display()))?;
     // SIGUSR1 latches the e-stop at the next control tick (the handler only sets a flag).
     signal_hook::flag::register(signal_hook::consts::SIGUSR1, handle.latch().signal_flag())
@@ -393,8 +400,13 @@ pub fn run(args: RunArgs) -> Result<u8> {
     let live = !args.quiet && std::io::stderr().is_terminal();
     let mut seen = mtime(&path);
     let mut last_line = Instant::now();
+    let mut last_record = Instant::now();
     while !stop.load(Ordering::Relaxed) && !handle.stopping() {
         std::thread::sleep(Duration::from_millis(50));
+        if args.record.is_some() && last_record.elapsed() >= Duration::from_secs(1) {
+            last_record = Instant::now();
+            handle.record_status();
+        }
         if args
             .duration
             .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
@@ -427,6 +439,9 @@ pub fn run(args: RunArgs) -> Result<u8> {
     if let Some(r) = &args.report {
         write_report(r, &status).with_context(|| format!("writing {}", r.display()))?;
         println!("report: {}", r.display());
+    }
+    if let Some(r) = &args.record {
+        println!("recording: {} (MCAP; Foxglove opens it)", r.display());
     }
     let exit = status.exit.unwrap_or(ExitReason::Stopped);
     if exit != ExitReason::Stopped {
