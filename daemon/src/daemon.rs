@@ -358,16 +358,12 @@ impl Daemon {
                 std::thread::Builder::new()
                     .name("symoflow-input".into())
                     .spawn(move || {
-                        input_thread(
-                            source,
-                            ingest,
-                            &frame_tx,
-                            &partner_slot,
-                            input_recorder.as_ref(),
-                            clock,
-                            &shared,
-                            &stop,
-                        );
+                        let sinks = InputSinks {
+                            frames: &frame_tx,
+                            partner: &partner_slot,
+                            recorder: input_recorder.as_ref(),
+                        };
+                        input_thread(source, ingest, &sinks, clock, &shared, &stop);
                     })?,
             ));
         }
@@ -493,12 +489,20 @@ fn engine_thread(
     })
 }
 
+/// Where the input thread puts each ingested frame.
+struct InputSinks<'a> {
+    /// The engine's queue.
+    frames: &'a SyncSender<EngineFrame>,
+    /// The newest frame, for the control loop's supervisor.
+    partner: &'a PartnerSlot,
+    /// `--record`.
+    recorder: Option<&'a crate::record::Recorder>,
+}
+
 fn input_thread(
     mut source: Box<dyn PartnerSource>,
     mut ingest: Ingest,
-    frames: &SyncSender<EngineFrame>,
-    partner: &PartnerSlot,
-    recorder: Option<&crate::record::Recorder>,
+    sinks: &InputSinks<'_>,
     clock: Arc<dyn Clock>,
     shared: &Shared,
     stop: &AtomicBool,
@@ -526,10 +530,10 @@ fn input_thread(
         }
         for f in ingest.drain() {
             stats.ingested += 1;
-            if let Some(r) = recorder {
+            if let Some(r) = sinks.recorder {
                 r.partner(f.receive_time, f.frame.positions);
             }
-            if let Ok(mut slot) = partner.lock() {
+            if let Ok(mut slot) = sinks.partner.lock() {
                 *slot = Some(PartnerFrame {
                     receive_time: f.receive_time,
                     positions: f.frame.positions,
@@ -540,7 +544,7 @@ fn input_thread(
                 receive_time: f.receive_time,
                 frame: f.frame,
             };
-            if let Err(TrySendError::Full(_)) = frames.try_send(ef) {
+            if let Err(TrySendError::Full(_)) = sinks.frames.try_send(ef) {
                 stats.engine_queue_full += 1;
             }
         }

@@ -19,13 +19,13 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use glam::Vec3;
 use serde_json::Value;
 use symoflow_daemon::input::natnet::decode::{
-    BonePoses, FrameOfData, ModelDefinitions, NAT_CONNECT, NAT_REQUEST_MODELDEF, NatNetVersion,
-    ServerInfo, split_message,
+    BonePoses, ModelDefinitions, NAT_CONNECT, NAT_REQUEST_MODELDEF, NatNetVersion, ServerInfo,
+    split_message,
 };
 use symoflow_daemon::input::natnet::encode::{
     encode_frame, encode_model_definitions, encode_server_info,
 };
-use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose};
+use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose, skeleton_frame};
 use symoflow_daemon::input::zenoh::decode_partner_message;
 use symoflow_drivers::zenoh::free_loopback_port;
 use symoflow_drivers::zenoh::{ZenohSessionConfig, ZenohSubscriber};
@@ -104,16 +104,24 @@ enum PartnerVia {
 }
 
 impl Spec {
-    fn op3_wave(name: &'static str) -> Self {
+    /// A scenario of `robot` on `bus` reacting to a bundled partner clip.
+    fn new(
+        name: &'static str,
+        robot: &'static str,
+        bus: Bus,
+        partner: &'static str,
+        prompt: &'static str,
+        cue_frame: usize,
+    ) -> Self {
         Self {
             name,
-            robot: "op3",
-            bus: Bus::Dynamixel,
-            partner: "wave.npy",
-            prompt: "One person waves, and the other waves back.",
+            robot,
+            bus,
+            partner,
+            prompt,
             position_m: [1.2, 0.0, 0.0],
-            cue_frame: 43,
-            allowed_contact: &["r_el_link:right_wrist"],
+            cue_frame,
+            allowed_contact: &[],
             sidecar_args: Vec::new(),
             model_toml: String::new(),
             extra_toml: String::new(),
@@ -124,26 +132,35 @@ impl Spec {
         }
     }
 
+    fn op3_wave(name: &'static str) -> Self {
+        Self {
+            allowed_contact: &["r_el_link:right_wrist"],
+            ..Self::new(
+                name,
+                "op3",
+                Bus::Dynamixel,
+                "wave.npy",
+                "One person waves, and the other waves back.",
+                43,
+            )
+        }
+    }
+
     fn g1_handshake(name: &'static str, bus: Bus) -> Self {
         Self {
-            name,
-            robot: "g1",
-            bus,
-            partner: "handshake.npy",
-            prompt: "Two people shake hands.",
             position_m: [1.0, 0.0, 0.0],
-            cue_frame: 33,
             allowed_contact: &[
                 "right_wrist_yaw_link:right_wrist",
                 "right_elbow_link:right_wrist",
             ],
-            sidecar_args: Vec::new(),
-            model_toml: String::new(),
-            extra_toml: String::new(),
-            run_s: RUN_S,
-            partner_via: PartnerVia::Zenoh,
-            router: None,
-            sidecar_partner: true,
+            ..Self::new(
+                name,
+                "g1",
+                bus,
+                "handshake.npy",
+                "Two people shake hands.",
+                33,
+            )
         }
     }
 
@@ -340,27 +357,11 @@ fn relay(socket: UdpSocket, zenoh_port: u16, stop: &AtomicBool, sent: &AtomicU64
             };
             let pose = joints.map(|[x, y, z]| zup_to_yup(Vec3::new(x, y, z)));
             let Some(to) = client else { continue };
-            let t = m.stamp_s;
-            let mid = (t * 1e7) as u64;
-            let data = FrameOfData {
-                frame_number: frame,
-                marker_sets: vec![],
-                unlabeled_markers: vec![],
-                rigid_bodies: vec![],
-                skeletons: vec![motive_pose(1, &pose, BonePoses::Global, 0.0)],
-                asset_count: 0,
-                labeled_markers: vec![],
-                force_plate_count: 0,
-                device_count: 0,
-                timecode: 0,
-                timecode_sub: 0,
-                timestamp_s: t,
-                camera_mid_exposure: mid,
-                camera_data_received: mid + 20_000,
-                transmit: mid + 40_000,
-                precision_timestamp: Some((t as u32, 0)),
-                params: 0,
-            };
+            let data = skeleton_frame(
+                frame,
+                m.stamp_s,
+                vec![motive_pose(1, &pose, BonePoses::Global, 0.0)],
+            );
             frame += 1;
             if socket.send_to(&encode_frame(&data, version), to).is_ok() {
                 sent.fetch_add(1, Ordering::Relaxed);
@@ -479,7 +480,7 @@ fn start_daemon(
     let relay = (spec.partner_via == PartnerVia::NatNet).then(|| NatNetRelay::start(port));
     let natnet_port = relay.as_ref().map_or(0, |r| r.command_port);
     let config = dir.path().join(format!("{}.toml", spec.name));
-    std::fs::write(&config, daemon_config(&spec, &link, &endpoint, natnet_port)).unwrap();
+    std::fs::write(&config, daemon_config(&spec, link, &endpoint, natnet_port)).unwrap();
     let report = dir.path().join("daemon.json");
     let runtime = dir.path().join("run");
     std::fs::create_dir_all(&runtime).unwrap();

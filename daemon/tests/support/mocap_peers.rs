@@ -22,7 +22,7 @@ use symoflow_daemon::input::natnet::decode::{
 use symoflow_daemon::input::natnet::encode::{
     encode_frame, encode_model_definitions, encode_server_info,
 };
-use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose};
+use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose, skeleton_frame};
 use symoflow_motion::NUM_JOINTS;
 
 /// SMPL-22 poses (Y up, m) of the bundled partner motion `daemon/configs/partners/<name>`,
@@ -158,27 +158,7 @@ pub fn motive_frame(
             motive_pose(k as i32 + 1, &shifted, script.bone_poses, 0.3)
         })
         .collect();
-    let ticks = 10_000_000u64; // a 10 MHz server clock
-    let mid = (t * ticks as f64) as u64;
-    FrameOfData {
-        frame_number: i as i32,
-        marker_sets: vec![],
-        unlabeled_markers: vec![],
-        rigid_bodies: vec![],
-        skeletons,
-        asset_count: 0,
-        labeled_markers: vec![],
-        force_plate_count: 0,
-        device_count: 0,
-        timecode: 0,
-        timecode_sub: 0,
-        timestamp_s: t,
-        camera_mid_exposure: mid,
-        camera_data_received: mid + 20_000,
-        transmit: mid + 40_000,
-        precision_timestamp: Some((t as u32, 0)),
-        params: 0,
-    }
+    skeleton_frame(i as i32, t, skeletons)
 }
 
 pub fn motive_models(script: &MotiveScript) -> ModelDefinitions {

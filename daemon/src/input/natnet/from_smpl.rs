@@ -7,7 +7,9 @@ use glam::{Quat, Vec3};
 use symoflow_motion::NUM_JOINTS;
 use symoflow_motion::skeleton::Joint;
 
-use super::decode::{BoneDescription, BonePoses, RigidBodyPose, SkeletonDescription, SkeletonPose};
+use super::decode::{
+    BoneDescription, BonePoses, FrameOfData, RigidBodyPose, SkeletonDescription, SkeletonPose,
+};
 
 /// Motive's bones: name, parent bone (index into this table + 1; 0: none), SMPL joint.
 pub const MOTIVE_BONES: [(&str, usize, Joint); 21] = [
@@ -98,4 +100,38 @@ pub fn motive_pose(
         })
         .collect();
     SkeletonPose { id, bones }
+}
+
+/// The clock Motive's frames are stamped with (ticks per second) in [`skeleton_frame`].
+pub const MOTIVE_CLOCK_HZ: u64 = 10_000_000;
+
+/// A frame of a skeleton-only scene as Motive streams it: no markers, rigid bodies, assets,
+/// force plates or devices; mid-exposure, receive and transmit stamps on a 10 MHz clock from
+/// `timestamp_s` (2 and 4 ms later: a 4 ms server latency), and the NatNet 4 precision stamp.
+/// Other fields by struct update: `FrameOfData { unlabeled_markers, ..skeleton_frame(..) }`.
+pub fn skeleton_frame(
+    frame_number: i32,
+    timestamp_s: f64,
+    skeletons: Vec<SkeletonPose>,
+) -> FrameOfData {
+    let mid = (timestamp_s * MOTIVE_CLOCK_HZ as f64) as u64;
+    FrameOfData {
+        frame_number,
+        marker_sets: vec![],
+        unlabeled_markers: vec![],
+        rigid_bodies: vec![],
+        skeletons,
+        asset_count: 0,
+        labeled_markers: vec![],
+        force_plate_count: 0,
+        device_count: 0,
+        timecode: 0,
+        timecode_sub: 0,
+        timestamp_s,
+        camera_mid_exposure: mid,
+        camera_data_received: mid + MOTIVE_CLOCK_HZ / 500,
+        transmit: mid + MOTIVE_CLOCK_HZ / 250,
+        precision_timestamp: Some((timestamp_s as u32, 0)),
+        params: 0,
+    }
 }
