@@ -252,7 +252,7 @@ echo "demo: [5/$NSTEPS] rendering the video $VIDEO (MuJoCo offscreen, log $RENDE
 R0=$SECONDS
 render() {
   (cd sim && MUJOCO_GL="$1" "$PY" -m symoflow_sim.render --trajectory "$TRAJ" --out "$VIDEO" \
-    --title "$TITLE") >>"$RENDER_LOG" 2>&1 </dev/null
+    --title "$TITLE" --close-up) >>"$RENDER_LOG" 2>&1 </dev/null
 }
 if ! render egl; then
   echo "demo: rendering with MUJOCO_GL=egl failed; trying osmesa" | tee -a "$RENDER_LOG" >&2

@@ -209,6 +209,29 @@ def aim_camera(model, data, traj: dict, width: int, height: int) -> mujoco.MjvCa
 
 
 # Drawing -----------------------------------------------------------------------------------
+def aim_robot_camera(model, data, traj: dict, width: int, height: int) -> mujoco.MjvCamera:
+    """A close-up of the robot alone, from in front of it and 30 degrees to its left (the
+    robot faces +x, the partner; the camera stands between them, looking back), fixed for the
+    whole video: a small robot's reaction is readable beside a person."""
+    i0 = first_partner_frame(traj)
+    data.qpos[:] = traj["qpos"][i0]
+    mujoco.mj_forward(model, data)
+    pts = _robot_points(model, data)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    cam = mujoco.MjvCamera()
+    mujoco.mjv_defaultFreeCamera(model, cam)
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = 0.5 * (lo + hi)
+    cam.azimuth = 150.0
+    cam.elevation = -10.0
+    tan_v = math.tan(math.radians(model.vis.global_.fovy) / 2)
+    tan_h = tan_v * width / height
+    half = 0.5 * (hi - lo) + 0.05
+    cam.distance = 1.15 * max(max(half[0], half[1]) / tan_h, half[2] / tan_v) + float(
+        max(half[0], half[1]))
+    return cam
+
+
 def add_partner(scene: mujoco.MjvScene, joints: np.ndarray) -> int:
     """Appends the partner's bones and head as user geoms; returns how many were added."""
     added = 0
@@ -301,8 +324,10 @@ class _GifWriter:
 
 # Render ------------------------------------------------------------------------------------
 def render_trajectory(path_or_dict, out, width: int = 640, height: int = 480, fps: int = 30,
-                      title: str | None = None) -> dict:
+                      title: str | None = None, close_up: bool = False) -> dict:
     """Renders the trajectory (a .npz path or a dict of its keys) to `out` (.mp4 or .gif).
+    `close_up`: a second panel to the right, the robot alone from its front (the video is
+    then 2 x width wide).
 
     Returns {"path", "frames", "duration" (s of video), "seconds" (render wall time),
     "fps_render", "width", "height"}. Raises BadInput on bad input, RenderError when no GL
@@ -340,6 +365,7 @@ def render_trajectory(path_or_dict, out, width: int = 640, height: int = 480, fp
     t = traj["time_s"]
     nframes = int(math.floor((t[-1] - t[0]) * fps + 1e-6)) + 1
     cam = aim_camera(model, data, traj, width, height)
+    robot_cam = aim_robot_camera(model, data, traj, width, height) if close_up else None
     font = _font(height)
     head = title if title is not None else traj["caption"]
     try:
@@ -362,7 +388,14 @@ def render_trajectory(path_or_dict, out, width: int = 640, height: int = 480, fp
             parts.append(f"separation {sep[i]:.2f} m")
         if head:
             parts.append(head)
-        return overlay(renderer.render(), "   ".join(parts), font)
+        wide = overlay(renderer.render(), "   ".join(parts), font)
+        if robot_cam is None:
+            return wide
+        renderer.update_scene(data, robot_cam)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        near = overlay(renderer.render(), f"{traj['robot']}, close up", font)
+        return np.concatenate([wide, near], axis=1)
 
     t_start = time.monotonic()
     try:
@@ -377,7 +410,7 @@ def render_trajectory(path_or_dict, out, width: int = 640, height: int = 480, fp
     seconds = time.monotonic() - t_start
     return {"path": str(out), "frames": nframes, "duration": nframes / fps, "seconds": seconds,
             "fps_render": nframes / seconds if seconds > 0 else float("inf"),
-            "width": width, "height": height}
+            "width": width * (2 if close_up else 1), "height": height}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -389,9 +422,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--fps", type=int, default=30)
     ap.add_argument("--title", default=None, help="text on every frame (default: the caption key)")
+    ap.add_argument("--close-up", action="store_true",
+                    help="a second panel: the robot alone from its front (2 x width wide)")
     a = ap.parse_args(argv)
     try:
-        r = render_trajectory(a.trajectory, a.out, a.width, a.height, a.fps, a.title)
+        r = render_trajectory(a.trajectory, a.out, a.width, a.height, a.fps, a.title,
+                              a.close_up)
     except BadInput as e:
         print(f"render: {e}", file=sys.stderr)
         return 2

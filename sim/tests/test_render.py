@@ -128,6 +128,21 @@ def test_mp4_frames_size_and_partner_drawn(traj_file, tmp_path):
     assert grey(frames[0][body, : W // 2]).sum() > 150
 
 
+def test_close_up_adds_a_panel_with_the_robot_large(traj_file, tmp_path):
+    out = tmp_path / "split.mp4"
+    r = run_child(["-m", "symoflow_sim.render", "--trajectory", str(traj_file), "--out", str(out),
+                   "--width", str(W), "--height", str(H), "--close-up"])
+    assert f"{2 * W}x{H}" in r.stdout, r.stdout
+    reader = iio.get_reader(str(out), format="FFMPEG")
+    frames = [f for f in reader]
+    reader.close()
+    assert len(frames) == N and frames[0].shape == (H, 2 * W, 3)
+    body = slice(H // 8, H)
+    wide, near = frames[0][body, :W], frames[0][body, W:]
+    # The robot fills far more of the close-up than of the wide shot.
+    assert grey(near).sum() > 4 * max(grey(wide).sum(), 1), (grey(near).sum(), grey(wide).sum())
+
+
 def test_gif_through_render_trajectory(tmp_path):
     """The Python API with a dict, in a fresh interpreter that imports render first."""
     src = tmp_path / "traj.npz"
