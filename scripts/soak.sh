@@ -5,19 +5,23 @@
 # violations, self-contacts and contacts with the person (goal 0), the daemon's resident memory
 # sampled every 5 s (bounded: the last minute's peak against the first minute's), partner
 # frames and drops, engine hops and overruns, command latency, the sidecar's real-time factor.
-# Usage: scripts/soak.sh [--minutes M] [--control-hz HZ] [--input-hz HZ]
+# --bus zenoh: the same OP3 through JointState over zenoh (the daemon does not wait for the
+# sidecar's answer there, as it does on the Dynamixel bus).
+# Usage: scripts/soak.sh [--minutes M] [--control-hz HZ] [--input-hz HZ] [--bus dynamixel|zenoh]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 minutes=10
 control_hz=500
 input_hz=120
+bus=dynamixel
 while [ $# -gt 0 ]; do
   case "$1" in
     --minutes) minutes="${2:?--minutes needs a value}"; shift 2 ;;
     --control-hz) control_hz="${2:?--control-hz needs a value}"; shift 2 ;;
     --input-hz) input_hz="${2:?--input-hz needs a value}"; shift 2 ;;
-    -h|--help) sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --bus) bus="${2:?--bus needs a value}"; shift 2 ;;
+    -h|--help) sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "soak: unknown option '$1' (--help for usage)" >&2; exit 2 ;;
   esac
 done
@@ -27,6 +31,10 @@ for v in "$minutes" "$control_hz" "$input_hz"; do
     exit 2
   fi
 done
+case "$bus" in
+  dynamixel|zenoh) ;;
+  *) echo "soak: --bus $bus: dynamixel or zenoh" >&2; exit 2 ;;
+esac
 # One physics step (2 ms) per control tick at 500 Hz; 5 at 100 Hz.
 steps=$(python3 -c "import sys; r=float(sys.argv[1]); s=round(1.0/r/0.002); print(s if s>=1 and abs(s*0.002-1.0/r)<1e-9 else 0)" "$control_hz")
 if [ "$steps" = 0 ]; then
@@ -63,20 +71,36 @@ prompt = "One person waves, and the other waves back."
 [control]
 rate_hz = $control_hz
 
+EOF
+if [ "$bus" = dynamixel ]; then
+  cat >> "$out/op3-soak.toml" <<EOF
 [driver]
 kind = "dynamixel"
 port = "$out/op3-bus"
 stop_action = "disable_torque"
 EOF
+  sidecar_bus=(--dynamixel-pty "$out/op3-bus" --partner-listen "tcp/127.0.0.1:$port")
+else
+  cat >> "$out/op3-soak.toml" <<EOF
+[driver]
+kind = "zenoh"
+namespace = "/op3"
+encoding = "cdr"
+session = { connect = ["tcp/127.0.0.1:$port"] }
+stop_action = "damp"
+EOF
+  sidecar_bus=(--zenoh --zenoh-listen "tcp/127.0.0.1:$port" --zenoh-namespace /op3
+               --zenoh-feedback-encoding cdr)
+fi
 
 pids=()
 cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; }
 trap cleanup EXIT
 
 (cd sim && exec "$venv/bin/python" -m symoflow_sim --robot op3 --scene fixed --lock-step \
-  --steps-per-sync "$steps" --dynamixel-pty "$out/op3-bus" \
+  --steps-per-sync "$steps" "${sidecar_bus[@]}" \
   --partner-file ../daemon/configs/partners/wave.npy --partner-loop \
-  --partner-rate-hz "$input_hz" --partner-listen "tcp/127.0.0.1:$port" \
+  --partner-rate-hz "$input_hz" \
   --partner-position 1.2,0,0 --partner-yaw 3.141592653589793 --cue-frame 43 \
   --allowed-contact r_el_link:right_wrist --trajectory-hz 10 \
   --report "$out/sidecar-report.json" --ready-file "$out/sidecar.ready" \
@@ -90,7 +114,7 @@ if [ ! -e "$out/sidecar.ready" ]; then
   exit 1
 fi
 
-echo "soak: $minutes min, control $control_hz Hz, partner $input_hz Hz; figures in $out/soak.json"
+echo "soak: $minutes min, $bus bus, control $control_hz Hz, partner $input_hz Hz; figures in $out/soak.json"
 SYMOFLOW_RUNTIME_DIR="$out/run" target/debug/symoflow run --config "$out/op3-soak.toml" \
   --duration "$duration_s" --report "$out/daemon-report.json" --quiet \
   > "$out/daemon.log" 2>&1 &
@@ -108,11 +132,12 @@ wait "$daemon" || status=$?
 kill -TERM "$sidecar" 2>/dev/null || true
 for _ in $(seq 1 150); do kill -0 "$sidecar" 2>/dev/null || break; sleep 0.1; done
 
-"$venv/bin/python" - "$out" "$status" "$minutes" "$control_hz" "$input_hz" <<'EOF'
+"$venv/bin/python" - "$out" "$status" "$minutes" "$control_hz" "$input_hz" "$bus" <<'EOF'
 import json, pathlib, sys
 
 out, status = pathlib.Path(sys.argv[1]), int(sys.argv[2])
 minutes, control_hz, input_hz = float(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5])
+bus = sys.argv[6]
 d = json.loads((out / "daemon-report.json").read_text())
 s = json.loads((out / "sidecar-report.json").read_text())
 rss = [tuple(map(float, l.split("\t"))) for l in (out / "rss.tsv").read_text().split("\n") if l]
@@ -121,7 +146,7 @@ last = [kb for t, kb in rss if t >= rss[-1][0] - 60] if rss else []
 c, i, e = d["control"], d["input"], d["engine"]
 ticks, missed = c["ticks"], c["missed_ticks"]
 fig = {
-    "minutes": minutes, "control_hz": control_hz, "input_hz": input_hz,
+    "minutes": minutes, "bus": bus, "control_hz": control_hz, "input_hz": input_hz,
     "daemon_exit_status": status, "daemon_exit": d.get("exit"),
     "control_ticks": ticks, "missed_ticks": missed,
     "missed_ticks_percent": 100.0 * missed / ticks if ticks else None,
