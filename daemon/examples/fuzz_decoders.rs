@@ -45,7 +45,7 @@ use symoflow_daemon::input::natnet::decode::{
 use symoflow_daemon::input::natnet::encode::{
     encode_frame, encode_model_definitions, encode_server_info,
 };
-use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose};
+use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose, skeleton_frame};
 use symoflow_daemon::input::natnet::{NatNetConfig, NatNetSource, NatNetTransport, StreamUpAxis};
 use symoflow_daemon::input::{
     DropReason, PartnerMessage, PartnerSource, RawJoints, decode_partner_message,
@@ -673,30 +673,21 @@ fn natnet_seeds() -> NatNetSeeds {
         frames: Vec::new(),
     };
     for (i, v) in NATNET_VERSIONS.into_iter().enumerate() {
+        let skeletons = vec![
+            motive_pose(1, &rest, BonePoses::Global, 0.1),
+            motive_pose(2, &rest, BonePoses::Local, 0.2),
+        ];
         let frame = FrameOfData {
-            frame_number: 10,
             marker_sets: vec![MarkerSet {
                 name: "m".into(),
                 markers: vec![Vec3::X],
             }],
             unlabeled_markers: vec![Vec3::ONE],
-            rigid_bodies: vec![],
-            skeletons: vec![
-                motive_pose(1, &rest, BonePoses::Global, 0.1),
-                motive_pose(2, &rest, BonePoses::Local, 0.2),
-            ],
-            asset_count: 0,
-            labeled_markers: vec![],
-            force_plate_count: 0,
-            device_count: 0,
-            timecode: 0,
-            timecode_sub: 0,
-            timestamp_s: 1.5,
             camera_mid_exposure: 1,
             camera_data_received: 2,
             transmit: 3,
             precision_timestamp: v.four().then_some((1, 2)),
-            params: 0,
+            ..skeleton_frame(10, 1.5, skeletons)
         };
         s.frames.push((i, encode_frame(&frame, v)));
         let models = ModelDefinitions {

@@ -44,7 +44,7 @@ use symoflow_daemon::input::natnet::decode::{
 use symoflow_daemon::input::natnet::encode::{
     encode_frame, encode_model_definitions, encode_server_info,
 };
-use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose};
+use symoflow_daemon::input::natnet::from_smpl::{motive_description, motive_pose, skeleton_frame};
 use symoflow_daemon::input::natnet::{NatNetConfig, NatNetSource, NatNetTransport, StreamUpAxis};
 
 use alloc_probe::{largest_allocation, within_allowance};
@@ -185,27 +185,17 @@ fn valid_natnet() -> &'static [(NatNetVersion, Vec<u8>)] {
         let rest = symoflow_motion::skeleton::rest_positions_on_floor();
         let mut out = Vec::new();
         for v in NATNET_VERSIONS {
+            let skeletons = vec![
+                motive_pose(1, &rest, BonePoses::Global, 0.1),
+                motive_pose(2, &rest, BonePoses::Local, 0.2),
+            ];
             let frame = FrameOfData {
-                frame_number: 10,
-                marker_sets: vec![],
                 unlabeled_markers: vec![glam::Vec3::ONE],
-                rigid_bodies: vec![],
-                skeletons: vec![
-                    motive_pose(1, &rest, BonePoses::Global, 0.1),
-                    motive_pose(2, &rest, BonePoses::Local, 0.2),
-                ],
-                asset_count: 0,
-                labeled_markers: vec![],
-                force_plate_count: 0,
-                device_count: 0,
-                timecode: 0,
-                timecode_sub: 0,
-                timestamp_s: 1.5,
                 camera_mid_exposure: 1,
                 camera_data_received: 2,
                 transmit: 3,
                 precision_timestamp: v.four().then_some((1, 2)),
-                params: 0,
+                ..skeleton_frame(10, 1.5, skeletons)
             };
             out.push((v, encode_frame(&frame, v)));
             let models = ModelDefinitions {
