@@ -186,7 +186,6 @@ pub struct ControlCore {
     recorder: Option<crate::record::Recorder>,
     recorded_plan: Option<u64>,
     recorded_state: Option<(ControlState, bool)>,
-    last_sent_tick: Option<u64>,
     pub stats: ControlStats,
 }
 
@@ -249,7 +248,6 @@ impl ControlCore {
             recorder: None,
             recorded_plan: None,
             recorded_state: None,
-            last_sent_tick: None,
             stats,
         })
     }
@@ -445,8 +443,8 @@ impl ControlCore {
                 return Err(e);
             }
         };
+        let sent_now = sent.is_some();
         if let Some(target) = sent {
-            self.last_sent_tick = Some(self.stats.ticks);
             for (i, v) in target.iter().enumerate() {
                 self.stats.travel_rad[i] += (v - self.last[i]).abs();
                 self.stats.min_rad[i] = self.stats.min_rad[i].min(*v);
@@ -458,18 +456,18 @@ impl ControlCore {
         if let Some(g) = &self.group {
             self.stats.measured_rad = g.measured().positions_rad.clone();
         }
-        self.record(now);
+        self.record(now, sent_now);
         self.stats.ticks += 1;
         Ok(())
     }
 
     /// This tick's command (when one was sent), the measured state, and the control state and
     /// latch when they changed.
-    fn record(&mut self, now: Duration) {
+    fn record(&mut self, now: Duration, sent: bool) {
         let (Some(r), Some(g)) = (&self.recorder, &self.group) else {
             return;
         };
-        if self.last_sent_tick == Some(self.stats.ticks) {
+        if sent {
             r.command(now, &self.last, g.supervisor().last_velocity());
         }
         r.measured(now, g.measured());

@@ -334,21 +334,27 @@ class RunStats:
         self.err_sq += e * e
         np.maximum(self.err_max, e, out=self.err_max)
         self.err_samples += driven
-        hits = 0
-        ncon = d.ncon
-        if not ncon:
-            return
-        bodies1 = m.geom_bodyid[d.contact.geom1[:ncon]]
-        bodies2 = m.geom_bodyid[d.contact.geom2[:ncon]]
-        for b1, b2 in zip(bodies1.tolist(), bodies2.tolist()):
-            # Body 0 is the world (floor); every other contact is the robot touching itself.
-            if b1 != 0 and b2 != 0:
-                hits += 1
-                n1 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b1) or str(b1)
-                n2 = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b2) or str(b2)
-                self.self_pairs.add(tuple(sorted((n1, n2))))
-        self.self_contacts += hits
-        self.self_contact_steps += 1 if hits else 0
+        pairs = self._self_pairs(m, d)
+        self.self_pairs.update(pairs)
+        self.self_contacts += len(pairs)
+        self.self_contact_steps += 1 if pairs else 0
+
+    def summary(self, joints: dict[str, dict]) -> dict:
+        """The report keys every bus shares, from the statistics and `joints()`."""
+        rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
+        mx = [j["max_error_rad"] for j in joints.values() if j["max_error_rad"] is not None]
+        return {
+            "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
+            "limit_tolerance_rad": LIMIT_TOLERANCE_RAD,
+            "self_collision_contacts": self.self_contacts,
+            "self_collision_steps": self.self_contact_steps,
+            "self_collision_pairs": sorted(list(pr) for pr in self.self_pairs),
+            "commanded_pose": self.commanded_report(),
+            "commands": self.timeline_report(),
+            "tracking_rms_error_rad_max": max(rms) if rms else None,
+            "tracking_max_error_rad": max(mx) if mx else None,
+            "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
+        }
 
     def joints(self) -> dict[str, dict]:
         r, d = self.r, self.r.data

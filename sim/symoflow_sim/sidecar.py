@@ -28,7 +28,7 @@ from pathlib import Path
 from . import can_mit
 from . import partner as partner_mod
 from . import protocol as p
-from .robot import LIMIT_TOLERANCE_RAD, DynamixelRobot, MitRobot, repo_root
+from .robot import DynamixelRobot, MitRobot, repo_root
 from .servo import DynamixelBusEmulator
 
 DEFAULT_STEPS_PER_SYNC = 5
@@ -293,7 +293,6 @@ class Sidecar:
     def _report_can(self) -> dict:
         r = self.robot
         joints = r.stats.joints()
-        rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
         per_bus = {ch.bus: ch.slcan_report() for ch in self.channels}
         if len(self.channels) == 1:
             slcan = per_bus[self.channels[0].bus]
@@ -334,22 +333,13 @@ class Sidecar:
                                                     "tripped": m.timeouts}
                                for mm, m in zip(r.map, r.motors)},
             "reply_latency_us": self._latency(),
-            "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
-            "limit_tolerance_rad": LIMIT_TOLERANCE_RAD,
-            "self_collision_contacts": r.stats.self_contacts,
-            "self_collision_steps": r.stats.self_contact_steps,
-            "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
-            "commanded_pose": r.stats.commanded_report(),
-            "commands": r.stats.timeline_report(),
-            "tracking_rms_error_rad_max": max(rms) if rms else None,
-            "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
+            **r.stats.summary(joints),
             "joints": joints,
         }
 
     def _report_dynamixel(self) -> dict:
         r, c = self.robot, self.bus.counters
         joints = r.stats.joints()
-        rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
         return {
             "robot": r.robot,
             "scene": r.scene,
@@ -358,7 +348,6 @@ class Sidecar:
             "timestep_s": float(r.model.opt.timestep),
             "sim_time_s": float(r.data.time),
             "physics_steps": r.stats.steps,
-            "wall_time_s": time.monotonic() - self.started_s,
             "pty": self.link.slave_path,
             "packets": {
                 "received": c.packets,
@@ -373,15 +362,7 @@ class Sidecar:
                 "sync_goal_writes": c.sync_goal_writes,
             },
             "reply_latency_us": self._latency(),
-            "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
-            "limit_tolerance_rad": 0.02,
-            "self_collision_contacts": r.stats.self_contacts,
-            "self_collision_steps": r.stats.self_contact_steps,
-            "commanded_pose": r.stats.commanded_report(),
-            "commands": r.stats.timeline_report(),
-            "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
-            "tracking_rms_error_rad_max": max(rms) if rms else None,
-            "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
+            **r.stats.summary(joints),
             "joints": joints,
         }
 

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from . import jointstate as js
-from .robot import LIMIT_TOLERANCE_RAD, RunStats, load_model
+from .robot import RunStats, load_model
 
 IDLE_FEEDBACK_S = 0.05
 # On stop, commands still arriving are applied until none came for STOP_QUIET_S (bounded).
@@ -331,8 +331,6 @@ class ZenohBridge:
     def report(self) -> dict:
         r = self.robot
         joints = r.stats.joints()
-        rms = [j["rms_error_rad"] for j in joints.values() if j["rms_error_rad"] is not None]
-        mx = [j["max_error_rad"] for j in joints.values() if j["max_error_rad"] is not None]
         lat = sorted(self.latencies_s)
         out = {
             "robot": r.robot,
@@ -351,16 +349,7 @@ class ZenohBridge:
                 "connect": self.args.zenoh_connect,
                 "step_and_publish_us_p50": lat[len(lat) // 2] * 1e6 if lat else None,
             },
-            "limit_violations": sum(j["limit_violation_steps"] for j in joints.values()),
-            "limit_tolerance_rad": LIMIT_TOLERANCE_RAD,
-            "self_collision_contacts": r.stats.self_contacts,
-            "self_collision_steps": r.stats.self_contact_steps,
-            "commanded_pose": r.stats.commanded_report(),
-            "commands": r.stats.timeline_report(),
-            "self_collision_pairs": sorted(list(pr) for pr in r.stats.self_pairs),
-            "tracking_rms_error_rad_max": max(rms) if rms else None,
-            "tracking_max_error_rad": max(mx) if mx else None,
-            "peak_actuator_force_nm": max(j["peak_actuator_force_nm"] for j in joints.values()),
+            **r.stats.summary(joints),
             "joints": joints,
         }
         out["wall_time_s"] = time.monotonic() - self.started_s
