@@ -22,6 +22,11 @@ use crate::safety::{
 };
 use crate::stats::Samples;
 
+/// `d` in whole nanoseconds (saturating; 584 years).
+pub fn duration_ns(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
 /// How often the loop copies its stats out for the status.
 pub const STATS_PUBLISH_PERIOD: Duration = Duration::from_millis(50);
 
@@ -117,8 +122,9 @@ pub struct ControlStats {
 /// loop by a reload; the loop applies it before its next command.
 pub type GainSlot = Arc<Mutex<Option<(Option<f64>, Option<f64>)>>>;
 
-/// New safety limits handed to the control loop by a reload.
-pub type LimitsSlot = Arc<Mutex<Option<Arc<SafetyLimits>>>>;
+/// New safety limits handed to the control loop by a reload, with the config's `[safety]`
+/// they were resolved from (what a recording keeps).
+pub type LimitsSlot = Arc<Mutex<Option<(Arc<SafetyLimits>, crate::safety::SafetySpec)>>>;
 
 /// The newest partner frame: positions (SMPL-22, model frame, m) and when its source frame
 /// arrived. The input thread writes it, the control loop reads it every tick.
@@ -186,6 +192,9 @@ pub struct ControlCore {
     recorder: Option<crate::record::Recorder>,
     recorded_plan: Option<u64>,
     recorded_state: Option<(ControlState, bool)>,
+    recorded_latch: Option<(bool, u64, Vec<String>)>,
+    /// Whether the last tick sent a command (what is recorded, and what replay compares).
+    sent_last_tick: bool,
     pub stats: ControlStats,
 }
 
@@ -248,6 +257,8 @@ impl ControlCore {
             recorder: None,
             recorded_plan: None,
             recorded_state: None,
+            recorded_latch: None,
+            sent_last_tick: false,
             stats,
         })
     }
@@ -271,13 +282,16 @@ impl ControlCore {
 
     /// Pending gain override and limits, applied to the group (never blocks the tick: a slot
     /// being written is looked at again next tick).
-    fn apply_updates(&mut self) {
+    fn apply_updates(&mut self, now: Duration) {
         let Some(group) = self.group.as_mut() else {
             return;
         };
         if let Some(slot) = &self.limit_updates
-            && let Some(limits) = slot.try_lock().ok().and_then(|mut g| g.take())
+            && let Some((limits, spec)) = slot.try_lock().ok().and_then(|mut g| g.take())
         {
+            if let Some(r) = &self.recorder {
+                r.replay(now, crate::record::ReplayInput::Limits { safety: spec });
+            }
             match group.set_limits(limits) {
                 Ok(()) => tracing::info!("safety limits applied from the next command on"),
                 Err(e) => {
@@ -292,6 +306,9 @@ impl ControlCore {
         let Some((kp, kd)) = slot.try_lock().ok().and_then(|mut g| g.take()) else {
             return;
         };
+        if let Some(r) = &self.recorder {
+            r.replay(now, crate::record::ReplayInput::Gains { kp, kd });
+        }
         match group.set_gain_override(kp, kd) {
             Ok(()) => {
                 self.stats.gain_updates += 1;
@@ -323,6 +340,14 @@ impl ControlCore {
             self.period,
             self.setup.soft_start,
         )?;
+        if let Some(r) = &self.recorder {
+            r.replay(
+                Duration::ZERO,
+                crate::record::ReplayInput::Start {
+                    state: supervised.measured().clone(),
+                },
+            );
+        }
         let measured = supervised.measured().positions_rad.clone();
         for (k, &adr) in self.qpos_index.iter().enumerate() {
             self.qpos[adr] = measured[k];
@@ -352,7 +377,7 @@ impl ControlCore {
                 && self.recorded_plan != Some(p.id)
             {
                 self.recorded_plan = Some(p.id);
-                r.plan(now, p.clone());
+                r.replay(now, crate::record::ReplayInput::PlanTaken { id: p.id });
             }
             self.follower.offer(&p, now);
         }
@@ -382,12 +407,21 @@ impl ControlCore {
     }
 
     /// Takes the newest partner frame, as a body in the robot frame, when a new one came.
-    fn update_partner(&mut self) {
+    fn update_partner(&mut self, now: Duration) {
         let frame = self.setup.partner.try_lock().ok().and_then(|g| *g);
         if let Some(f) = frame
             && self.partner_seen != Some(f.receive_time)
         {
             self.partner_seen = Some(f.receive_time);
+            if let Some(r) = &self.recorder {
+                r.replay(
+                    now,
+                    crate::record::ReplayInput::PartnerTaken {
+                        receive_ns: duration_ns(f.receive_time),
+                        positions: f.positions,
+                    },
+                );
+            }
             let radii = self
                 .group
                 .as_ref()
@@ -403,12 +437,37 @@ impl ControlCore {
         }
     }
 
+    /// The latch as this tick finds it (a pending SIGUSR1 tripped first), recorded when it
+    /// changed: what an e-stop or reset from outside did, for `symoflow replay`.
+    fn record_latch(&mut self, now: Duration) {
+        let Some(r) = &self.recorder else {
+            return;
+        };
+        let latch = &self.setup.latch;
+        latch.poll_signal();
+        let s = latch.state();
+        let key = (s.latched, latch.generation(), s.present.clone());
+        if self.recorded_latch.as_ref() != Some(&key) {
+            r.replay(
+                now,
+                crate::record::ReplayInput::Latch {
+                    latched: s.latched,
+                    generation: key.1,
+                    reasons: s.reasons,
+                    present: s.present,
+                },
+            );
+            self.recorded_latch = Some(key);
+        }
+    }
+
     /// One tick at `now`.
     pub fn tick(&mut self, now: Duration) -> Result<(), DriverError> {
-        self.apply_updates();
+        self.record_latch(now);
+        self.apply_updates(now);
         let target = self.plan_target(now);
         let starved_for = self.follower.starved_for(now);
-        self.update_partner();
+        self.update_partner(now);
         let Some(group) = self.group.as_mut() else {
             return Err(DriverError::Config {
                 key: "control".into(),
@@ -444,6 +503,7 @@ impl ControlCore {
             }
         };
         let sent_now = sent.is_some();
+        self.sent_last_tick = sent_now;
         if let Some(target) = sent {
             for (i, v) in target.iter().enumerate() {
                 self.stats.travel_rad[i] += (v - self.last[i]).abs();
@@ -459,6 +519,14 @@ impl ControlCore {
         self.record(now, sent_now);
         self.stats.ticks += 1;
         Ok(())
+    }
+
+    /// The command the last tick sent (positions and the velocity feed-forward, group order),
+    /// if it sent one.
+    pub fn sent_last_tick(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let g = self.group.as_ref()?;
+        self.sent_last_tick
+            .then(|| (self.last.clone(), g.supervisor().last_velocity().to_vec()))
     }
 
     /// This tick's command (when one was sent), the measured state, and the control state and

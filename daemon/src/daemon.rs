@@ -298,9 +298,19 @@ impl Daemon {
                 let epoch = std::time::SystemTime::now()
                     .checked_sub(clock.now())
                     .unwrap_or(std::time::UNIX_EPOCH);
-                let (r, t) =
-                    crate::record::start(path, &config.robot.name, safety.joints.clone(), epoch)
-                        .map_err(|e| StartError::Record(e.to_string()))?;
+                let meta = crate::record::RecordingMeta {
+                    version: env!("CARGO_PKG_VERSION").to_string(),
+                    robot: config.robot.name.clone(),
+                    joints: safety.joints.clone(),
+                    config: config.clone(),
+                    base_dir: config.base_dir.clone(),
+                    model_threads: model_threads(&config),
+                    epoch_ns: epoch
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| crate::control::duration_ns(d)),
+                };
+                let (r, t) = crate::record::start(path, &meta)
+                    .map_err(|e| StartError::Record(e.to_string()))?;
                 tracing::info!(path = %path.display(), "recording");
                 (Some(r), Some(t))
             }
@@ -330,14 +340,19 @@ impl Daemon {
         {
             let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
             let cfg = config.clone();
+            let engine_recorder = recorder.clone();
             threads.push((
                 "engine".to_string(),
                 std::thread::Builder::new()
                     .name("symoflow-engine".into())
                     .spawn(move || {
-                        if let Err(e) =
-                            engine_thread(&cfg, clock, frame_rx, cmd_rx, &plans, &shared, &stop)
-                        {
+                        let io = EngineIo {
+                            frames: frame_rx,
+                            commands: cmd_rx,
+                            plans: &plans,
+                            recorder: engine_recorder,
+                        };
+                        if let Err(e) = engine_thread(&cfg, clock, io, &shared, &stop) {
                             tracing::error!(error = %e, "engine failed");
                             if let Ok(mut s) = shared.engine.lock() {
                                 s.last_error = Some(e.clone());
@@ -441,50 +456,81 @@ impl Daemon {
     }
 }
 
+/// The engine thread's queues and outputs.
+struct EngineIo<'a> {
+    frames: mpsc::Receiver<EngineFrame>,
+    commands: mpsc::Receiver<EngineCommand>,
+    plans: &'a PlanSlot,
+    recorder: Option<crate::record::Recorder>,
+}
+
+/// Threads of the model's pool: the config's, else the default.
+pub fn model_threads(cfg: &DaemonConfig) -> usize {
+    cfg.model
+        .threads
+        .unwrap_or_else(paths::default_model_threads)
+}
+
+/// The model the config names, loaded on the calling thread's pool, and its text encoder.
+pub fn load_model(
+    cfg: &DaemonConfig,
+) -> Result<(SymoflowModel, Box<dyn symoflow_model::text::TextEncoder>), String> {
+    let dir = cfg
+        .model
+        .dir
+        .as_ref()
+        .map_or_else(paths::model_dir, |d| cfg.resolve(d));
+    let device = symoflow_model::backend::device_by_name(&cfg.model.backend)
+        .map_err(|e| format!("model.backend: {e}"))?;
+    let t0 = std::time::Instant::now();
+    let model =
+        SymoflowModel::load(&dir, &device).map_err(|e| format!("model {}: {e}", dir.display()))?;
+    let encoder = text_encoder_by_name(&model.text_encoder, &device)
+        .map_err(|e| format!("text encoder {}: {e}", model.text_encoder))?;
+    tracing::info!(
+        model = %dir.display(),
+        load_s = t0.elapsed().as_secs_f64(),
+        "model loaded"
+    );
+    Ok((model, encoder))
+}
+
+/// The model's thread pool at the config's size.
+pub fn model_pool(cfg: &DaemonConfig) -> Result<rayon::ThreadPool, String> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(model_threads(cfg))
+        .thread_name(|i| format!("symoflow-model-{i}"))
+        .build()
+        .map_err(|e| format!("model thread pool: {e}"))
+}
+
 fn engine_thread(
     cfg: &DaemonConfig,
     clock: Arc<dyn Clock>,
-    frames: mpsc::Receiver<EngineFrame>,
-    commands: mpsc::Receiver<EngineCommand>,
-    plans: &PlanSlot,
+    io: EngineIo<'_>,
     shared: &Shared,
     stop: &AtomicBool,
 ) -> Result<(), String> {
-    let threads = cfg
-        .model
-        .threads
-        .unwrap_or_else(paths::default_model_threads);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("symoflow-model-{i}"))
-        .build()
-        .map_err(|e| format!("model thread pool: {e}"))?;
+    let pool = model_pool(cfg)?;
     pool.install(move || {
-        let dir = cfg
-            .model
-            .dir
-            .as_ref()
-            .map_or_else(paths::model_dir, |d| cfg.resolve(d));
-        let device = symoflow_model::backend::device_by_name(&cfg.model.backend)
-            .map_err(|e| format!("model.backend: {e}"))?;
-        let t0 = std::time::Instant::now();
-        let model = SymoflowModel::load(&dir, &device)
-            .map_err(|e| format!("model {}: {e}", dir.display()))?;
-        let encoder = text_encoder_by_name(&model.text_encoder, &device)
-            .map_err(|e| format!("text encoder {}: {e}", model.text_encoder))?;
-        tracing::info!(
-            model = %dir.display(),
-            load_s = t0.elapsed().as_secs_f64(),
-            threads,
-            "model loaded"
-        );
+        let (model, encoder) = load_model(cfg)?;
         let settings = GeneratorSettings::from_config(cfg);
         let generator = ModelGenerator::new(&model, encoder, &cfg.model.prompt, &settings)
             .map_err(|e| e.to_string())?;
         let mut core = EngineCore::new(generator, clock, cfg.model.deadline_factor);
+        if let Some(r) = io.recorder {
+            core = core.with_recorder(r);
+        }
         core.stats.prompt = cfg.model.prompt.clone();
-        core.stats.threads = threads;
-        run_engine(&mut core, &frames, &commands, plans, &shared.engine, stop);
+        core.stats.threads = model_threads(cfg);
+        run_engine(
+            &mut core,
+            &io.frames,
+            &io.commands,
+            io.plans,
+            &shared.engine,
+            stop,
+        );
         Ok(())
     })
 }
@@ -768,7 +814,8 @@ impl DaemonHandle {
         if new.safety != cfg.safety {
             match self.safety.resolve(&new.safety) {
                 Ok(l) => {
-                    *self.limits.lock().unwrap_or_else(|p| p.into_inner()) = Some(l);
+                    *self.limits.lock().unwrap_or_else(|p| p.into_inner()) =
+                        Some((l, new.safety.clone()));
                     cfg.safety = new.safety.clone();
                     applied.push("safety");
                 }

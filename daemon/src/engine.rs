@@ -121,6 +121,8 @@ pub struct EngineCore<G> {
     epoch: Option<Duration>,
     next_index: Option<u64>,
     next_plan_id: u64,
+    /// `symoflow run --record`: every frame taken, hop, prompt and plan.
+    recorder: Option<crate::record::Recorder>,
     pub stats: EngineStats,
 }
 
@@ -136,8 +138,15 @@ impl<G: ReactionGenerator> EngineCore<G> {
             epoch: None,
             next_index: None,
             next_plan_id: 1,
+            recorder: None,
             stats: EngineStats::default(),
         }
+    }
+
+    /// Records what `symoflow replay` needs to re-run this engine.
+    pub fn with_recorder(mut self, recorder: crate::record::Recorder) -> Self {
+        self.recorder = Some(recorder);
+        self
     }
 
     pub fn generator_mut(&mut self) -> &mut G {
@@ -147,6 +156,16 @@ impl<G: ReactionGenerator> EngineCore<G> {
     /// Takes one ingested frame. Frames must come in order; a gap (a dropped frame) is
     /// filled by repeating the last frame so the model's 30 fps timeline stays whole.
     pub fn push(&mut self, f: &EngineFrame) {
+        if let Some(r) = &self.recorder {
+            r.replay(
+                self.clock.now(),
+                crate::record::ReplayInput::EngineFrame {
+                    index: f.index,
+                    receive_ns: crate::control::duration_ns(f.receive_time),
+                    frame: f.frame,
+                },
+            );
+        }
         if self.epoch.is_none() {
             self.epoch = Some(
                 f.receive_time
@@ -174,6 +193,23 @@ impl<G: ReactionGenerator> EngineCore<G> {
         let t0 = self.clock.now();
         let result = self.generator.hop();
         let t1 = self.clock.now();
+        let plan = self.plan_from(result, t0, t1);
+        if let Some(r) = &self.recorder {
+            let plan_id = plan.as_ref().map(|p| p.id);
+            r.replay(t1, crate::record::ReplayInput::Hop { plan_id });
+            if let Some(p) = &plan {
+                r.plan(t1, Arc::new(p.clone()));
+            }
+        }
+        plan
+    }
+
+    fn plan_from(
+        &mut self,
+        result: Result<GeneratedHop, EngineError>,
+        t0: Duration,
+        t1: Duration,
+    ) -> Option<Plan> {
         let took = t1.saturating_sub(t0);
         self.stats.hops += 1;
         self.stats.hop_ms.push(took.as_secs_f64() * 1e3);
@@ -215,6 +251,14 @@ impl<G: ReactionGenerator> EngineCore<G> {
 
     /// A new prompt.
     pub fn set_prompt(&mut self, prompt: &str) {
+        if let Some(r) = &self.recorder {
+            r.replay(
+                self.clock.now(),
+                crate::record::ReplayInput::Prompt {
+                    text: prompt.to_string(),
+                },
+            );
+        }
         match self.generator.set_prompt(prompt) {
             Ok(()) => {
                 tracing::info!(prompt, "prompt changed");

@@ -24,6 +24,7 @@ pub mod partner;
 pub mod paths;
 pub mod plan;
 pub mod record;
+pub mod replay;
 pub mod robot;
 pub mod safety;
 pub mod stats;

@@ -4,7 +4,8 @@
 //! `symoflow data inspect` (a summary of any motion file or dataset folder), `symoflow retarget`
 //! (a human motion onto a robot's joint trajectory), `symoflow train vq|flow`, `symoflow generate`
 //! `symoflow bench retarget|model`, `symoflow eval`, and the daemon itself: `symoflow run`
-//! (with `check-config`, `config schema`, `status`, `estop` and `reset`). The daemon is the library
+//! (with `check-config`, `config schema`, `status`, `estop` and `reset`), `symoflow replay` and
+//! `symoflow render` (a `run --record` recording re-run and checked, or rendered). The daemon is the library
 //! `symoflow_daemon`; this binary only parses arguments.
 
 use clap::{Parser, Subcommand};
@@ -44,6 +45,11 @@ enum Command {
     /// The daemon config's JSON Schema.
     #[command(subcommand)]
     Config(cli::run::ConfigCommand),
+    /// Re-run a recording's engine and control loop from its inputs and check that they
+    /// reproduce its plans and commands (exit 3 where they differ).
+    Replay(cli::replay::ReplayArgs),
+    /// Render a recording (the robot's measured joints and the partner) to MP4 or GIF.
+    Render(cli::replay::RenderArgs),
     /// Read a running daemon's status from its zenoh status topic.
     Status(cli::run::StatusArgs),
     /// Latch the e-stop of the running daemons on this machine (or on a zenoh e-stop topic).
@@ -67,6 +73,16 @@ fn main() -> std::process::ExitCode {
                 }
             };
         }
+        Command::Replay(args) => {
+            return match cli::replay::run(&args) {
+                Ok(code) => std::process::ExitCode::from(code),
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    std::process::ExitCode::FAILURE
+                }
+            };
+        }
+        Command::Render(args) => cli::replay::render(&args),
         Command::CheckConfig(args) => cli::run::check_config(args),
         Command::Config(cmd) => cli::run::config(cmd),
         Command::Status(args) => cli::run::status(args),

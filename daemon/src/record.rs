@@ -4,11 +4,15 @@
 //! | topic | encoding, schema | what |
 //! |---|---|---|
 //! | `/symoflow/<robot>/partner` | JSON, jsonschema `symoflow.PartnerFrame` | every ingested partner frame (model frame, Y up, robot-centred, m) |
-//! | `/symoflow/<robot>/plan` | JSON, `symoflow.Plan` | every plan the control loop took (id, start, period, committed frames, the reaction's joints) |
+//! | `/symoflow/<robot>/plan` | JSON, `symoflow.Plan` | every plan the engine published (id, start, period, committed frames, the reaction's frames); `replay` says which the control loop took when |
 //! | `/<robot>/joint_command` | CDR, ros2msg `sensor_msgs/msg/JointState` | every command sent to the driver group (after the supervisor) |
 //! | `/<robot>/joint_states` | CDR, `sensor_msgs/msg/JointState` | the measured state of every tick |
 //! | `/symoflow/<robot>/events` | JSON, `symoflow.Event` | the control state and the e-stop latch whenever they change |
 //! | `/symoflow/<robot>/status` | JSON (no schema) | the daemon's status, once a second |
+//! | `/symoflow/<robot>/replay` | JSON, `symoflow.ReplayInput` | what `symoflow replay` needs to re-run the engine and the control loop: every frame the engine took, each hop, prompt, plan taken, partner frame taken, latch change, limits and gains applied ([`ReplayInput`]) |
+//!
+//! A metadata record `symoflow` holds the run's config (JSON), its base folder, the group's
+//! joints, the model's thread count and the wall-clock time of daemon time zero.
 //!
 //! Log and publish times are the wall clock (ns since the Unix epoch) of the event. The writer
 //! has its own thread behind a bounded queue: the control loop never waits for the disk (a
@@ -33,8 +37,10 @@ use crate::plan::Plan;
 
 /// How often the open chunk is closed and written (what a cut-short recording can lose).
 pub const CHUNK_PERIOD: Duration = Duration::from_millis(500);
-/// Records waiting for the writer (at 500 Hz control, 2 records a tick: 2 s).
-pub const QUEUE_RECORDS: usize = 2048;
+/// Records waiting for the writer (at 500 Hz control, 2-3 records a tick: over a second).
+pub const QUEUE_RECORDS: usize = 4096;
+/// The metadata record's name.
+pub const METADATA_NAME: &str = "symoflow";
 
 /// `sensor_msgs/msg/JointState` with its dependencies, as ROS 2's ros2msg schema text.
 pub const JOINT_STATE_ROS2MSG: &str = "std_msgs/Header header\n\
@@ -57,7 +63,11 @@ const PARTNER_SCHEMA: &str = r#"{"title":"symoflow.PartnerFrame","type":"object"
 const PLAN_SCHEMA: &str = r#"{"title":"symoflow.Plan","type":"object","properties":{
 "id":{"type":"integer"},"start_s":{"type":"number"},"period_s":{"type":"number"},
 "published_s":{"type":"number"},"committed_frames":{"type":"integer"},
-"frames":{"type":"array","description":"the reaction's SMPL-22 joints per frame, model frame, m","items":{"type":"array"}}}}"#;
+"start_ns":{"type":"integer"},"period_ns":{"type":"integer"},
+"frames":{"type":"array","description":"the reaction per frame: positions (SMPL-22, model frame, m) and rotations (quaternions x, y, z, w)","items":{"type":"object"}}}}"#;
+const REPLAY_SCHEMA: &str = r#"{"title":"symoflow.ReplayInput","type":"object","properties":{
+"seq":{"type":"integer","description":"0, 1, 2, ... over the whole recording: a gap is a lost input"},
+"input":{"type":"object","description":"kind: start | engine_frame | prompt | hop | plan_taken | partner_taken | latch | limits | gains"}}}"#;
 const EVENT_SCHEMA: &str = r#"{"title":"symoflow.Event","type":"object","properties":{
 "t_s":{"type":"number"},"kind":{"type":"string"},"value":{}}}"#;
 
@@ -69,7 +79,69 @@ pub struct RecordError {
     pub message: String,
 }
 
+/// One input of the engine or the control loop, as `symoflow replay` feeds it back. Engine
+/// inputs are in the engine thread's order; control inputs are stamped with the tick (daemon
+/// time) they entered.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ReplayInput {
+    /// The measured state the control loop started from (before its first tick).
+    Start {
+        state: symoflow_drivers::JointState,
+    },
+    /// A frame the engine took from ingest.
+    EngineFrame {
+        index: u64,
+        receive_ns: u64,
+        frame: symoflow_motion::Frame,
+    },
+    /// The engine's prompt changed.
+    Prompt { text: String },
+    /// The engine ran a hop (the plan it published, if any, is on the plan channel).
+    Hop { plan_id: Option<u64> },
+    /// The control loop took plan `id` at this tick.
+    PlanTaken { id: u64 },
+    /// The control loop took this partner frame at this tick.
+    PartnerTaken {
+        receive_ns: u64,
+        positions: [Vec3; NUM_JOINTS],
+    },
+    /// The e-stop latch as the tick found it (after the signal flag), when it changed.
+    Latch {
+        latched: bool,
+        generation: u64,
+        reasons: Vec<String>,
+        present: Vec<String>,
+    },
+    /// New safety limits applied at this tick (the config's `[safety]`).
+    Limits { safety: crate::safety::SafetySpec },
+    /// A gain override applied at this tick.
+    Gains { kp: Option<f64>, kd: Option<f64> },
+}
+
+/// What the metadata record holds.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct RecordingMeta {
+    pub version: String,
+    pub robot: String,
+    /// The group's joints, in command order.
+    pub joints: Vec<String>,
+    /// The run's config, and the folder its relative paths resolve from.
+    pub config: crate::config::DaemonConfig,
+    pub base_dir: PathBuf,
+    /// Threads of the model's pool.
+    pub model_threads: usize,
+    /// Wall-clock ns since the Unix epoch of daemon time zero (log time minus this is daemon
+    /// time).
+    pub epoch_ns: u64,
+}
+
 enum Record {
+    Replay {
+        t: Duration,
+        seq: u64,
+        input: Box<ReplayInput>,
+    },
     Partner {
         t: Duration,
         positions: [Vec3; NUM_JOINTS],
@@ -103,6 +175,7 @@ enum Record {
 pub struct Recorder {
     tx: SyncSender<Record>,
     dropped: Arc<AtomicU64>,
+    replay_seq: Arc<AtomicU64>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -123,6 +196,16 @@ impl Recorder {
     /// Records that could not be queued (the writer fell behind or failed).
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// An input `symoflow replay` feeds back (numbered, so a lost one is seen).
+    pub fn replay(&self, t: Duration, input: ReplayInput) {
+        let seq = self.replay_seq.fetch_add(1, Ordering::Relaxed);
+        self.send(Record::Replay {
+            t,
+            seq,
+            input: Box::new(input),
+        });
     }
 
     pub fn partner(&self, t: Duration, positions: [Vec3; NUM_JOINTS]) {
@@ -202,16 +285,15 @@ struct Channels {
     measured: u16,
     event: u16,
     status: u16,
+    replay: u16,
 }
 
-/// Opens `path` (created or truncated) and starts the writer. `epoch` is the wall-clock time
-/// of daemon time zero; `joints` the group's joint names, in command order.
-pub fn start(
-    path: &Path,
-    robot: &str,
-    joints: Vec<String>,
-    epoch: SystemTime,
-) -> Result<(Recorder, RecordingThread), RecordError> {
+/// Opens `path` (created or truncated) and starts the writer; `meta` goes into the metadata
+/// record (its `epoch_ns` is the wall-clock time of daemon time zero).
+pub fn start(path: &Path, meta: &RecordingMeta) -> Result<(Recorder, RecordingThread), RecordError> {
+    let robot = meta.robot.as_str();
+    let joints = meta.joints.clone();
+    let epoch = UNIX_EPOCH + Duration::from_nanos(meta.epoch_ns);
     let err = |message: String| RecordError {
         path: path.to_path_buf(),
         message,
@@ -246,6 +328,13 @@ pub fn start(
     let event_s = w
         .add_schema("symoflow.Event", "jsonschema", EVENT_SCHEMA.as_bytes())
         .map_err(mcap_err)?;
+    let replay_s = w
+        .add_schema(
+            "symoflow.ReplayInput",
+            "jsonschema",
+            REPLAY_SCHEMA.as_bytes(),
+        )
+        .map_err(mcap_err)?;
     let channels = Channels {
         partner: w
             .add_channel(
@@ -270,7 +359,21 @@ pub fn start(
         status: w
             .add_channel(0, &format!("/symoflow/{robot}/status"), "json", &none)
             .map_err(mcap_err)?,
+        replay: w
+            .add_channel(
+                replay_s,
+                &format!("/symoflow/{robot}/replay"),
+                "json",
+                &none,
+            )
+            .map_err(mcap_err)?,
     };
+    let meta_json = serde_json::to_string(meta).map_err(|e| err(e.to_string()))?;
+    w.write_metadata(&mcap::records::Metadata {
+        name: METADATA_NAME.into(),
+        metadata: BTreeMap::from([("meta".to_string(), meta_json)]),
+    })
+    .map_err(mcap_err)?;
     // The header and schemas reach the disk now: even a recording killed at once opens.
     w.flush().map_err(mcap_err)?;
     let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE_RECORDS);
@@ -281,17 +384,16 @@ pub fn start(
         .spawn(move || write_loop(w, &rx, &channels, &joints, epoch, owned))
         .map_err(|e| err(format!("cannot start the writer thread: {e}")))?;
     Ok((
-        Recorder { tx, dropped },
+        Recorder {
+            tx,
+            dropped,
+            replay_seq: Arc::new(AtomicU64::new(0)),
+        },
         RecordingThread {
             thread: Some(thread),
             path: path.to_path_buf(),
         },
     ))
-}
-
-fn round_vec(v: Vec3) -> [f64; 3] {
-    let r = |x: f32| (f64::from(x) * 1e6).round() / 1e6;
-    [r(v.x), r(v.y), r(v.z)]
 }
 
 fn write_loop(
@@ -317,6 +419,7 @@ fn write_loop(
         (ch.measured, "joint_states"),
         (ch.event, "events"),
         (ch.status, "status"),
+        (ch.replay, "replay"),
     ];
     let mut last_flush = Instant::now();
     let mut failed: Option<String> = None;
@@ -399,7 +502,7 @@ fn encode(r: Record, ch: &Channels, joints: &[String], epoch_ns: u64) -> (u16, D
             t,
             json(serde_json::json!({
                 "t_s": t.as_secs_f64(),
-                "positions": positions.iter().map(|p| round_vec(*p)).collect::<Vec<_>>(),
+                "positions": positions,
             })),
         ),
         Record::Plan { t, plan } => (
@@ -407,11 +510,13 @@ fn encode(r: Record, ch: &Channels, joints: &[String], epoch_ns: u64) -> (u16, D
             t,
             json(serde_json::json!({
                 "id": plan.id,
+                "start_ns": crate::control::duration_ns(plan.start),
+                "period_ns": crate::control::duration_ns(plan.period),
                 "start_s": plan.start.as_secs_f64(),
                 "period_s": plan.period.as_secs_f64(),
                 "published_s": plan.published.as_secs_f64(),
                 "committed_frames": plan.committed_frames,
-                "frames": plan.frames.iter().map(|f| f.positions.iter().map(|p| round_vec(*p)).collect::<Vec<_>>()).collect::<Vec<_>>(),
+                "frames": plan.frames,
             })),
         ),
         Record::Command {
@@ -441,5 +546,10 @@ fn encode(r: Record, ch: &Channels, joints: &[String], epoch_ns: u64) -> (u16, D
             json(serde_json::json!({"t_s": t.as_secs_f64(), "kind": kind, "value": value})),
         ),
         Record::Status { t, json } => (ch.status, t, json),
+        Record::Replay { t, seq, input } => (
+            ch.replay,
+            t,
+            json(serde_json::json!({"seq": seq, "input": input})),
+        ),
     }
 }

@@ -32,7 +32,7 @@ impl JointTargets {
 }
 
 /// Measured state of every joint of a group, in the group's joint order.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct JointState {
     /// rad
     pub positions_rad: Vec<f64>,

@@ -2,7 +2,11 @@
 figure) side by side, one video frame per 1/fps of sim time.
 
 Entry point: ``python -m symoflow_sim.render --trajectory T.npz --out demo.mp4 [--width 640]
-[--height 480] [--fps 30] [--title TEXT]`` (run from ``sim/``). An ``.gif`` --out writes an
+[--height 480] [--fps 30] [--title TEXT]`` (run from ``sim/``), or ``--mcap RUN.mcap`` for a
+``symoflow run --record`` recording (``symoflow render RUN.mcap`` runs this): the robot's
+measured joint states (``/<robot>/joint_states``) and the partner as the daemon ingested it
+(``/symoflow/<robot>/partner``, model frame Y up -> MuJoCo ``(x, y, z) -> (z, x, y)``); the base
+stays at the scene's origin (the daemon does not measure it). An ``.gif`` --out writes an
 animated GIF through Pillow; anything else goes through imageio-ffmpeg (libx264, yuv420p).
 From Python: ``render_trajectory(path_or_dict, out, ...)``.
 
@@ -31,6 +35,7 @@ if not os.environ.get("MUJOCO_GL"):
     os.environ["MUJOCO_GL"] = "egl"
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -138,6 +143,97 @@ def load_trajectory(path_or_dict) -> tuple[dict, str]:
          "min_separation_m": sep, "caption": caption},
         src,
     )
+
+
+def trajectory_from_mcap(path) -> dict:
+    """A `symoflow run --record` recording as trajectory fields (see the module doc). A file
+    cut short yields what it holds up to the cut."""
+    src = str(path)
+    if not Path(src).is_file():
+        raise BadInput(f"{src}: no such file")
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    meta = None
+    states: list[tuple[float, list[str], list[float]]] = []
+    partner: list[tuple[float, np.ndarray]] = []
+    raw_states, raw_partner = [], []
+    with open(src, "rb") as f:
+        try:
+            for kind, a, b, c in _records(f):
+                if kind == "meta":
+                    meta = a
+                elif b.endswith("/joint_states"):
+                    raw_states.append((a, b, c))
+                elif b.endswith("/partner"):
+                    raw_partner.append((a, c))
+        except BadInput:
+            raise
+        except Exception as e:  # noqa: BLE001 - a file cut short ends in the reader's error
+            if meta is None and not raw_states:
+                raise BadInput(f"{src}: not a readable MCAP recording: {e}") from None
+    if meta is None:
+        raise BadInput(f"{src}: no 'symoflow' metadata (not a `symoflow run --record` file)")
+    epoch = int(meta["epoch_ns"])
+    robot = meta["robot"]
+    scene = "fixed" if meta["config"]["robot"].get("mode", "upper_body") == "upper_body" else "free"
+    for log_ns, topic, data in raw_states:
+        if topic != f"/{robot}/joint_states":
+            continue
+        m = store.deserialize_cdr(data, "sensor_msgs/msg/JointState")
+        states.append(((log_ns - epoch) / 1e9, list(m.name), [float(x) for x in m.position]))
+    for log_ns, data in raw_partner:
+        try:
+            p = np.asarray(json.loads(data)["positions"], dtype=float)
+        except (ValueError, KeyError, TypeError):
+            continue
+        if p.shape == (22, 3):
+            partner.append(((log_ns - epoch) / 1e9, p[:, [2, 0, 1]]))
+    if not states:
+        raise BadInput(f"{src}: no /{robot}/joint_states messages (nothing to render)")
+    try:
+        model = mujoco.MjModel.from_xml_path(str(scene_path(robot, scene)))
+    except Exception as e:  # noqa: BLE001
+        raise BadInput(f"{src}: robot {robot!r} scene {scene!r}: {e}") from None
+    adr = {}
+    for name in states[0][1]:
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if j < 0:
+            raise BadInput(f"{src}: joint {name!r} of /{robot}/joint_states is not in {robot}'s model")
+        adr[name] = int(model.jnt_qposadr[j])
+    states.sort(key=lambda s: s[0])
+    partner.sort(key=lambda s: s[0])
+    t = np.array([s[0] for s in states])
+    qpos = np.tile(model.qpos0, (len(states), 1))
+    for i, (_, names, pos) in enumerate(states):
+        for n, v in zip(names, pos):
+            if n in adr and math.isfinite(v):
+                qpos[i, adr[n]] = v
+    pt = np.array([p[0] for p in partner]) if partner else np.zeros(0)
+    people = np.full((len(states), 22, 3), np.nan)
+    for i, ti in enumerate(t):
+        k = int(np.searchsorted(pt, ti, side="right")) - 1
+        if k >= 0:
+            people[i] = partner[k][1]
+    caption = meta["config"].get("model", {}).get("prompt", "")
+    return {"robot": robot, "scene": scene, "time_s": t, "qpos": qpos, "partner": people,
+            "caption": caption}
+
+
+def _records(f):
+    """('meta', dict, None, None) for the symoflow metadata, ('msg', log_ns, topic, data) per
+    message, in file order (chunks unpacked by the reader)."""
+    from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    channels = {}
+    for r in StreamReader(f).records:
+        if isinstance(r, Channel):
+            channels[r.id] = r.topic
+        elif isinstance(r, Metadata) and r.name == "symoflow":
+            yield ("meta", json.loads(r.metadata["meta"]), None, None)
+        elif isinstance(r, Message):
+            yield ("msg", r.log_time, channels.get(r.channel_id, ""), r.data)
 
 
 # Camera ------------------------------------------------------------------------------------
@@ -416,7 +512,9 @@ def render_trajectory(path_or_dict, out, width: int = 640, height: int = 480, fp
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m symoflow_sim.render",
                                  description="Offscreen MP4/GIF of a recorded sidecar run.")
-    ap.add_argument("--trajectory", required=True, help="trajectory .npz (see the module doc)")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--trajectory", help="trajectory .npz (see the module doc)")
+    src.add_argument("--mcap", help="a `symoflow run --record` recording")
     ap.add_argument("--out", required=True, help="output .mp4 (libx264) or .gif")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
@@ -426,8 +524,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="a second panel: the robot alone from its front (2 x width wide)")
     a = ap.parse_args(argv)
     try:
-        r = render_trajectory(a.trajectory, a.out, a.width, a.height, a.fps, a.title,
-                              a.close_up)
+        traj = trajectory_from_mcap(a.mcap) if a.mcap else a.trajectory
+        r = render_trajectory(traj, a.out, a.width, a.height, a.fps, a.title, a.close_up)
     except BadInput as e:
         print(f"render: {e}", file=sys.stderr)
         return 2

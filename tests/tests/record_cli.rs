@@ -123,10 +123,13 @@ fn a_recorded_run_reads_back_in_foxglove_mcap_and_rosbags() {
         n("/symoflow/op3/partner"),
         report["input"]["ingested"].as_u64().unwrap()
     );
+    // Every plan the engine published (the control loop takes the newest: fewer or as many).
     assert_eq!(
         n("/symoflow/op3/plan"),
-        report["control"]["plans_taken"].as_u64().unwrap()
+        report["engine"]["plans_published"].as_u64().unwrap()
     );
+    assert!(n("/symoflow/op3/plan") >= report["control"]["plans_taken"].as_u64().unwrap());
+    assert!(n("/symoflow/op3/replay") > n("/symoflow/op3/plan"), "{counts:?}");
     assert!(n("/symoflow/op3/status") >= 3, "{counts:?}");
     assert!(n("/symoflow/op3/events") >= 2, "{counts:?}");
     assert!(

@@ -4,6 +4,7 @@ pub mod data;
 pub mod estop;
 pub mod eval;
 pub mod generate;
+pub mod replay;
 pub mod retarget;
 pub mod run;
 pub mod train;
