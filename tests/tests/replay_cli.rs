@@ -242,3 +242,65 @@ fn replay_refuses_a_missing_file_and_a_file_that_is_not_a_recording() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("rerun") && err.contains("recorded"), "{err}");
 }
+
+/// Frames and size of a video, read back by imageio (the venv's).
+fn video_frames(path: &Path) -> (usize, usize, usize) {
+    let out = Command::new(symoflow_tests::venv_python())
+        .args([
+            "-c",
+            "import sys, imageio.v3 as iio; v = iio.imread(sys.argv[1]); print(*v.shape[:3])",
+            path_str(path),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Vec<usize> = String::from_utf8_lossy(&out.stdout)
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    (v[0], v[1], v[2])
+}
+
+#[test]
+fn render_writes_a_video_of_a_recording_even_one_cut_short() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = record(dir.path(), "run.mcap", 3.0, false);
+    let video = dir.path().join("out/run.mp4");
+    let out = symoflow(
+        &["render", path_str(&file), "--out", path_str(&video), "--fps", "10"],
+        dir.path(),
+    );
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains(path_str(&video)));
+    let (frames, h, w) = video_frames(&video);
+    // ~3 s at 10 frames/s of the robot's measured joints, 640 x 480.
+    assert!((25..=35).contains(&frames), "{frames} frames");
+    assert_eq!((h, w), (480, 640));
+
+    // The same recording cut in the middle of a chunk: the video covers what is left.
+    let bytes = std::fs::read(&file).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let video = dir.path().join("cut.gif");
+    let out = symoflow(
+        &["render", path_str(&cut), "--out", path_str(&video), "--fps", "10"],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (cut_frames, _, _) = video_frames(&video);
+    assert!(cut_frames >= 5 && cut_frames < frames, "{cut_frames} of {frames}");
+
+    // Not a recording: refused by name, nothing written.
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"nope").unwrap();
+    let out = symoflow(&["render", path_str(&junk)], dir.path());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("junk.mcap"), "{err}");
+    assert!(!dir.path().join("junk.mp4").exists());
+}

@@ -102,8 +102,8 @@ pub struct RenderArgs {
     /// A second panel with the robot alone, from its front.
     #[arg(long)]
     pub close_up: bool,
-    /// The Python with the sidecar's packages [default: $SYMOFLOW_PYTHON, else the source
-    /// tree's .venv/bin/python (scripts/setup-python.sh makes it)].
+    /// The Python with the sidecar's packages [default: the venv scripts/setup-python.sh
+    /// makes: $SYMOFLOW_VENV, else .venv, from the source tree].
     #[arg(long)]
     pub python: Option<PathBuf>,
 }
@@ -113,15 +113,17 @@ pub fn render(args: &RenderArgs) -> Result<()> {
         bail!("{}: no such recording", args.file.display());
     }
     let sim = symoflow_daemon::paths::source_tree().join("sim");
-    let python = args
-        .python
-        .clone()
-        .or_else(|| std::env::var_os("SYMOFLOW_PYTHON").map(PathBuf::from))
-        .unwrap_or_else(|| symoflow_daemon::paths::source_tree().join(".venv/bin/python"));
+    let python = args.python.clone().unwrap_or_else(|| {
+        let venv = std::env::var_os("SYMOFLOW_VENV")
+            .map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
+        symoflow_daemon::paths::source_tree()
+            .join(venv)
+            .join("bin/python")
+    });
     if !python.is_file() {
         bail!(
             "{}: no Python with the sidecar's packages there (run scripts/setup-python.sh, or \
-             pass --python / set SYMOFLOW_PYTHON)",
+             or pass --python)",
             python.display()
         );
     }
