@@ -491,6 +491,8 @@ fn start_daemon(
         .arg(&config)
         .args(["--duration", &spec.run_s.to_string(), "--report"])
         .arg(&report)
+        .arg("--record")
+        .arg(dir.path().join(RECORDING))
         .env("SYMOFLOW_RUNTIME_DIR", &runtime)
         .env_remove("SYMOFLOW_MODEL")
         .stdout(std::fs::File::create(&stdout_path).unwrap())
@@ -726,8 +728,36 @@ fn assert_safe(o: &Outcome) {
 }
 
 /// What every normal scenario must show, from the sidecar's report.
+/// The daemon's recording of every scenario, in its folder.
+const RECORDING: &str = "daemon.mcap";
+
+/// `symoflow replay` of the scenario's recording reproduces every plan and command (the
+/// measured states came from the simulator over the real bus).
+fn assert_replays(o: &Outcome) {
+    let file = o.dir.path().join(RECORDING);
+    let report = o.dir.path().join("replay.json");
+    let out = Command::new(symoflow_tests::symoflow_bin())
+        .arg("replay")
+        .arg(&file)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap_or_default())
+        .unwrap_or(Value::Null);
+    assert!(
+        out.status.success() && r["reproduced"] == true,
+        "{}: replay: {}\n{}\n{r}",
+        o.spec.name,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(r["control"]["commands_equal"].as_u64().unwrap() > 100, "{r}");
+}
+
 fn assert_common(o: &Outcome) {
     let name = o.spec.name;
+    assert_replays(o);
     let s = o.sidecar();
     let p = &s["partner"];
     let sep = &p["separation"];
@@ -883,6 +913,8 @@ fn partner_stream_stops_the_robot_holds_then_damps() {
     let latch = &o.daemon["control"]["latch"];
     assert_eq!(latch["latched"], true, "{name}: {latch}");
     assert!(latch.to_string().contains("partner"), "{name}: {latch}");
+    // The hold, the stop action and the latch replay tick for tick.
+    assert_replays(&o);
 }
 
 /// Garbage in the partner stream (not JSON, a NaN, 21 joints, a 5 m jump, every 5th message):
@@ -972,6 +1004,8 @@ fn estop_stops_the_robot_within_a_control_period_and_needs_a_reset() {
     assert_eq!(latch["latched"], false, "{name}: {latch}");
     assert_eq!(latch["trips"], 1, "{name}: {latch}");
     assert_eq!(latch["resets"], 1, "{name}: {latch}");
+    // The hold, the stop action and the latch replay tick for tick.
+    assert_replays(&o);
 }
 
 /// The sidecar (the robot's bus) dies mid-motion: the daemon reports a driver fault, reaches its
@@ -1005,6 +1039,8 @@ fn sidecar_killed_mid_motion_the_daemon_faults_and_exits_3() {
         "{name}: no error reported"
     );
     assert!(reacted < Duration::from_secs(2), "{name}: {reacted:?}");
+    // Up to the fault: the recording replays to its last tick.
+    assert_replays(&o);
 }
 
 /// The sidecar hangs (SIGSTOP) mid-motion: the bus stops answering, the daemon times out,
@@ -1148,6 +1184,7 @@ fn inference_overruns_are_counted_and_the_robot_stays_safe() {
         "{name}: {overruns} of {hops} hops overran"
     );
     assert_safe(&o);
+    assert_replays(&o);
 }
 
 /// The partner arrives over OptiTrack NatNet (a Motive stand-in relays the sidecar's frames as
