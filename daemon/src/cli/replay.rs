@@ -37,7 +37,7 @@ pub fn run(args: &ReplayArgs) -> Result<u8> {
         PlansArg::Rerun => PlanSource::Rerun,
         PlansArg::Recorded => PlanSource::Recorded,
     };
-    eprintln!(
+    println!(
         "replaying {} ({}, {} ticks, {} plans, {} inputs{})",
         args.file.display(),
         rec.meta.robot,
