@@ -495,6 +495,17 @@ pub fn load_model(
     Ok((model, encoder))
 }
 
+/// A fresh text encoder for `model` (each engine owns one).
+pub fn text_encoder(
+    cfg: &DaemonConfig,
+    model: &SymoflowModel,
+) -> Result<Box<dyn symoflow_model::text::TextEncoder>, String> {
+    let device = symoflow_model::backend::device_by_name(&cfg.model.backend)
+        .map_err(|e| format!("model.backend: {e}"))?;
+    text_encoder_by_name(&model.text_encoder, &device)
+        .map_err(|e| format!("text encoder {}: {e}", model.text_encoder))
+}
+
 /// The model's thread pool at the config's size.
 pub fn model_pool(cfg: &DaemonConfig) -> Result<rayon::ThreadPool, String> {
     rayon::ThreadPoolBuilder::new()

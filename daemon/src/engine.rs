@@ -12,6 +12,15 @@
 //! relative to it is the measured one (ingest puts the partner in the robot's frame). In
 //! `full_body` mode the base follows the plan, and the plan is performed as generated.
 //!
+//! # The partner's clock
+//! A plan's frame k is performed at `epoch + k / 30 s`, `epoch` being the daemon time of the
+//! partner's frame 0 (frame indices follow the source's own timeline). A source whose clock
+//! runs slower or faster than the daemon's (a simulator below real time, a mocap server's
+//! clock) would carry the plans away from now without bound; so the engine keeps the earliest
+//! arrival offset (`receive time - index / 30 s`) of the last [`RESYNC_WINDOW`] frames (late
+//! frames only ever raise it) and re-anchors `epoch` when it is more than [`RESYNC_AFTER`] away
+//! (counted in `resyncs`).
+//!
 //! # Deadlines
 //! A hop whose compute time exceeds `deadline_factor x hop duration` is counted as an
 //! overrun; the control loop keeps playing the previous plan to its end and then holds its
@@ -45,6 +54,12 @@ pub enum EngineError {
     #[error("{0}")]
     Other(String),
 }
+
+/// Frames whose earliest arrival offset anchors the partner's timeline (short: a slow source's
+/// plans lag now by about this many frames' drift).
+pub const RESYNC_WINDOW: usize = 8;
+/// How far that offset may wander from the anchor before the engine re-anchors.
+pub const RESYNC_AFTER: Duration = Duration::from_millis(100);
 
 /// One frame of the partner as ingest hands it to the engine.
 #[derive(Debug, Clone, Copy)]
@@ -95,6 +110,9 @@ pub struct EngineStats {
     pub hops: u64,
     pub overruns: u64,
     pub plans_published: u64,
+    /// Times the partner's timeline was re-anchored (its clock and the daemon's drifted
+    /// apart by more than [`RESYNC_AFTER`]).
+    pub resyncs: u64,
     pub errors: u64,
     pub last_error: Option<String>,
     pub prompt: String,
@@ -119,6 +137,8 @@ pub struct EngineCore<G> {
     deadline: Duration,
     /// Daemon time of partner frame 0.
     epoch: Option<Duration>,
+    /// Arrival offsets (receive time - index period) of the last frames, signed ns.
+    offsets: std::collections::VecDeque<i128>,
     next_index: Option<u64>,
     next_plan_id: u64,
     /// `symoflow run --record`: every frame taken, hop, prompt and plan.
@@ -136,6 +156,7 @@ impl<G: ReactionGenerator> EngineCore<G> {
             period,
             deadline,
             epoch: None,
+            offsets: std::collections::VecDeque::with_capacity(RESYNC_WINDOW),
             next_index: None,
             next_plan_id: 1,
             recorder: None,
@@ -166,12 +187,7 @@ impl<G: ReactionGenerator> EngineCore<G> {
                 },
             );
         }
-        if self.epoch.is_none() {
-            self.epoch = Some(
-                f.receive_time
-                    .saturating_sub(self.period.mul_f64(f.index as f64)),
-            );
-        }
+        self.track_epoch(f);
         let expected = *self.next_index.get_or_insert(f.index);
         if f.index < expected {
             return;
@@ -183,6 +199,35 @@ impl<G: ReactionGenerator> EngineCore<G> {
         self.generator.push_partner(f.frame);
         self.stats.partner_frames += 1;
         self.next_index = Some(f.index + 1);
+    }
+
+    /// The partner's timeline anchored on the first frame, re-anchored when its clock drifts
+    /// (see the module doc).
+    fn track_epoch(&mut self, f: &EngineFrame) {
+        let offset = f.receive_time.as_nanos() as i128
+            - self.period.mul_f64(f.index as f64).as_nanos() as i128;
+        if self.offsets.len() == RESYNC_WINDOW {
+            self.offsets.pop_front();
+        }
+        self.offsets.push_back(offset);
+        let from_ns = |ns: i128| Duration::from_nanos(u64::try_from(ns.max(0)).unwrap_or(0));
+        let Some(epoch) = self.epoch else {
+            self.epoch = Some(from_ns(offset));
+            return;
+        };
+        if self.offsets.len() < RESYNC_WINDOW {
+            return;
+        }
+        let earliest = self.offsets.iter().copied().min().unwrap_or(offset);
+        let drift = earliest - epoch.as_nanos() as i128;
+        if drift.unsigned_abs() > RESYNC_AFTER.as_nanos() {
+            self.stats.resyncs += 1;
+            tracing::warn!(
+                drift_ms = drift as f64 / 1e6,
+                "the partner's clock drifted from the daemon's: its timeline re-anchored"
+            );
+            self.epoch = Some(from_ns(earliest));
+        }
     }
 
     /// Runs a hop if one is due; returns its plan.
@@ -538,7 +583,10 @@ mod tests {
         let (mut core, clock) = core(20);
         let mut plans = Vec::new();
         for i in 0..60u64 {
-            core.push(&frame(i, &clock));
+            // Frames on time (the hops' cost does not delay them: another thread ingests).
+            let mut f = frame(i, &clock);
+            f.receive_time = Duration::from_secs_f64(i as f64 / 30.0);
+            core.push(&f);
             if let Some(p) = core.step() {
                 plans.push((i, p));
             }
@@ -585,6 +633,48 @@ mod tests {
         }
         assert_eq!(core.stats.overruns, 1);
         assert_eq!(core.stats.plans_published, 1);
+    }
+
+    #[test]
+    fn a_partner_clock_slower_than_the_daemons_is_re_anchored_and_jitter_is_not() {
+        // Frames stamped 30 fps on the source's timeline arriving at 0.6x that rate (a
+        // simulator below real time): the plans must start near now, not ever further back.
+        let (mut core, clock) = core(5);
+        let mut last = None;
+        for i in 0..300u64 {
+            core.push(&frame(i, &clock));
+            if let Some(p) = core.step() {
+                last = Some((clock.now(), p));
+            }
+            clock.advance(Duration::from_secs_f64(1.0 / 18.0));
+        }
+        let (now, p) = last.unwrap();
+        // The plan's first frame is the partner's newest: performed about now, within the
+        // window's drift (8 frames x 22 ms) and the re-anchoring threshold.
+        let drift_per_frame = 1.0 / 18.0 - 1.0 / 30.0;
+        let bound = Duration::from_secs_f64(RESYNC_WINDOW as f64 * drift_per_frame)
+            + RESYNC_AFTER
+            + Duration::from_millis(20);
+        assert!(
+            p.start.abs_diff(now) < bound,
+            "plan starts {:?}, now {now:?}",
+            p.start
+        );
+        assert!(core.stats.resyncs >= 10, "{}", core.stats.resyncs);
+
+        // On time but jittery (every third frame 80 ms late): never re-anchored.
+        let (mut steady, clock) = self::core(5);
+        for i in 0..300u64 {
+            let mut f = frame(i, &clock);
+            f.receive_time = Duration::from_secs_f64(i as f64 / 30.0);
+            if i % 3 == 0 {
+                f.receive_time += Duration::from_millis(80);
+            }
+            steady.push(&f);
+            steady.step();
+            clock.advance(Duration::from_secs_f64(1.0 / 30.0));
+        }
+        assert_eq!(steady.stats.resyncs, 0);
     }
 
     #[test]

@@ -18,6 +18,7 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod engine;
+pub mod experiment;
 pub mod hardware;
 pub mod input;
 pub mod partner;

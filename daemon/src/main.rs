@@ -45,6 +45,9 @@ enum Command {
     /// The daemon config's JSON Schema.
     #[command(subcommand)]
     Config(cli::run::ConfigCommand),
+    /// Every clip of a dataset split through the daemon and the MuJoCo sidecar in lock-step,
+    /// faster than real time: a per-clip table and a summary.
+    Experiment(cli::experiment::ExperimentArgs),
     /// Re-run a recording's engine and control loop from its inputs and check that they
     /// reproduce its plans and commands (exit 3 where they differ).
     Replay(cli::replay::ReplayArgs),
@@ -83,6 +86,7 @@ fn main() -> std::process::ExitCode {
             };
         }
         Command::Render(args) => cli::replay::render(&args),
+        Command::Experiment(args) => cli::experiment::run(&args),
         Command::CheckConfig(args) => cli::run::check_config(args),
         Command::Config(cmd) => cli::run::config(cmd),
         Command::Status(args) => cli::run::status(args),
