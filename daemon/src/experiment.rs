@@ -85,12 +85,18 @@ pub struct Clip {
     pub motion: Motion,
     pub person_file: PathBuf,
     pub prompt: String,
+    /// The partner's cue, a frame of its file, where the dataset says (a synthetic set's
+    /// `synth_meta.json`); else the sidecar detects it.
+    pub cue_frame: Option<usize>,
+    /// The interaction class, where the dataset says.
+    pub class: Option<String>,
 }
 
 /// One row of the table.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct ClipRow {
     pub id: String,
+    pub class: Option<String>,
     pub prompt: String,
     pub partner_frames: usize,
     /// Simulated seconds, wall seconds, and their ratio (> 1: faster than real time).
@@ -147,12 +153,8 @@ impl Sidecar {
                 _ => return Err("the sidecar did not stop within 20 s of SIGTERM".into()),
             }
         }
-        let text = std::fs::read_to_string(&self.report).map_err(|e| {
-            format!(
-                "the sidecar wrote no report ({e}): {}",
-                self.stderr_tail()
-            )
-        })?;
+        let text = std::fs::read_to_string(&self.report)
+            .map_err(|e| format!("the sidecar wrote no report ({e}): {}", self.stderr_tail()))?;
         serde_json::from_str(&text).map_err(|e| format!("the sidecar's report: {e}"))
     }
 }
@@ -164,7 +166,9 @@ impl Drop for Sidecar {
     }
 }
 
-fn steps_per_sync(control_hz: f64) -> Result<u32, String> {
+/// Physics steps of the sidecar (2 ms) per control period; an error for a rate that is not
+/// a whole number of them.
+pub fn steps_per_sync(control_hz: f64) -> Result<u32, String> {
     let steps = (1.0 / control_hz / 0.002).round();
     if steps >= 1.0 && (steps * 0.002 - 1.0 / control_hz).abs() < 1e-9 {
         Ok(steps as u32)
@@ -188,7 +192,14 @@ fn start_sidecar(
     let stderr = dir.join("sidecar.log");
     let _ = std::fs::remove_file(&report);
     let child = Command::new(&setup.python)
-        .args(["-m", "symoflow_sim", "--robot", &setup.robot, "--scene", "fixed"])
+        .args([
+            "-m",
+            "symoflow_sim",
+            "--robot",
+            &setup.robot,
+            "--scene",
+            "fixed",
+        ])
         .args(["--lock-step", "--steps-per-sync"])
         .arg(steps_per_sync(setup.control_hz)?.to_string())
         .arg("--dynamixel-pty")
@@ -203,6 +214,11 @@ fn start_sidecar(
         .arg(setup.yaw_rad.to_string())
         .arg("--partner-start-s")
         .arg(setup.partner_start_s.to_string())
+        .args(
+            clip.cue_frame
+                .iter()
+                .flat_map(|c| ["--cue-frame".to_string(), c.to_string()]),
+        )
         .args(
             setup
                 .allowed_contacts
@@ -265,7 +281,8 @@ fn clip_config(setup: &ExperimentSetup, clip: &Clip, link: &Path) -> Result<Daem
     );
     let cfg = DaemonConfig::from_toml_str(&text, Path::new("."))
         .map_err(|e| format!("the clip's config: {e}"))?;
-    cfg.validate().map_err(|e| format!("the clip's config: {e}"))?;
+    cfg.validate()
+        .map_err(|e| format!("the clip's config: {e}"))?;
     Ok(cfg)
 }
 
@@ -283,6 +300,7 @@ pub fn run_clip(
 ) -> ClipRow {
     let mut row = ClipRow {
         id: clip.id.clone(),
+        class: clip.class.clone(),
         prompt: clip.prompt.clone(),
         partner_frames: clip.motion.len(),
         ..Default::default()
@@ -322,14 +340,9 @@ fn run_clip_inner(
         .retargeter(config.robot.mode)
         .map_err(|e| e.to_string())?;
     let mut sessions = Vec::new();
-    let group = crate::hardware::open_group(
-        &config,
-        &files,
-        &retargeter,
-        clock.clone(),
-        &mut sessions,
-    )
-    .map_err(|e| format!("the robot's bus: {e}"))?;
+    let group =
+        crate::hardware::open_group(&config, &files, &retargeter, clock.clone(), &mut sessions)
+            .map_err(|e| format!("the robot's bus: {e}"))?;
     let limits = files
         .safety_limits(group.joint_names(), &config.safety)
         .map_err(|e| e.to_string())?;
@@ -349,15 +362,24 @@ fn run_clip_inner(
         },
     )
     .map_err(|e| e.to_string())?;
-    control.start().map_err(|e| format!("enabling the robot: {e}"))?;
+    control
+        .start()
+        .map_err(|e| format!("enabling the robot: {e}"))?;
 
     let settings = GeneratorSettings::from_config(&config);
     let generator = ModelGenerator::new(model, encoder, &clip.prompt, &settings)
         .map_err(|e| format!("the engine: {e}"))?;
     let mut engine = EngineCore::new(generator, clock.clone(), config.model.deadline_factor);
+    // Past its last frame the partner stands still and is still tracked (as the sidecar
+    // shows and streams it): the last pose repeated through the tail.
+    let mut held = clip.motion.frames().to_vec();
+    let last = *held.last().ok_or("the partner's motion has no frames")?;
+    let extra = (f64::from(clip.motion.fps()) * (setup.tail_s + 1.0)).ceil() as usize;
+    held.extend(std::iter::repeat_n(last, extra));
+    let held = Motion::new(clip.motion.fps(), held).map_err(|e| e.to_string())?;
     let mut source = ReplaySource::from_motion(
         clip.id.clone(),
-        clip.motion.clone(),
+        held,
         ReplayOptions::default(),
         clock.clone(),
     )

@@ -86,9 +86,7 @@ pub struct RecordError {
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ReplayInput {
     /// The measured state the control loop started from (before its first tick).
-    Start {
-        state: symoflow_drivers::JointState,
-    },
+    Start { state: symoflow_drivers::JointState },
     /// A frame the engine took from ingest.
     EngineFrame {
         index: u64,
@@ -290,7 +288,10 @@ struct Channels {
 
 /// Opens `path` (created or truncated) and starts the writer; `meta` goes into the metadata
 /// record (its `epoch_ns` is the wall-clock time of daemon time zero).
-pub fn start(path: &Path, meta: &RecordingMeta) -> Result<(Recorder, RecordingThread), RecordError> {
+pub fn start(
+    path: &Path,
+    meta: &RecordingMeta,
+) -> Result<(Recorder, RecordingThread), RecordError> {
     let robot = meta.robot.as_str();
     let joints = meta.joints.clone();
     let epoch = UNIX_EPOCH + Duration::from_nanos(meta.epoch_ns);

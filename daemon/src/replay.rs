@@ -285,9 +285,7 @@ pub fn replay(rec: &Recording, source: PlanSource) -> Result<ReplayReport, Repla
         PlanSource::Recorded => (None, rec.plans.clone()),
     };
     let control = rerun_control(rec, &config, &plans)?;
-    let reproduced = engine
-        .as_ref()
-        .is_none_or(|e| e.first_difference.is_none())
+    let reproduced = engine.as_ref().is_none_or(|e| e.first_difference.is_none())
         && control.first_difference.is_none();
     Ok(ReplayReport {
         recording: rec.path.clone(),
@@ -312,7 +310,11 @@ fn frame_diff(a: &Frame, b: &Frame) -> f64 {
         d = d.max(f64::from((*p - *q).abs().max_element()));
     }
     for (p, q) in a.rotations.iter().zip(&b.rotations) {
-        d = d.max(f64::from((glam::Vec4::from(*p) - glam::Vec4::from(*q)).abs().max_element()));
+        d = d.max(f64::from(
+            (glam::Vec4::from(*p) - glam::Vec4::from(*q))
+                .abs()
+                .max_element(),
+        ));
     }
     d
 }
@@ -359,15 +361,21 @@ fn rerun_engine(
                     let plan = core.step();
                     let note = |out: &mut EngineReplay, what: String| {
                         if out.first_difference.is_none() {
-                            out.first_difference =
-                                Some(format!("hop {} (t = {:.3} s): {what}", out.hops, t.as_secs_f64()));
+                            out.first_difference = Some(format!(
+                                "hop {} (t = {:.3} s): {what}",
+                                out.hops,
+                                t.as_secs_f64()
+                            ));
                         }
                     };
                     match (plan, plan_id) {
                         (None, None) => {}
                         (None, Some(id)) => note(&mut out, format!("plan {id} was not made")),
                         (Some(p), None) => {
-                            note(&mut out, format!("made plan {} the live engine did not", p.id));
+                            note(
+                                &mut out,
+                                format!("made plan {} the live engine did not", p.id),
+                            );
                         }
                         (Some(p), Some(id)) => {
                             out.plans += 1;
@@ -411,7 +419,11 @@ fn compare_plan(
     if p.frames.len() != r.frames.len() {
         note(
             out,
-            format!("plan {id}: {} frames / {} recorded", p.frames.len(), r.frames.len()),
+            format!(
+                "plan {id}: {} frames / {} recorded",
+                p.frames.len(),
+                r.frames.len()
+            ),
         );
         return;
     }
@@ -720,6 +732,9 @@ mod tests {
         let e = Recording::read(&dir.path().join("missing.mcap"))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("missing.mcap") && e.contains("cannot read"), "{e}");
+        assert!(
+            e.contains("missing.mcap") && e.contains("cannot read"),
+            "{e}"
+        );
     }
 }

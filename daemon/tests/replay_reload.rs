@@ -53,9 +53,9 @@ fn a_reload_mid_run_replays_to_the_same_plans_and_commands() {
     assert_eq!(limits.len(), 1, "{limits:?}");
     assert_eq!(limits[0].1, Some(0.8));
     assert!(
-        rec.inputs
-            .iter()
-            .any(|(_, _, i)| matches!(i, ReplayInput::Prompt { text } if text.contains("handshake"))),
+        rec.inputs.iter().any(
+            |(_, _, i)| matches!(i, ReplayInput::Prompt { text } if text.contains("handshake"))
+        ),
         "the prompt change is an engine input"
     );
     let r = replay(&rec, PlanSource::Rerun).unwrap();

@@ -129,7 +129,10 @@ fn a_recorded_run_reads_back_in_foxglove_mcap_and_rosbags() {
         report["engine"]["plans_published"].as_u64().unwrap()
     );
     assert!(n("/symoflow/op3/plan") >= report["control"]["plans_taken"].as_u64().unwrap());
-    assert!(n("/symoflow/op3/replay") > n("/symoflow/op3/plan"), "{counts:?}");
+    assert!(
+        n("/symoflow/op3/replay") > n("/symoflow/op3/plan"),
+        "{counts:?}"
+    );
     assert!(n("/symoflow/op3/status") >= 3, "{counts:?}");
     assert!(n("/symoflow/op3/events") >= 2, "{counts:?}");
     assert!(

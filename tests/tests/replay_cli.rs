@@ -121,7 +121,11 @@ fn a_recorded_run_with_an_estop_replays_to_the_same_plans_and_commands() {
 
     // The recorded plans alone (no model): the control loop reproduces too.
     let (out, r) = replay_cli(&file, dir.path(), &["--plans", "recorded"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(r["plans"], "recorded");
     assert!(r["engine"].is_null());
     assert_eq!(r["reproduced"], true, "{r}");
@@ -218,7 +222,10 @@ fn a_recording_cut_short_by_sigkill_replays_up_to_its_cut() {
         span > killed_after - 2.0,
         "{span} s replayed of {killed_after} s"
     );
-    assert!(r["control"]["commands_equal"].as_u64().unwrap() > 100, "{r}");
+    assert!(
+        r["control"]["commands_equal"].as_u64().unwrap() > 100,
+        "{r}"
+    );
 }
 
 #[test]
@@ -253,7 +260,11 @@ fn video_frames(path: &Path) -> (usize, usize, usize) {
         ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: Vec<usize> = String::from_utf8_lossy(&out.stdout)
         .split_whitespace()
         .map(|x| x.parse().unwrap())
@@ -267,7 +278,14 @@ fn render_writes_a_video_of_a_recording_even_one_cut_short() {
     let file = record(dir.path(), "run.mcap", 3.0, false);
     let video = dir.path().join("out/run.mp4");
     let out = symoflow(
-        &["render", path_str(&file), "--out", path_str(&video), "--fps", "10"],
+        &[
+            "render",
+            path_str(&file),
+            "--out",
+            path_str(&video),
+            "--fps",
+            "10",
+        ],
         dir.path(),
     );
     assert!(
@@ -288,12 +306,26 @@ fn render_writes_a_video_of_a_recording_even_one_cut_short() {
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let video = dir.path().join("cut.gif");
     let out = symoflow(
-        &["render", path_str(&cut), "--out", path_str(&video), "--fps", "10"],
+        &[
+            "render",
+            path_str(&cut),
+            "--out",
+            path_str(&video),
+            "--fps",
+            "10",
+        ],
         dir.path(),
     );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let (cut_frames, _, _) = video_frames(&video);
-    assert!(cut_frames >= 5 && cut_frames < frames, "{cut_frames} of {frames}");
+    assert!(
+        cut_frames >= 5 && cut_frames < frames,
+        "{cut_frames} of {frames}"
+    );
 
     // Not a recording: refused by name, nothing written.
     let junk = dir.path().join("junk.mcap");

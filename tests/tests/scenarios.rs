@@ -752,7 +752,10 @@ fn assert_replays(o: &Outcome) {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(r["control"]["commands_equal"].as_u64().unwrap() > 100, "{r}");
+    assert!(
+        r["control"]["commands_equal"].as_u64().unwrap() > 100,
+        "{r}"
+    );
 }
 
 fn assert_common(o: &Outcome) {

@@ -20,9 +20,11 @@ pub struct ExperimentArgs {
     /// The split of an InterHuman folder: train, val, test or all.
     #[arg(long, default_value = "test")]
     pub split: String,
-    /// Which person of an InterHuman clip is the partner (the robot plays the other): 1 or 2.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
-    pub partner: u8,
+    /// Which person of an InterHuman clip is the partner (the robot plays the other): 1, 2,
+    /// or `actor` (the one who acts first, from a synthetic set's synth_meta.json, which also
+    /// gives the cue; person 1 where the folder has none).
+    #[arg(long, default_value = "actor", value_parser = ["actor", "1", "2"])]
+    pub partner: String,
     /// At most this many clips (the first, in the split's order).
     #[arg(long)]
     pub clips: Option<usize>,
@@ -95,7 +97,10 @@ struct Stats {
 
 fn stats(mut v: Vec<f64>) -> Stats {
     v.sort_by(f64::total_cmp);
-    let q = |p: f64| v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied();
+    let q = |p: f64| {
+        v.get(((v.len() as f64 - 1.0) * p).round() as usize)
+            .copied()
+    };
     Stats {
         n: v.len(),
         median: q(0.5),
@@ -104,8 +109,37 @@ fn stats(mut v: Vec<f64>) -> Stats {
     }
 }
 
-/// The clips of `dataset`: an InterHuman layout or a folder of BVH files.
-fn list_clips(a: &ExperimentArgs, work: &Path) -> Result<Vec<Clip>> {
+/// A synthetic set's `synth_meta.json` by clip id (empty for other folders).
+fn synth_meta(
+    dataset: &Path,
+) -> Result<std::collections::BTreeMap<String, symoflow_motion::synth::ClipMeta>> {
+    let path = dataset.join(symoflow_motion::synth::META_FILE);
+    if !path.is_file() {
+        return Ok(Default::default());
+    }
+    #[derive(serde::Deserialize)]
+    struct File {
+        meta: Vec<symoflow_motion::synth::ClipMeta>,
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let f: File = serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    Ok(f.meta.into_iter().map(|m| (m.id.clone(), m)).collect())
+}
+
+/// The row of a clip that could not be read.
+fn failed(id: &str, class: Option<String>, error: String) -> ClipRow {
+    ClipRow {
+        id: id.to_string(),
+        class,
+        error: Some(error),
+        ..Default::default()
+    }
+}
+
+/// The clips of `dataset`: an InterHuman layout or a folder of BVH files; a clip that cannot
+/// be read is its failed row.
+fn list_clips(a: &ExperimentArgs, work: &Path) -> Result<Vec<Result<Clip, ClipRow>>> {
     let ih = InterHumanDir::new(&a.dataset);
     let mut clips = Vec::new();
     if ih.looks_valid() {
@@ -118,24 +152,47 @@ fn list_clips(a: &ExperimentArgs, work: &Path) -> Result<Vec<Clip>> {
                 .map_err(|e: String| anyhow::anyhow!("--split {}: {e}", a.split))?;
             ih.split_ids(split)?
         };
+        let meta = synth_meta(&a.dataset)?;
         for id in ids.into_iter().take(a.clips.unwrap_or(usize::MAX)) {
-            let person_file = ih.person_path(usize::from(a.partner), &id);
-            let motion = read_motion_file(&person_file, &MotionReadOptions::default())
-                .with_context(|| format!("clip {id}: {}", person_file.display()))?;
-            let prompt = match &a.prompt {
-                Some(p) => p.clone(),
-                None => ih
-                    .read_clip(&id)
+            let m = meta.get(&id);
+            let person = match a.partner.as_str() {
+                "2" => 2,
+                "actor" => m.map_or(1, |m| m.actor + 1),
+                _ => 1,
+            };
+            // The cue is the actor's: known only when the partner is the actor.
+            let cue_frame = m.filter(|m| m.actor + 1 == person).map(|m| m.cue_frame);
+            let class = m.map(|m| m.class.clone());
+            let person_file = ih.person_path(person, &id);
+            let motion = match read_motion_file(&person_file, &MotionReadOptions::default()) {
+                Ok(m) => m,
+                Err(e) => {
+                    clips.push(Err(failed(
+                        &id,
+                        class,
+                        format!("{}: {e}", person_file.display()),
+                    )));
+                    continue;
+                }
+            };
+            let caption = || {
+                ih.read_clip(&id)
                     .ok()
                     .and_then(|c| c.captions.into_iter().find(|c| !c.trim().is_empty()))
-                    .with_context(|| format!("clip {id}: no caption in {}", ih.annot_path(&id).display()))?,
             };
-            clips.push(Clip {
+            let Some(prompt) = a.prompt.clone().or_else(caption) else {
+                let e = format!("no caption in {}", ih.annot_path(&id).display());
+                clips.push(Err(failed(&id, class, e)));
+                continue;
+            };
+            clips.push(Ok(Clip {
                 id,
                 motion,
                 person_file,
                 prompt,
-            });
+                cue_frame,
+                class,
+            }));
         }
     } else if a.dataset.is_dir() {
         if a.split != "test" {
@@ -159,14 +216,19 @@ fn list_clips(a: &ExperimentArgs, work: &Path) -> Result<Vec<Clip>> {
             let id = f
                 .file_stem()
                 .map_or_else(|| "clip".into(), |s| s.to_string_lossy().into_owned());
-            let motion = read_motion_file(&f, &MotionReadOptions::default())
-                .with_context(|| format!("{}", f.display()))?;
+            let motion = match read_motion_file(&f, &MotionReadOptions::default()) {
+                Ok(m) => m,
+                Err(e) => {
+                    clips.push(Err(failed(&id, None, format!("{}: {e}", f.display()))));
+                    continue;
+                }
+            };
             // The sidecar plays InterHuman person files: the motion written as one.
             let person_file = work.join("partners").join(format!("{id}.npy"));
             std::fs::create_dir_all(work.join("partners"))?;
             write_person(&person_file, &motion)
                 .with_context(|| format!("writing {}", person_file.display()))?;
-            clips.push(Clip {
+            clips.push(Ok(Clip {
                 id,
                 motion,
                 person_file,
@@ -174,13 +236,19 @@ fn list_clips(a: &ExperimentArgs, work: &Path) -> Result<Vec<Clip>> {
                     .prompt
                     .clone()
                     .unwrap_or_else(|| "Two people interact.".into()),
-            });
+                cue_frame: None,
+                class: None,
+            }));
         }
     } else {
         bail!("{}: no such dataset folder", a.dataset.display());
     }
     if clips.is_empty() {
-        bail!("{}: the split {} has no clips", a.dataset.display(), a.split);
+        bail!(
+            "{}: the split {} has no clips",
+            a.dataset.display(),
+            a.split
+        );
     }
     Ok(clips)
 }
@@ -191,13 +259,14 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 
 fn table(rows: &[ClipRow]) -> String {
     let mut t = String::from(
-        "| clip | speed | cue s | onset latency s | min separation m | contacts (disallowed samples) | limit violations | self-collision steps | tracking RMS max rad | interventions | hop ms | error |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| clip | class | speed | cue s | onset latency s | min separation m | contacts (disallowed samples) | limit violations | self-collision steps | tracking RMS max rad | interventions | hop ms | error |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         t.push_str(&format!(
-            "| {} | {:.1}x | {} | {} | {} | {} ({}) | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {:.1}x | {} | {} | {} | {} ({}) | {} | {} | {} | {} | {} | {} |\n",
             r.id,
+            r.class.as_deref().unwrap_or("-"),
             r.speed,
             opt(r.cue_s, 2),
             opt(r.onset_latency_s, 3),
@@ -217,15 +286,16 @@ fn table(rows: &[ClipRow]) -> String {
 
 fn csv(rows: &[ClipRow]) -> String {
     let mut t = String::from(
-        "clip,sim_s,wall_s,speed,cue_s,onset_s,onset_latency_s,min_separation_m,contact_pairs,\
+        "clip,class,sim_s,wall_s,speed,cue_s,onset_s,onset_latency_s,min_separation_m,contact_pairs,\
          contact_samples,disallowed_contact_samples,limit_violations,self_collision_steps,\
          tracking_rms_max_rad,intervention_ticks,hops,overruns,hop_ms_median,error\n",
     );
     let o = |v: Option<f64>| v.map_or_else(String::new, |x| x.to_string());
     for r in rows {
         t.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"\n",
             r.id,
+            r.class.as_deref().unwrap_or(""),
             r.sim_s,
             r.wall_s,
             r.speed,
@@ -253,9 +323,10 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
     if !(a.lead_s.is_finite() && a.lead_s >= 0.0 && a.tail_s.is_finite() && a.tail_s >= 0.0) {
         bail!("--lead-s and --tail-s must be finite and >= 0");
     }
+    symoflow_daemon::experiment::steps_per_sync(a.control_hz).map_err(|e| anyhow::anyhow!(e))?;
     let python = a.python.clone().unwrap_or_else(|| {
-        let venv = std::env::var_os("SYMOFLOW_VENV")
-            .map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
+        let venv =
+            std::env::var_os("SYMOFLOW_VENV").map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
         symoflow_daemon::paths::source_tree()
             .join(venv)
             .join("bin/python")
@@ -303,20 +374,28 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let rows: Vec<ClipRow> = pool.install(|| -> Result<Vec<ClipRow>> {
-        let (model, _) = symoflow_daemon::daemon::load_model(&base).map_err(|e| anyhow::anyhow!(e))?;
+        let (model, _) =
+            symoflow_daemon::daemon::load_model(&base).map_err(|e| anyhow::anyhow!(e))?;
         let mut rows = Vec::new();
-        for clip in &clips {
-            bar.set_message(clip.id.clone());
-            let row = match symoflow_daemon::daemon::text_encoder(&base, &model) {
-                Ok(encoder) => run_clip(&setup, &model, encoder, clip, &out.join("clips").join(&clip.id)),
-                Err(e) => ClipRow {
-                    id: clip.id.clone(),
-                    error: Some(e),
-                    ..Default::default()
-                },
+        for entry in &clips {
+            let row = match entry {
+                Err(row) => row.clone(),
+                Ok(clip) => {
+                    bar.set_message(clip.id.clone());
+                    match symoflow_daemon::daemon::text_encoder(&base, &model) {
+                        Ok(encoder) => run_clip(
+                            &setup,
+                            &model,
+                            encoder,
+                            clip,
+                            &out.join("clips").join(&clip.id),
+                        ),
+                        Err(e) => failed(&clip.id, clip.class.clone(), e),
+                    }
+                }
             };
             if let Some(e) = &row.error {
-                bar.println(format!("clip {}: FAILED: {e}", clip.id));
+                bar.println(format!("clip {}: FAILED: {e}", row.id));
             }
             rows.push(row);
             bar.inc(1);

@@ -114,8 +114,8 @@ pub fn render(args: &RenderArgs) -> Result<()> {
     }
     let sim = symoflow_daemon::paths::source_tree().join("sim");
     let python = args.python.clone().unwrap_or_else(|| {
-        let venv = std::env::var_os("SYMOFLOW_VENV")
-            .map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
+        let venv =
+            std::env::var_os("SYMOFLOW_VENV").map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
         symoflow_daemon::paths::source_tree()
             .join(venv)
             .join("bin/python")
