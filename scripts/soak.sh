@@ -7,7 +7,8 @@
 # frames and drops, engine hops and overruns, command latency, the sidecar's real-time factor.
 # --bus zenoh: the same OP3 through JointState over zenoh (the daemon does not wait for the
 # sidecar's answer there, as it does on the Dynamixel bus).
-# Usage: scripts/soak.sh [--minutes M] [--control-hz HZ] [--input-hz HZ] [--bus dynamixel|zenoh]
+# The daemon is the release binary (target/release/symoflow, built first); --dev: the dev one.
+# Usage: scripts/soak.sh [--minutes M] [--control-hz HZ] [--input-hz HZ] [--bus dynamixel|zenoh] [--dev]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -15,13 +16,15 @@ minutes=10
 control_hz=500
 input_hz=120
 bus=dynamixel
+profile=release
 while [ $# -gt 0 ]; do
   case "$1" in
     --minutes) minutes="${2:?--minutes needs a value}"; shift 2 ;;
     --control-hz) control_hz="${2:?--control-hz needs a value}"; shift 2 ;;
     --input-hz) input_hz="${2:?--input-hz needs a value}"; shift 2 ;;
     --bus) bus="${2:?--bus needs a value}"; shift 2 ;;
-    -h|--help) sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --dev) profile=debug; shift ;;
+    -h|--help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "soak: unknown option '$1' (--help for usage)" >&2; exit 2 ;;
   esac
 done
@@ -43,7 +46,11 @@ if [ "$steps" = 0 ]; then
 fi
 
 scripts/setup-python.sh
-cargo build --workspace --all-targets
+if [ "$profile" = release ]; then
+  cargo build --release -p symoflow-daemon --bin symoflow
+else
+  cargo build --workspace --all-targets
+fi
 venv="${SYMOFLOW_VENV:-.venv}"; case "$venv" in /*) ;; *) venv="$PWD/$venv" ;; esac
 out="$PWD/out/soak"
 rm -rf "$out"
@@ -70,6 +77,9 @@ prompt = "One person waves, and the other waves back."
 
 [control]
 rate_hz = $control_hz
+# The control thread under SCHED_FIFO (root here; else an rtprio limit): the sidecar and the
+# model share these cores with it.
+realtime_priority = 80
 
 EOF
 if [ "$bus" = dynamixel ]; then
@@ -115,7 +125,7 @@ if [ ! -e "$out/sidecar.ready" ]; then
 fi
 
 echo "soak: $minutes min, $bus bus, control $control_hz Hz, partner $input_hz Hz; figures in $out/soak.json"
-SYMOFLOW_RUNTIME_DIR="$out/run" target/debug/symoflow run --config "$out/op3-soak.toml" \
+SYMOFLOW_RUNTIME_DIR="$out/run" "target/$profile/symoflow" run --config "$out/op3-soak.toml" \
   --duration "$duration_s" --report "$out/daemon-report.json" --quiet \
   > "$out/daemon.log" 2>&1 &
 daemon=$!
@@ -132,12 +142,12 @@ wait "$daemon" || status=$?
 kill -TERM "$sidecar" 2>/dev/null || true
 for _ in $(seq 1 150); do kill -0 "$sidecar" 2>/dev/null || break; sleep 0.1; done
 
-"$venv/bin/python" - "$out" "$status" "$minutes" "$control_hz" "$input_hz" "$bus" <<'EOF'
+"$venv/bin/python" - "$out" "$status" "$minutes" "$control_hz" "$input_hz" "$bus" "$profile" <<'EOF'
 import json, pathlib, sys
 
 out, status = pathlib.Path(sys.argv[1]), int(sys.argv[2])
 minutes, control_hz, input_hz = float(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5])
-bus = sys.argv[6]
+bus, profile = sys.argv[6], sys.argv[7]
 d = json.loads((out / "daemon-report.json").read_text())
 s = json.loads((out / "sidecar-report.json").read_text())
 rss = [tuple(map(float, l.split("\t"))) for l in (out / "rss.tsv").read_text().split("\n") if l]
@@ -147,6 +157,7 @@ c, i, e = d["control"], d["input"], d["engine"]
 ticks, missed = c["ticks"], c["missed_ticks"]
 fig = {
     "minutes": minutes, "bus": bus, "control_hz": control_hz, "input_hz": input_hz,
+    "daemon_profile": profile,
     "daemon_exit_status": status, "daemon_exit": d.get("exit"),
     "control_ticks": ticks, "missed_ticks": missed,
     "missed_ticks_percent": 100.0 * missed / ticks if ticks else None,
@@ -155,6 +166,10 @@ fig = {
     "interventions": c["safety"]["interventions"],
     "partner_received": i["received"], "partner_ingested": i["ingested"], "partner_drops": i["drops"],
     "engine_hops": e["hops"], "engine_overruns": e["overruns"], "hop_ms": e["hop_ms"],
+    "engine_resyncs": e.get("resyncs"),
+    "control_realtime_priority": c.get("realtime_priority"),
+    "control_realtime_error": c.get("realtime_error"),
+    "control_states": c.get("state"),
     "rss_mb_first_minute_max": max(first) / 1024 if first else None,
     "rss_mb_last_minute_max": max(last) / 1024 if last else None,
     "rss_mb_samples": [[t, kb / 1024] for t, kb in rss],

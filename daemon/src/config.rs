@@ -354,6 +354,12 @@ pub struct ControlSection {
     /// Ramp from the held pose to the first plan, s (0..=10).
     #[serde(default = "default_soft_start")]
     pub soft_start_s: f64,
+    /// Run the control thread under SCHED_FIFO at this priority (1..=99) so the model's
+    /// threads and other processes cannot delay a tick; needs CAP_SYS_NICE (root, or an
+    /// `rtprio` limit in /etc/security/limits.conf). Refused by the system: the daemon runs
+    /// at normal priority, warns, and the status says why. [default: normal priority]
+    #[serde(default)]
+    pub realtime_priority: Option<u8>,
 }
 
 impl Default for ControlSection {
@@ -362,6 +368,7 @@ impl Default for ControlSection {
             rate_hz: DEFAULT_CONTROL_RATE_HZ,
             crossfade_ms: DEFAULT_CROSSFADE_MS,
             soft_start_s: DEFAULT_SOFT_START_S,
+            realtime_priority: None,
         }
     }
 }
@@ -713,6 +720,9 @@ impl DaemonConfig {
         )?;
         in_range("control.crossfade_ms", c.crossfade_ms, 0.0, 1000.0)?;
         in_range("control.soft_start_s", c.soft_start_s, 0.0, 10.0)?;
+        if let Some(p) = c.realtime_priority {
+            in_range("control.realtime_priority", f64::from(p), 1.0, 99.0)?;
+        }
         if let DriverSection::Can { buses, kp, kd, .. } = &self.driver {
             if buses.is_empty() {
                 return Err(ConfigError::new(
@@ -900,6 +910,19 @@ kind = "mock"
             c.resolve(c.partner.file.as_deref().unwrap()),
             Path::new("/cfg/wave.npy")
         );
+    }
+
+    #[test]
+    fn a_realtime_priority_outside_1_to_99_is_refused_by_key() {
+        for bad in ["0", "100"] {
+            let e = parse(&format!("{MINIMAL}\n[control]\nrealtime_priority = {bad}\n")).unwrap_err();
+            assert!(e.contains("control.realtime_priority") && e.contains("1..=99"), "{e}");
+        }
+        let e = parse(&format!("{MINIMAL}\n[control]\nrealtime_priority = 300\n")).unwrap_err();
+        assert!(e.contains("realtime_priority"), "{e}");
+        let c = parse(&format!("{MINIMAL}\n[control]\nrealtime_priority = 80\n")).unwrap();
+        assert_eq!(c.control.realtime_priority, Some(80));
+        assert_eq!(parse(MINIMAL).unwrap().control.realtime_priority, None);
     }
 
     #[test]

@@ -82,6 +82,10 @@ pub enum ControlState {
 pub struct ControlStats {
     pub state: ControlState,
     pub rate_hz: f64,
+    /// The control thread's SCHED_FIFO priority in force (None: normal scheduling), and why
+    /// a requested one was refused.
+    pub realtime_priority: Option<u8>,
+    pub realtime_error: Option<String>,
     pub ticks: u64,
     pub missed_ticks: u64,
     /// Tick start minus its scheduled time, ms.
@@ -582,6 +586,39 @@ impl ControlCore {
             tracing::error!(error = %e, "stopping the driver failed");
         }
         self.stats.state = ControlState::Stopped;
+    }
+
+    /// Puts the calling thread (the control loop's) under SCHED_FIFO at `priority`; a refusal
+    /// is logged and kept in the stats (the loop then runs at normal priority).
+    pub fn set_realtime(&mut self, priority: u8) {
+        use thread_priority::{
+            RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue,
+            ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
+        };
+        let result = ThreadPriorityValue::try_from(priority)
+            .map_err(|e| e.to_string())
+            .and_then(|v| {
+                set_thread_priority_and_policy(
+                    thread_native_id(),
+                    ThreadPriority::Crossplatform(v),
+                    ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+                )
+                .map_err(|e| format!("{e:?}"))
+            });
+        match result {
+            Ok(()) => {
+                self.stats.realtime_priority = Some(priority);
+                tracing::info!(priority, "control thread under SCHED_FIFO");
+            }
+            Err(e) => {
+                let e = format!(
+                    "SCHED_FIFO priority {priority} refused ({e}): needs CAP_SYS_NICE or an \
+                     rtprio limit; running at normal priority"
+                );
+                tracing::warn!("{e}");
+                self.stats.realtime_error = Some(e);
+            }
+        }
     }
 
     /// The loop at a fixed rate until `stop` or a driver fault; publishes its stats.

@@ -322,11 +322,15 @@ impl Daemon {
         control.start()?;
         {
             let (clock, stop, shared) = (clock.clone(), stop.clone(), shared.clone());
+            let realtime = config.control.realtime_priority;
             threads.push((
                 "control".to_string(),
                 std::thread::Builder::new()
                     .name("symoflow-control".into())
                     .spawn(move || {
+                        if let Some(p) = realtime {
+                            control.set_realtime(p);
+                        }
                         if let Err(e) = control.run(clock.as_ref(), &stop, &shared.control) {
                             tracing::error!(error = %e, "control loop ended on a driver fault");
                             shared.set_exit(ExitReason::DriverFault);

@@ -50,3 +50,16 @@ pub fn default_model_threads() -> usize {
         .saturating_sub(1)
         .max(1)
 }
+
+/// The sidecar's Python: the venv `scripts/setup-python.sh` makes (`$SYMOFLOW_VENV`, else
+/// `.venv`; a relative path is taken from the source tree).
+pub fn venv_python() -> PathBuf {
+    let venv =
+        std::env::var_os("SYMOFLOW_VENV").map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
+    source_tree().join(venv).join("bin/python")
+}
+
+/// The sidecar's source folder (`python -m symoflow_sim` runs there).
+pub fn sim_dir() -> PathBuf {
+    source_tree().join("sim")
+}

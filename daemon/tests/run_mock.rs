@@ -114,3 +114,20 @@ fn the_pipeline_bench_measures_every_figure() {
     let json = serde_json::to_value(&b).unwrap();
     assert!(json["goals"]["command_latency_p99_ms"][0].as_f64() == Some(2.0));
 }
+
+/// `control.realtime_priority`: the control thread runs under SCHED_FIFO, or the status says
+/// why not (never silently at normal priority); the robot runs either way.
+#[test]
+fn a_realtime_control_thread_is_applied_or_its_refusal_reported() {
+    let mut c = config("wave.npy");
+    c.control.realtime_priority = Some(20);
+    let d = Daemon::start(c, Arc::new(SystemClock)).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let s = d.shutdown();
+    assert!(s.control.ticks > 50, "{}", s.control.ticks);
+    match (s.control.realtime_priority, &s.control.realtime_error) {
+        (Some(20), None) => {}
+        (None, Some(e)) => assert!(e.contains("SCHED_FIFO priority 20 refused"), "{e}"),
+        other => panic!("neither applied nor refused: {other:?}"),
+    }
+}

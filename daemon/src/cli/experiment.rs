@@ -324,13 +324,10 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
         bail!("--lead-s and --tail-s must be finite and >= 0");
     }
     symoflow_daemon::experiment::steps_per_sync(a.control_hz).map_err(|e| anyhow::anyhow!(e))?;
-    let python = a.python.clone().unwrap_or_else(|| {
-        let venv =
-            std::env::var_os("SYMOFLOW_VENV").map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
-        symoflow_daemon::paths::source_tree()
-            .join(venv)
-            .join("bin/python")
-    });
+    let python = a
+        .python
+        .clone()
+        .unwrap_or_else(symoflow_daemon::paths::venv_python);
     if !python.is_file() {
         bail!(
             "{}: no Python with the sidecar's packages there (run scripts/setup-python.sh, or \
@@ -349,7 +346,7 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
         position_m: [1.2, 0.0, 0.0],
         yaw_rad: std::f64::consts::PI,
         python,
-        sim_dir: symoflow_daemon::paths::source_tree().join("sim"),
+        sim_dir: symoflow_daemon::paths::sim_dir(),
         model_toml: String::new(),
         allowed_contacts: a.allowed_contact.clone(),
     };

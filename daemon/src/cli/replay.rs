@@ -112,14 +112,11 @@ pub fn render(args: &RenderArgs) -> Result<()> {
     if !args.file.is_file() {
         bail!("{}: no such recording", args.file.display());
     }
-    let sim = symoflow_daemon::paths::source_tree().join("sim");
-    let python = args.python.clone().unwrap_or_else(|| {
-        let venv =
-            std::env::var_os("SYMOFLOW_VENV").map_or_else(|| PathBuf::from(".venv"), PathBuf::from);
-        symoflow_daemon::paths::source_tree()
-            .join(venv)
-            .join("bin/python")
-    });
+    let sim = symoflow_daemon::paths::sim_dir();
+    let python = args
+        .python
+        .clone()
+        .unwrap_or_else(symoflow_daemon::paths::venv_python);
     if !python.is_file() {
         bail!(
             "{}: no Python with the sidecar's packages there (run scripts/setup-python.sh, or \

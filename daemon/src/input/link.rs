@@ -285,3 +285,41 @@ mod tests {
         assert_eq!(m.status(Duration::ZERO).reconnects, 1);
     }
 }
+
+/// "Nothing ever arrived" from a UDP stream: due once, when nothing was heard in three link
+/// timeouts since the source opened (the user's firewall or streamer settings, named in the
+/// caller's warning).
+#[derive(Debug, Clone, Copy)]
+pub struct SilenceWarning {
+    opened: std::time::Instant,
+    logged: bool,
+}
+
+impl SilenceWarning {
+    pub fn new() -> Self {
+        Self {
+            opened: std::time::Instant::now(),
+            logged: false,
+        }
+    }
+
+    /// Whether to warn now (true at most once).
+    pub fn due(
+        &mut self,
+        now: std::time::Instant,
+        last_heard: Option<std::time::Instant>,
+        link_timeout: Duration,
+    ) -> bool {
+        let due = last_heard.is_none()
+            && !self.logged
+            && now.duration_since(self.opened) > 3 * link_timeout;
+        self.logged |= due;
+        due
+    }
+}
+
+impl Default for SilenceWarning {
+    fn default() -> Self {
+        Self::new()
+    }
+}

@@ -165,9 +165,8 @@ pub struct MxtpSource {
     reassembler: Reassembler,
     last_counter: Option<u32>,
     last_heard: Option<Instant>,
-    /// When the source opened, and whether "nothing ever arrived" was logged.
-    opened: Instant,
-    silence_logged: bool,
+    /// "Nothing ever arrived", logged once.
+    silence: crate::input::link::SilenceWarning,
     timeline: Timeline,
     link: LinkMonitor,
     pending: Vec<DropReason>,
@@ -217,8 +216,7 @@ impl MxtpSource {
             reassembler: Reassembler::default(),
             last_counter: None,
             last_heard: None,
-            opened: Instant::now(),
-            silence_logged: false,
+            silence: crate::input::link::SilenceWarning::new(),
             timeline: Timeline::default(),
             pending: Vec::new(),
             buf: vec![0u8; 65_536],
@@ -351,11 +349,7 @@ impl PartnerSource for MxtpSource {
         let link_timeout = Duration::from_millis(self.config.link_timeout_ms);
         loop {
             let now = Instant::now();
-            if self.last_heard.is_none()
-                && !self.silence_logged
-                && now.duration_since(self.opened) > 3 * link_timeout
-            {
-                self.silence_logged = true;
+            if self.silence.due(now, self.last_heard, link_timeout) {
                 tracing::warn!(
                     endpoint = %self.name,
                     "no MXTP datagram yet (is MVN's network streamer sending UDP here, and is \

@@ -306,9 +306,8 @@ pub struct NatNetSource {
     /// Skeletons (by id) the preset could not map, with the joint that failed.
     unmappable: Option<(i32, Joint)>,
     last_heard: Option<Instant>,
-    /// When the source opened, and whether "the server never answered" was logged.
-    opened: Instant,
-    silence_logged: bool,
+    /// "The server never answered", logged once.
+    silence: crate::input::link::SilenceWarning,
     last_ping: Option<Instant>,
     last_modeldef_request: Option<Instant>,
     last_keep_alive: Option<Instant>,
@@ -387,8 +386,7 @@ impl NatNetSource {
             followed: None,
             unmappable: None,
             last_heard: None,
-            opened: Instant::now(),
-            silence_logged: false,
+            silence: crate::input::link::SilenceWarning::new(),
             last_ping: None,
             last_modeldef_request: None,
             last_keep_alive: None,
@@ -430,11 +428,7 @@ impl NatNetSource {
         let lost = self
             .last_heard
             .is_none_or(|t| now.duration_since(t) > timeout);
-        if self.last_heard.is_none()
-            && !self.silence_logged
-            && now.duration_since(self.opened) > 3 * timeout
-        {
-            self.silence_logged = true;
+        if self.silence.due(now, self.last_heard, timeout) {
             tracing::warn!(
                 server = %self.server,
                 transport = ?self.config.transport,
