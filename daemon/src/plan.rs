@@ -43,9 +43,16 @@ impl Plan {
         self.start + self.period * (self.frames.len().saturating_sub(1) as u32)
     }
 
-    /// The frame at daemon time `t`: interpolated between neighbours (positions linearly,
-    /// rotations by slerp), the first frame before the start, the last after the end.
-    /// `None` for an empty plan.
+    /// The frame at daemon time `t`: between frames `i` and `i + 1` the positions follow the
+    /// Catmull-Rom spline through frames `i - 1 ..= i + 2` (ends repeated), the rotations a
+    /// slerp; the first frame before the start, the last after the end. `None` for an empty
+    /// plan.
+    ///
+    /// Why a spline: linear interpolation keeps the velocity constant over a frame and turns
+    /// it at the frame boundary in a single control tick, an acceleration that grows with the
+    /// control rate (at 500 Hz the supervisor's acceleration limit clipped almost every tick).
+    /// The spline's velocity is continuous, so the acceleration a joint sees does not depend
+    /// on how often it is sampled.
     pub fn sample(&self, t: Duration) -> Option<Frame> {
         let first = self.frames.first()?;
         if t <= self.start {
@@ -53,20 +60,44 @@ impl Plan {
         }
         let x = (t - self.start).as_secs_f64() / self.period.as_secs_f64();
         let i = x.floor() as usize;
-        if i + 1 >= self.frames.len() {
+        let n = self.frames.len();
+        if i + 1 >= n {
             return self.frames.last().copied();
         }
-        Some(blend(
+        let w = (x - i as f64) as f32;
+        let (p0, p1, p2, p3) = (
+            &self.frames[i.saturating_sub(1)],
             &self.frames[i],
             &self.frames[i + 1],
-            (x - i as f64) as f32,
-        ))
+            &self.frames[(i + 2).min(n - 1)],
+        );
+        let mut out = blend(p1, p2, w);
+        for j in 0..NUM_JOINTS {
+            out.positions[j] = catmull_rom(
+                p0.positions[j],
+                p1.positions[j],
+                p2.positions[j],
+                p3.positions[j],
+                w.clamp(0.0, 1.0),
+            );
+        }
+        Some(out)
     }
 
     /// Whether `t` is past the plan's last frame.
     pub fn is_past(&self, t: Duration) -> bool {
         t > self.end()
     }
+}
+
+/// The uniform Catmull-Rom spline through `p1` (w = 0) and `p2` (w = 1) with neighbours `p0`,
+/// `p3`: its velocity at `p1` is `(p2 - p0) / 2` per frame, continuous across frames.
+fn catmull_rom(p0: glam::Vec3, p1: glam::Vec3, p2: glam::Vec3, p3: glam::Vec3, w: f32) -> glam::Vec3 {
+    let (w2, w3) = (w * w, w * w * w);
+    0.5 * (2.0 * p1
+        + (p2 - p0) * w
+        + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * w2
+        + (3.0 * p1 - p0 - 3.0 * p2 + p3) * w3)
 }
 
 /// `a` blended towards `b` by `w` in [0, 1].
@@ -203,14 +234,43 @@ mod tests {
             p.sample(Duration::from_millis(0)).unwrap().positions[0].x,
             0.0
         );
+        // Half way from 1 to 3, on the spline through 0, 1, 3, 3 (the end repeated).
         let mid = p.sample(Duration::from_millis(1150)).unwrap().positions[0].x;
-        assert!((mid - 2.0).abs() < 1e-5, "{mid}");
+        assert!((mid - 2.0625).abs() < 1e-5, "{mid}");
         assert_eq!(
             p.sample(Duration::from_secs(5)).unwrap().positions[0].x,
             3.0
         );
         assert!(p.is_past(Duration::from_millis(1201)));
         assert!(!p.is_past(Duration::from_millis(1200)));
+    }
+
+    #[test]
+    fn the_acceleration_of_a_sampled_plan_does_not_grow_with_the_control_rate() {
+        // A ramp with corners: still, 1 per frame, still again (frames 100 ms apart).
+        let p = plan(1, 0, &[0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0]);
+        let x = |ms: f64| {
+            p.sample(Duration::from_secs_f64(ms / 1e3)).unwrap().positions[0].x as f64
+        };
+        // Through every frame at its time.
+        for (k, want) in [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0].iter().enumerate() {
+            assert!((x(100.0 * k as f64) - want).abs() < 1e-5, "frame {k}");
+        }
+        let peak_acc = |dt_ms: f64| {
+            let mut peak = 0.0f64;
+            let mut t = dt_ms;
+            while t < 800.0 - dt_ms {
+                let a = (x(t + dt_ms) - 2.0 * x(t) + x(t - dt_ms)) / (dt_ms / 1e3).powi(2);
+                peak = peak.max(a.abs());
+                t += dt_ms;
+            }
+            peak
+        };
+        let (at_100hz, at_500hz) = (peak_acc(10.0), peak_acc(2.0));
+        // Linear interpolation: a corner turns 10 m/s in one tick, 1000 m/s^2 at 100 Hz and
+        // 5000 at 500 Hz. The spline: about 200 m/s^2 (10 m/s over half a frame) at any rate.
+        assert!(at_500hz < 250.0 && at_100hz < 250.0, "{at_100hz} {at_500hz}");
+        assert!(at_500hz < at_100hz * 1.2, "{at_100hz} {at_500hz}");
     }
 
     #[test]
