@@ -915,8 +915,14 @@ kind = "mock"
     #[test]
     fn a_realtime_priority_outside_1_to_99_is_refused_by_key() {
         for bad in ["0", "100"] {
-            let e = parse(&format!("{MINIMAL}\n[control]\nrealtime_priority = {bad}\n")).unwrap_err();
-            assert!(e.contains("control.realtime_priority") && e.contains("1..=99"), "{e}");
+            let e = parse(&format!(
+                "{MINIMAL}\n[control]\nrealtime_priority = {bad}\n"
+            ))
+            .unwrap_err();
+            assert!(
+                e.contains("control.realtime_priority") && e.contains("1..=99"),
+                "{e}"
+            );
         }
         let e = parse(&format!("{MINIMAL}\n[control]\nrealtime_priority = 300\n")).unwrap_err();
         assert!(e.contains("realtime_priority"), "{e}");

@@ -294,7 +294,12 @@ impl ControlCore {
             && let Some((limits, spec)) = slot.try_lock().ok().and_then(|mut g| g.take())
         {
             if let Some(r) = &self.recorder {
-                r.replay(now, crate::record::ReplayInput::Limits { safety: spec });
+                r.replay(
+                    now,
+                    crate::record::ReplayInput::Limits {
+                        safety: Box::new(spec),
+                    },
+                );
             }
             match group.set_limits(limits) {
                 Ok(()) => tracing::info!("safety limits applied from the next command on"),
@@ -422,7 +427,7 @@ impl ControlCore {
                     now,
                     crate::record::ReplayInput::PartnerTaken {
                         receive_ns: duration_ns(f.receive_time),
-                        positions: f.positions,
+                        positions: Box::new(f.positions),
                     },
                 );
             }

@@ -307,7 +307,7 @@ impl Daemon {
                     model_threads: model_threads(&config),
                     epoch_ns: epoch
                         .duration_since(std::time::UNIX_EPOCH)
-                        .map_or(0, |d| crate::control::duration_ns(d)),
+                        .map_or(0, crate::control::duration_ns),
                 };
                 let (r, t) = crate::record::start(path, &meta)
                     .map_err(|e| StartError::Record(e.to_string()))?;

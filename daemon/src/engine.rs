@@ -183,7 +183,7 @@ impl<G: ReactionGenerator> EngineCore<G> {
                 crate::record::ReplayInput::EngineFrame {
                     index: f.index,
                     receive_ns: crate::control::duration_ns(f.receive_time),
-                    frame: f.frame,
+                    frame: Box::new(f.frame),
                 },
             );
         }

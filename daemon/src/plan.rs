@@ -92,7 +92,13 @@ impl Plan {
 
 /// The uniform Catmull-Rom spline through `p1` (w = 0) and `p2` (w = 1) with neighbours `p0`,
 /// `p3`: its velocity at `p1` is `(p2 - p0) / 2` per frame, continuous across frames.
-fn catmull_rom(p0: glam::Vec3, p1: glam::Vec3, p2: glam::Vec3, p3: glam::Vec3, w: f32) -> glam::Vec3 {
+fn catmull_rom(
+    p0: glam::Vec3,
+    p1: glam::Vec3,
+    p2: glam::Vec3,
+    p3: glam::Vec3,
+    w: f32,
+) -> glam::Vec3 {
     let (w2, w3) = (w * w, w * w * w);
     0.5 * (2.0 * p1
         + (p2 - p0) * w
@@ -250,10 +256,16 @@ mod tests {
         // A ramp with corners: still, 1 per frame, still again (frames 100 ms apart).
         let p = plan(1, 0, &[0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0]);
         let x = |ms: f64| {
-            p.sample(Duration::from_secs_f64(ms / 1e3)).unwrap().positions[0].x as f64
+            p.sample(Duration::from_secs_f64(ms / 1e3))
+                .unwrap()
+                .positions[0]
+                .x as f64
         };
         // Through every frame at its time.
-        for (k, want) in [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0].iter().enumerate() {
+        for (k, want) in [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0]
+            .iter()
+            .enumerate()
+        {
             assert!((x(100.0 * k as f64) - want).abs() < 1e-5, "frame {k}");
         }
         let peak_acc = |dt_ms: f64| {
@@ -269,7 +281,10 @@ mod tests {
         let (at_100hz, at_500hz) = (peak_acc(10.0), peak_acc(2.0));
         // Linear interpolation: a corner turns 10 m/s in one tick, 1000 m/s^2 at 100 Hz and
         // 5000 at 500 Hz. The spline: about 200 m/s^2 (10 m/s over half a frame) at any rate.
-        assert!(at_500hz < 250.0 && at_100hz < 250.0, "{at_100hz} {at_500hz}");
+        assert!(
+            at_500hz < 250.0 && at_100hz < 250.0,
+            "{at_100hz} {at_500hz}"
+        );
         assert!(at_500hz < at_100hz * 1.2, "{at_100hz} {at_500hz}");
     }
 

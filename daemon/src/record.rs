@@ -91,7 +91,7 @@ pub enum ReplayInput {
     EngineFrame {
         index: u64,
         receive_ns: u64,
-        frame: symoflow_motion::Frame,
+        frame: Box<symoflow_motion::Frame>,
     },
     /// The engine's prompt changed.
     Prompt { text: String },
@@ -102,7 +102,7 @@ pub enum ReplayInput {
     /// The control loop took this partner frame at this tick.
     PartnerTaken {
         receive_ns: u64,
-        positions: [Vec3; NUM_JOINTS],
+        positions: Box<[Vec3; NUM_JOINTS]>,
     },
     /// The e-stop latch as the tick found it (after the signal flag), when it changed.
     Latch {
@@ -112,7 +112,9 @@ pub enum ReplayInput {
         present: Vec<String>,
     },
     /// New safety limits applied at this tick (the config's `[safety]`).
-    Limits { safety: crate::safety::SafetySpec },
+    Limits {
+        safety: Box<crate::safety::SafetySpec>,
+    },
     /// A gain override applied at this tick.
     Gains { kp: Option<f64>, kd: Option<f64> },
 }

@@ -352,7 +352,7 @@ fn rerun_engine(
                     core.push(&EngineFrame {
                         index: *index,
                         receive_time: Duration::from_nanos(*receive_ns),
-                        frame: *frame,
+                        frame: **frame,
                     });
                 }
                 ReplayInput::Prompt { text } => core.set_prompt(text),
@@ -633,7 +633,7 @@ fn rerun_control(
                 } => {
                     *partner.lock().unwrap_or_else(|p| p.into_inner()) = Some(PartnerFrame {
                         receive_time: Duration::from_nanos(*receive_ns),
-                        positions: *positions,
+                        positions: **positions,
                     });
                 }
                 ReplayInput::Latch {
@@ -645,7 +645,7 @@ fn rerun_control(
                 ReplayInput::Limits { safety } => {
                     let l = resolve(safety)?;
                     *limit_slot.lock().unwrap_or_else(|p| p.into_inner()) =
-                        Some((l, safety.clone()));
+                        Some((l, (**safety).clone()));
                 }
                 ReplayInput::Gains { kp, kd } => {
                     *gain_slot.lock().unwrap_or_else(|p| p.into_inner()) = Some((*kp, *kd));

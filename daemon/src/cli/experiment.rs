@@ -319,6 +319,7 @@ fn csv(rows: &[ClipRow]) -> String {
     t
 }
 
+#[allow(clippy::print_stdout)] // the table and the summary are this command's output
 pub fn run(a: &ExperimentArgs) -> Result<()> {
     if !(a.lead_s.is_finite() && a.lead_s >= 0.0 && a.tail_s.is_finite() && a.tail_s >= 0.0) {
         bail!("--lead-s and --tail-s must be finite and >= 0");

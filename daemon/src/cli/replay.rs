@@ -31,6 +31,7 @@ pub struct ReplayArgs {
 /// Exit status when the replay differs from the recording.
 pub const EXIT_DIFFERS: u8 = 3;
 
+#[allow(clippy::print_stdout)] // the verdict is this command's output
 pub fn run(args: &ReplayArgs) -> Result<u8> {
     let rec = Recording::read(&args.file)?;
     let source = match args.plans {
@@ -108,6 +109,7 @@ pub struct RenderArgs {
     pub python: Option<PathBuf>,
 }
 
+#[allow(clippy::print_stdout)] // where the video went
 pub fn render(args: &RenderArgs) -> Result<()> {
     if !args.file.is_file() {
         bail!("{}: no such recording", args.file.display());
