@@ -325,17 +325,7 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
         bail!("--lead-s and --tail-s must be finite and >= 0");
     }
     symoflow_daemon::experiment::steps_per_sync(a.control_hz).map_err(|e| anyhow::anyhow!(e))?;
-    let python = a
-        .python
-        .clone()
-        .unwrap_or_else(symoflow_daemon::paths::venv_python);
-    if !python.is_file() {
-        bail!(
-            "{}: no Python with the sidecar's packages there (run scripts/setup-python.sh, or \
-             pass --python)",
-            python.display()
-        );
-    }
+    let python = super::sidecar_python(a.python.as_ref())?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let out = std::path::absolute(&a.out)?;
     let clips = list_clips(a, &out)?;

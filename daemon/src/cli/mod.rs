@@ -12,6 +12,22 @@ pub mod train;
 
 use std::path::PathBuf;
 
+/// The Python with the sidecar's packages: `--python`, else the venv of
+/// scripts/setup-python.sh; an error that says how to make it when it is not there.
+pub fn sidecar_python(arg: Option<&PathBuf>) -> Result<PathBuf> {
+    let python = arg
+        .cloned()
+        .unwrap_or_else(symoflow_daemon::paths::venv_python);
+    if !python.is_file() {
+        bail!(
+            "{}: no Python with the sidecar's packages there (run scripts/setup-python.sh, or \
+             pass --python)",
+            python.display()
+        );
+    }
+    Ok(python)
+}
+
 use anyhow::{Context as _, Result, bail};
 use symoflow_drivers::zenoh::{Session, UserPassword, ZenohSessionConfig};
 

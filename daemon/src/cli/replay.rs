@@ -115,17 +115,7 @@ pub fn render(args: &RenderArgs) -> Result<()> {
         bail!("{}: no such recording", args.file.display());
     }
     let sim = symoflow_daemon::paths::sim_dir();
-    let python = args
-        .python
-        .clone()
-        .unwrap_or_else(symoflow_daemon::paths::venv_python);
-    if !python.is_file() {
-        bail!(
-            "{}: no Python with the sidecar's packages there (run scripts/setup-python.sh, or \
-             or pass --python)",
-            python.display()
-        );
-    }
+    let python = super::sidecar_python(args.python.as_ref())?;
     let out = args
         .out
         .clone()
