@@ -442,12 +442,15 @@ fn run_clip_inner(
     row.overruns = hop_ms.iter().filter(|&&ms| ms > deadline_ms).count() as u64;
     hop_ms.sort_by(f64::total_cmp);
     row.hop_ms_median = hop_ms.get(hop_ms.len() / 2).copied();
-    let report = sidecar.stop()?;
-    fill_from_sidecar(row, &report);
+    let report = sidecar.stop();
+    if let Ok(r) = &report {
+        fill_from_sidecar(row, r);
+    }
+    // A driver fault says more than the report it cost.
     if let Some(f) = fault {
         return Err(f);
     }
-    Ok(())
+    report.map(|_| ())
 }
 
 /// The hop deadline of `config` (the engine's `deadline_factor` x the hop's duration), s.

@@ -66,16 +66,13 @@ fn a_split_runs_through_the_simulator_and_a_broken_clip_is_reported() {
     ));
     std::fs::write(&broken, b"not a numpy file").unwrap();
 
+    // Paths as a user types them, relative to where they stand (the sidecar runs elsewhere).
     let out_dir = dir.path().join("exp");
-    let out = symoflow(&[
-        "experiment",
-        path_str(&ds),
-        "--clips",
-        "3",
-        "--out",
-        path_str(&out_dir),
-        "--quiet",
-    ]);
+    let out = Command::new(symoflow_bin())
+        .current_dir(dir.path())
+        .args(["experiment", "ds", "--clips", "3", "--out", "exp", "--quiet"])
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),

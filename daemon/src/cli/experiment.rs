@@ -140,7 +140,8 @@ fn failed(id: &str, class: Option<String>, error: String) -> ClipRow {
 /// The clips of `dataset`: an InterHuman layout or a folder of BVH files; a clip that cannot
 /// be read is its failed row.
 fn list_clips(a: &ExperimentArgs, work: &Path) -> Result<Vec<Result<Clip, ClipRow>>> {
-    let ih = InterHumanDir::new(&a.dataset);
+    // Absolute: the sidecar runs in sim/, and a path typed relative must still find the files.
+    let ih = InterHumanDir::new(std::path::absolute(&a.dataset)?);
     let mut clips = Vec::new();
     if ih.looks_valid() {
         let ids = if a.split == "all" {
