@@ -70,7 +70,15 @@ fn a_split_runs_through_the_simulator_and_a_broken_clip_is_reported() {
     let out_dir = dir.path().join("exp");
     let out = Command::new(symoflow_bin())
         .current_dir(dir.path())
-        .args(["experiment", "ds", "--clips", "3", "--out", "exp", "--quiet"])
+        .args([
+            "experiment",
+            "ds",
+            "--clips",
+            "3",
+            "--out",
+            "exp",
+            "--quiet",
+        ])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
