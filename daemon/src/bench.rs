@@ -34,7 +34,7 @@ use crate::input::replay::{ReplayOptions, ReplaySource};
 use crate::plan::{Plan, PlanSlot};
 use crate::robot::RobotFiles;
 use crate::stats::{Samples, Summary, memory_mb};
-use crate::{hardware, partner, paths};
+use crate::{hardware, partner};
 
 /// Goals of the daemon issue.
 pub const GOAL_LATENCY_P99_MS: f64 = 2.0;
@@ -412,34 +412,18 @@ pub fn build_profile() -> &'static str {
 /// Runs every measurement.
 pub fn bench_pipeline(opts: &PipelineBenchOptions) -> Result<PipelineBench, BenchError> {
     let cfg = &opts.config;
-    let robots = cfg
-        .robot
-        .robots_dir
-        .as_ref()
-        .map_or_else(paths::robots_dir, |d| cfg.resolve(d));
-    let files = RobotFiles::load(&robots, &cfg.robot.name)?;
+    let files = RobotFiles::load(&cfg.robots_dir(), &cfg.robot.name)?;
     let motion = partner_motion(cfg)?;
     let plan = placed_frames(opts, &motion)?;
     let (latency, supervisor, interventions) =
         command_latency(opts, &files, &motion, plan.clone())?;
     let jitter = tick_jitter(opts, &files, plan)?;
 
-    let threads = cfg
-        .model
-        .threads
-        .unwrap_or_else(paths::default_model_threads);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| BenchError::Other(format!("model thread pool: {e}")))?;
+    let threads = crate::daemon::model_threads(cfg);
+    let pool = crate::daemon::model_pool(cfg).map_err(BenchError::Other)?;
     let (shipped, peak, paper) = pool.install(|| -> Result<_, BenchError> {
         let device = symoflow_model::backend::device_by_name(&cfg.model.backend)?;
-        let dir = cfg
-            .model
-            .dir
-            .as_ref()
-            .map_or_else(paths::model_dir, |d| cfg.resolve(d));
-        let model = SymoflowModel::load(&dir, &device)?;
+        let model = SymoflowModel::load(&cfg.model_dir(), &device)?;
         let shipped = hops(&model, opts, &motion)?;
         let peak = memory_mb().peak_rss;
         let paper = if opts.paper {

@@ -649,6 +649,24 @@ impl DaemonConfig {
         Ok(c)
     }
 
+    /// The robots folder: `robot.robots_dir` resolved against the file's folder, else the
+    /// default ([`crate::paths::robots_dir`]).
+    pub fn robots_dir(&self) -> PathBuf {
+        self.robot
+            .robots_dir
+            .as_ref()
+            .map_or_else(crate::paths::robots_dir, |d| self.resolve(d))
+    }
+
+    /// The model folder: `model.dir` resolved against the file's folder, else the shipped
+    /// model ([`crate::paths::model_dir`]).
+    pub fn model_dir(&self) -> PathBuf {
+        self.model
+            .dir
+            .as_ref()
+            .map_or_else(crate::paths::model_dir, |d| self.resolve(d))
+    }
+
     /// A path from the file, resolved against its folder.
     pub fn resolve(&self, p: &Path) -> PathBuf {
         if p.is_absolute() {

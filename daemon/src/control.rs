@@ -154,6 +154,25 @@ pub struct ControlSetup {
 }
 
 impl ControlSetup {
+    /// The setup the config's `[control]` names, around these slots.
+    pub fn from_config(
+        control: &crate::config::ControlSection,
+        plans: PlanSlot,
+        limits: Arc<SafetyLimits>,
+        latch: Arc<SafetyLatch>,
+        partner: PartnerSlot,
+    ) -> Self {
+        Self {
+            plans,
+            limits,
+            latch,
+            partner,
+            rate_hz: control.rate_hz,
+            crossfade: Duration::from_secs_f64(control.crossfade_ms / 1e3),
+            soft_start: Duration::from_secs_f64(control.soft_start_s),
+        }
+    }
+
     /// A setup with its own (released) latch and an empty partner slot.
     pub fn new(
         plans: PlanSlot,

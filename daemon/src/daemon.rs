@@ -216,12 +216,7 @@ impl Daemon {
         options: &StartOptions,
     ) -> Result<DaemonHandle, StartError> {
         config.validate()?;
-        let robots_dir = config
-            .robot
-            .robots_dir
-            .as_ref()
-            .map_or_else(paths::robots_dir, |d| config.resolve(d));
-        let files = RobotFiles::load(&robots_dir, &config.robot.name)?;
+        let files = RobotFiles::load(&config.robots_dir(), &config.robot.name)?;
         let retargeter = files.retargeter(config.robot.mode)?;
         let mut sessions = Vec::new();
         // The telemetry session also carries the partner stream when `partner.zenoh` names
@@ -281,15 +276,13 @@ impl Daemon {
         let mut control = ControlCore::new(
             group,
             retargeter,
-            ControlSetup {
-                plans: plans.clone(),
+            ControlSetup::from_config(
+                &config.control,
+                plans.clone(),
                 limits,
-                latch: latch.clone(),
-                partner: partner_slot.clone(),
-                rate_hz: config.control.rate_hz,
-                crossfade: Duration::from_secs_f64(config.control.crossfade_ms / 1e3),
-                soft_start: Duration::from_secs_f64(config.control.soft_start_s),
-            },
+                latch.clone(),
+                partner_slot.clone(),
+            ),
         )?
         .with_gain_updates(gains.clone())
         .with_limit_updates(limit_updates.clone());
@@ -475,28 +468,21 @@ pub fn model_threads(cfg: &DaemonConfig) -> usize {
         .unwrap_or_else(paths::default_model_threads)
 }
 
-/// The model the config names, loaded on the calling thread's pool, and its text encoder.
-pub fn load_model(
-    cfg: &DaemonConfig,
-) -> Result<(SymoflowModel, Box<dyn symoflow_model::text::TextEncoder>), String> {
-    let dir = cfg
-        .model
-        .dir
-        .as_ref()
-        .map_or_else(paths::model_dir, |d| cfg.resolve(d));
+/// The model the config names (its weights; [`text_encoder`] makes the encoder an engine
+/// owns).
+pub fn load_model(cfg: &DaemonConfig) -> Result<SymoflowModel, String> {
+    let dir = cfg.model_dir();
     let device = symoflow_model::backend::device_by_name(&cfg.model.backend)
         .map_err(|e| format!("model.backend: {e}"))?;
     let t0 = std::time::Instant::now();
     let model =
         SymoflowModel::load(&dir, &device).map_err(|e| format!("model {}: {e}", dir.display()))?;
-    let encoder = text_encoder_by_name(&model.text_encoder, &device)
-        .map_err(|e| format!("text encoder {}: {e}", model.text_encoder))?;
     tracing::info!(
         model = %dir.display(),
         load_s = t0.elapsed().as_secs_f64(),
         "model loaded"
     );
-    Ok((model, encoder))
+    Ok(model)
 }
 
 /// A fresh text encoder for `model` (each engine owns one).
@@ -528,7 +514,8 @@ fn engine_thread(
 ) -> Result<(), String> {
     let pool = model_pool(cfg)?;
     pool.install(move || {
-        let (model, encoder) = load_model(cfg)?;
+        let model = load_model(cfg)?;
+        let encoder = text_encoder(cfg, &model)?;
         let settings = GeneratorSettings::from_config(cfg);
         let generator = ModelGenerator::new(&model, encoder, &cfg.model.prompt, &settings)
             .map_err(|e| e.to_string())?;

@@ -334,8 +334,8 @@ fn run_clip_inner(
     let sidecar = start_sidecar(setup, clip, dir, &link, end_s)?;
 
     let clock = Arc::new(StepClock::default());
-    let robots_dir = crate::paths::robots_dir();
-    let files = RobotFiles::load(&robots_dir, &setup.robot).map_err(|e| e.to_string())?;
+    let files =
+        RobotFiles::load(&config.robots_dir(), &config.robot.name).map_err(|e| e.to_string())?;
     let retargeter = files
         .retargeter(config.robot.mode)
         .map_err(|e| e.to_string())?;
@@ -351,15 +351,13 @@ fn run_clip_inner(
     let mut control = ControlCore::new(
         group,
         retargeter,
-        ControlSetup {
-            plans: plans.clone(),
-            limits: Arc::new(limits),
-            latch: crate::safety::SafetyLatch::new(),
-            partner: partner.clone(),
-            rate_hz: config.control.rate_hz,
-            crossfade: Duration::from_secs_f64(config.control.crossfade_ms / 1e3),
-            soft_start: Duration::from_secs_f64(config.control.soft_start_s),
-        },
+        ControlSetup::from_config(
+            &config.control,
+            plans.clone(),
+            Arc::new(limits),
+            crate::safety::SafetyLatch::new(),
+            partner.clone(),
+        ),
     )
     .map_err(|e| e.to_string())?;
     control

@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use glam::Vec3;
 use serde::Serialize;
@@ -140,7 +140,7 @@ enum Record {
     Replay {
         t: Duration,
         seq: u64,
-        input: Box<ReplayInput>,
+        input: ReplayInput,
     },
     Partner {
         t: Duration,
@@ -201,11 +201,7 @@ impl Recorder {
     /// An input `symoflow replay` feeds back (numbered, so a lost one is seen).
     pub fn replay(&self, t: Duration, input: ReplayInput) {
         let seq = self.replay_seq.fetch_add(1, Ordering::Relaxed);
-        self.send(Record::Replay {
-            t,
-            seq,
-            input: Box::new(input),
-        });
+        self.send(Record::Replay { t, seq, input });
     }
 
     pub fn partner(&self, t: Duration, positions: [Vec3; NUM_JOINTS]) {
@@ -296,7 +292,7 @@ pub fn start(
 ) -> Result<(Recorder, RecordingThread), RecordError> {
     let robot = meta.robot.as_str();
     let joints = meta.joints.clone();
-    let epoch = UNIX_EPOCH + Duration::from_nanos(meta.epoch_ns);
+    let epoch_ns = meta.epoch_ns;
     let err = |message: String| RecordError {
         path: path.to_path_buf(),
         message,
@@ -384,7 +380,7 @@ pub fn start(
     let owned = path.to_path_buf();
     let thread = std::thread::Builder::new()
         .name("symoflow-record".into())
-        .spawn(move || write_loop(w, &rx, &channels, &joints, epoch, owned))
+        .spawn(move || write_loop(w, &rx, &channels, &joints, epoch_ns, owned))
         .map_err(|e| err(format!("cannot start the writer thread: {e}")))?;
     Ok((
         Recorder {
@@ -404,12 +400,9 @@ fn write_loop(
     rx: &Receiver<Record>,
     ch: &Channels,
     joints: &[String],
-    epoch: SystemTime,
+    epoch_ns: u64,
     path: PathBuf,
 ) -> Result<RecordingSummary, String> {
-    let epoch_ns = epoch
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
     let mut seq = 0u32;
     let mut summary = RecordingSummary {
         path,

@@ -213,10 +213,11 @@ impl Recording {
         lost
     }
 
-    /// The config the recording ran with.
+    /// The config the recording ran with, its model pool at the thread count the run had.
     pub fn config(&self) -> DaemonConfig {
         let mut c = self.meta.config.clone();
         c.base_dir = self.meta.base_dir.clone();
+        c.model.threads = Some(self.meta.model_threads.max(1));
         c
     }
 }
@@ -324,13 +325,10 @@ fn rerun_engine(
     rec: &Recording,
     config: &DaemonConfig,
 ) -> Result<(EngineReplay, BTreeMap<u64, Plan>), ReplayError> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(rec.meta.model_threads.max(1))
-        .thread_name(|i| format!("symoflow-model-{i}"))
-        .build()
-        .map_err(|e| ReplayError::Setup(format!("model thread pool: {e}")))?;
+    let pool = crate::daemon::model_pool(config).map_err(ReplayError::Setup)?;
     pool.install(|| {
-        let (model, encoder) = crate::daemon::load_model(config).map_err(ReplayError::Setup)?;
+        let model = crate::daemon::load_model(config).map_err(ReplayError::Setup)?;
+        let encoder = crate::daemon::text_encoder(config, &model).map_err(ReplayError::Setup)?;
         let settings = GeneratorSettings::from_config(config);
         let generator = ModelGenerator::new(&model, encoder, &config.model.prompt, &settings)
             .map_err(|e| ReplayError::Setup(e.to_string()))?;
@@ -539,12 +537,8 @@ fn rerun_control(
     plans: &BTreeMap<u64, Plan>,
 ) -> Result<ControlReplay, ReplayError> {
     let setup_err = |e: &dyn std::fmt::Display| ReplayError::Setup(e.to_string());
-    let robots_dir = config
-        .robot
-        .robots_dir
-        .as_ref()
-        .map_or_else(crate::paths::robots_dir, |d| config.resolve(d));
-    let files = RobotFiles::load(&robots_dir, &config.robot.name).map_err(|e| setup_err(&e))?;
+    let files =
+        RobotFiles::load(&config.robots_dir(), &config.robot.name).map_err(|e| setup_err(&e))?;
     let retargeter = files
         .retargeter(config.robot.mode)
         .map_err(|e| setup_err(&e))?;
@@ -578,15 +572,13 @@ fn rerun_control(
     let mut core = ControlCore::new(
         Box::new(group),
         retargeter,
-        ControlSetup {
-            plans: plan_slot.clone(),
+        ControlSetup::from_config(
+            &config.control,
+            plan_slot.clone(),
             limits,
-            latch: latch.clone(),
-            partner: partner.clone(),
-            rate_hz: config.control.rate_hz,
-            crossfade: Duration::from_secs_f64(config.control.crossfade_ms / 1e3),
-            soft_start: Duration::from_secs_f64(config.control.soft_start_s),
-        },
+            latch.clone(),
+            partner.clone(),
+        ),
     )
     .map_err(|e| setup_err(&e))?
     .with_gain_updates(gain_slot.clone())

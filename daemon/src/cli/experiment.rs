@@ -363,8 +363,7 @@ pub fn run(a: &ExperimentArgs) -> Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let rows: Vec<ClipRow> = pool.install(|| -> Result<Vec<ClipRow>> {
-        let (model, _) =
-            symoflow_daemon::daemon::load_model(&base).map_err(|e| anyhow::anyhow!(e))?;
+        let model = symoflow_daemon::daemon::load_model(&base).map_err(|e| anyhow::anyhow!(e))?;
         let mut rows = Vec::new();
         for entry in &clips {
             let row = match entry {

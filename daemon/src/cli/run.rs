@@ -97,12 +97,7 @@ fn load(path: &Path) -> Result<DaemonConfig> {
 #[allow(clippy::print_stdout)]
 pub fn check_config(args: CheckConfigArgs) -> Result<()> {
     let c = load(&args.file)?;
-    let robots = c
-        .robot
-        .robots_dir
-        .as_ref()
-        .map_or_else(paths::robots_dir, |d| c.resolve(d));
-    let files = symoflow_daemon::robot::RobotFiles::load(&robots, &c.robot.name)
+    let files = symoflow_daemon::robot::RobotFiles::load(&c.robots_dir(), &c.robot.name)
         .with_context(|| format!("{}: robot.name = {:?}", args.file.display(), c.robot.name))?;
     let limits = files
         .safety_limits(&files.joint_names(), &c.safety)
