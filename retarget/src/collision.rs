@@ -577,6 +577,20 @@ pub struct PlacedGeom {
 }
 
 impl PlacedGeom {
+    /// Height (world z, m) of the geom's lowest point.
+    pub fn lowest_z(&self) -> f64 {
+        match self.shape {
+            Shape::Capsule { a, b, radius } => a.z.min(b.z) - radius,
+            Shape::Box { pose, half } => {
+                let m = glam::DMat3::from_quat(pose.rot);
+                let reach = (m.x_axis.z * half.x).abs()
+                    + (m.y_axis.z * half.y).abs()
+                    + (m.z_axis.z * half.z).abs();
+                pose.pos.z - reach
+            }
+        }
+    }
+
     /// Signed distance (m) from this geom to the capsule `a`-`b` of `radius` (world); negative
     /// when they overlap.
     pub fn distance_to_capsule(&self, a: DVec3, b: DVec3, radius: f64) -> f64 {

@@ -88,7 +88,7 @@ mod xml;
 pub use collision::{LinkShapes, PairDistance, PlacedGeom, SelfCollision, closest_points_segments};
 pub use error::{KinematicsError, MjcfError, PresetError, RetargetError, SourceLocation};
 pub use export::{ExportError, qpos_names, trajectory_csv, trajectory_npz};
-pub use filter::OneEuroFilter;
+pub use filter::{FilterKind, OneEuroFilter, OutputFilter, TrackingFilter};
 pub use model::{
     Body, ForwardKinematics, FrameRef, Geom, GeomType, Jacobian, Joint, JointKind, Pose,
     RobotModel, Site,

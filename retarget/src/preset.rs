@@ -7,6 +7,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+
+use crate::filter::FilterKind;
 use symoflow_motion::skeleton::JOINT_NAMES;
 
 use crate::error::PresetError;
@@ -27,6 +29,8 @@ pub const MAX_SELF_COLLISION_MARGIN_M: f64 = 0.2;
 pub const MAX_SELF_COLLISION_INFLUENCE_M: f64 = 1.0;
 /// One-euro filter defaults.
 pub const DEFAULT_FILTER_MIN_CUTOFF_HZ: f64 = 2.0;
+/// Tracking filter default bandwidth (Hz).
+pub const DEFAULT_FILTER_BANDWIDTH_HZ: f64 = 2.0;
 /// One-euro filter defaults.
 pub const DEFAULT_FILTER_BETA: f64 = 0.3;
 /// One-euro filter defaults.
@@ -152,6 +156,12 @@ pub struct IkSettings {
     /// Iterations per frame.
     #[serde(default = "default_iterations")]
     pub iterations: usize,
+    /// Acceleration regularisation (s): each frame's solve is also pulled towards the
+    /// constant-velocity prediction from the two frames before it, with weight
+    /// `(smoothing_s / dt)^4` per joint (rad^2 counted like m^2). It damps frame-to-frame noise
+    /// but, unlike a low-pass filter, does not lag a motion of constant velocity. 0 turns it off.
+    #[serde(default)]
+    pub smoothing_s: f64,
 }
 
 fn default_damping() -> f64 {
@@ -166,6 +176,7 @@ impl Default for IkSettings {
         IkSettings {
             damping: DEFAULT_IK_DAMPING,
             iterations: DEFAULT_IK_ITERATIONS,
+            smoothing_s: 0.0,
         }
     }
 }
@@ -174,6 +185,21 @@ impl Default for IkSettings {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FilterSettings {
+    /// Whether the output filter runs.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// Which filter: `one_euro` (the default) or `tracking`.
+    #[serde(default)]
+    pub kind: FilterKind,
+    /// Whole-clip retargeting ([`crate::Retargeter::retarget`], where every frame is known):
+    /// instead of the streaming filter, a zero-phase low-pass of the solved trajectory at this
+    /// cut-off (Hz; [`crate::filter::zero_phase_lowpass`]), then the joint ranges, velocity
+    /// limits and self-collision projection again. 0: the streaming filter there too.
+    #[serde(default)]
+    pub zero_phase_hz: f64,
+    /// The tracking filter's bandwidth (Hz).
+    #[serde(default = "default_bandwidth")]
+    pub bandwidth_hz: f64,
     /// Cut-off at rest (Hz).
     #[serde(default = "default_min_cutoff")]
     pub min_cutoff_hz: f64,
@@ -185,6 +211,9 @@ pub struct FilterSettings {
     pub d_cutoff_hz: f64,
 }
 
+fn default_bandwidth() -> f64 {
+    DEFAULT_FILTER_BANDWIDTH_HZ
+}
 fn default_min_cutoff() -> f64 {
     DEFAULT_FILTER_MIN_CUTOFF_HZ
 }
@@ -198,6 +227,10 @@ fn default_d_cutoff() -> f64 {
 impl Default for FilterSettings {
     fn default() -> Self {
         FilterSettings {
+            enabled: true,
+            kind: FilterKind::OneEuro,
+            zero_phase_hz: 0.0,
+            bandwidth_hz: DEFAULT_FILTER_BANDWIDTH_HZ,
             min_cutoff_hz: DEFAULT_FILTER_MIN_CUTOFF_HZ,
             beta: DEFAULT_FILTER_BETA,
             d_cutoff_hz: DEFAULT_FILTER_D_CUTOFF_HZ,

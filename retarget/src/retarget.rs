@@ -13,9 +13,9 @@ use symoflow_motion::motion::global_rotations;
 use symoflow_motion::skeleton::{self, JOINT_NAMES, Joint as SmplJoint, NUM_JOINTS, PARENTS};
 use symoflow_motion::{Frame, Motion};
 
-use crate::collision::{PairDistance, SelfCollision};
+use crate::collision::{LinkShapes, PairDistance, PlacedGeom, SelfCollision};
 use crate::error::{PresetError, RetargetError};
-use crate::filter::OneEuroFilter;
+use crate::filter::{FilterKind, OneEuroFilter, OutputFilter, TrackingFilter, zero_phase_lowpass};
 use crate::model::{ForwardKinematics, FrameRef, RobotModel};
 use crate::preset::RetargetPreset;
 
@@ -46,6 +46,14 @@ const INACTIVE_CONSTRAINT_SLACK_M: f64 = 0.01;
 /// Iterations of the post-filter projection that pushes pairs back out to the margin.
 const PROJECTION_ITERATIONS: usize = 4;
 
+/// Bones fixed in their parent's rigid body: pelvis -> hips, upper chest -> collars.
+const RIGID_BONES: [usize; 4] = [
+    SmplJoint::LeftHip.index(),
+    SmplJoint::RightHip.index(),
+    SmplJoint::LeftCollar.index(),
+    SmplJoint::RightCollar.index(),
+];
+
 /// How one human maps onto the robot, measured from their motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HumanCalibration {
@@ -58,6 +66,21 @@ pub struct HumanCalibration {
     pub heading_rad: f64,
     /// Human pelvis position (robot frame, xy) that maps onto the robot's origin.
     pub origin: DVec3,
+    /// Height (m) of the human's ankles above that floor when a foot is planted: what maps onto
+    /// the robot's standing ankle height in full-body mode.
+    pub ankle_height_m: f64,
+}
+
+/// Fraction of a clip's frames whose lower ankle is below the planted-ankle height measured by
+/// [`HumanCalibration::from_motion`]: a low percentile, so a few frames of marker noise below
+/// the usual stance do not set it.
+const PLANTED_ANKLE_PERCENTILE: f64 = 0.1;
+
+/// The lower of the two ankles' heights (m, model frame y) of a frame.
+fn lower_ankle_y(frame: &Frame) -> f32 {
+    frame.positions[SmplJoint::LeftAnkle.index()]
+        .y
+        .min(frame.positions[SmplJoint::RightAnkle.index()].y)
 }
 
 fn to_robot(v: glam::Vec3) -> DVec3 {
@@ -96,7 +119,16 @@ impl HumanCalibration {
             .ok_or_else(|| RetargetError::BadInput("empty motion".to_string()))?;
         let lengths = motion.bone_length_stats().mean_m;
         let floor = f64::from(motion.floor_height());
-        Self::measure(first, &lengths, floor, preset)
+        let mut ankles: Vec<f64> = motion
+            .frames()
+            .iter()
+            .map(|f| f64::from(lower_ankle_y(f)) - floor)
+            .collect();
+        ankles.sort_by(f64::total_cmp);
+        // Truncation picks the percentile's frame; at least the lowest one.
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let k = ((ankles.len() as f64 * PLANTED_ANKLE_PERCENTILE) as usize).min(ankles.len() - 1);
+        Self::measure(first, &lengths, floor, ankles[k], preset)
     }
 
     /// Measures a human from one frame (for streaming): its bone lengths, its lowest joint as the
@@ -113,13 +145,15 @@ impl HumanCalibration {
             .iter()
             .map(|p| p.y)
             .fold(f32::INFINITY, f32::min);
-        Self::measure(frame, &lengths, f64::from(floor), preset)
+        let ankle = f64::from(lower_ankle_y(frame) - floor);
+        Self::measure(frame, &lengths, f64::from(floor), ankle, preset)
     }
 
     fn measure(
         frame: &Frame,
         lengths: &[f32; NUM_JOINTS],
         floor_height_m: f64,
+        ankle_height_m: f64,
         preset: &RetargetPreset,
     ) -> Result<Self, RetargetError> {
         let measured = rest_pelvis_height(lengths);
@@ -135,6 +169,7 @@ impl HumanCalibration {
             floor_height_m,
             heading_rad: heading(&p),
             origin,
+            ankle_height_m,
         })
     }
 }
@@ -220,15 +255,36 @@ pub struct Retargeter {
     active: Vec<ActiveJoint>,
     /// Dofs of the free base that the IK moves (empty in upper-body mode).
     base_dofs: Vec<usize>,
-    bone_scale: [f64; NUM_JOINTS],
+    /// Length (m) of the target skeleton's bone ending at each SMPL-22 joint: the preset's scale
+    /// times the reference human's (SMPL rest) length, i.e. the robot's own proportions.
+    bone_length: [f64; NUM_JOINTS],
+    /// The reference (SMPL rest) skeleton's offsets (model frame) with those lengths.
+    rest_offsets: [DVec3; NUM_JOINTS],
+    /// Full-body mode: the feet that carry the robot (see [`Foot`]).
+    feet: Vec<Foot>,
     rest_qpos: Vec<f64>,
     calibration: Option<HumanCalibration>,
     previous: Option<Vec<f64>>,
-    filters: Vec<OneEuroFilter>,
+    /// Inside [`Retargeter::retarget`] with a zero-phase filter: `step` leaves the streaming
+    /// filter out.
+    whole_clip: bool,
+    /// The output before `previous` (for the IK's acceleration regularisation).
+    before_previous: Option<Vec<f64>>,
+    filters: Vec<OutputFilter>,
     /// The pairs the IK keeps apart (those its joints can move), when the preset enables it.
     avoidance: Option<SelfCollision>,
     /// Every pair MuJoCo would collide in this mode, for reporting.
     collision_report: SelfCollision,
+}
+
+/// A tracked ankle in full-body mode: where it stands when the robot stands.
+#[derive(Debug, Clone, Copy)]
+struct Foot {
+    /// The SMPL-22 ankle joint.
+    human: usize,
+    /// Height (m) of its robot frame above the robot's floor in the rest pose (the floor: the
+    /// lowest point of the collision geoms there).
+    rest_height_m: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -396,6 +452,12 @@ impl Retargeter {
                 bone_scale[j] = s;
             }
         }
+        let bone_length: [f64; NUM_JOINTS] = std::array::from_fn(|j| {
+            bone_scale[j] * f64::from(skeleton::REST_BONE_LENGTHS_M[j])
+        });
+        let unit = skeleton::rest_offsets_with_lengths(&[1.0; NUM_JOINTS]);
+        let rest_offsets: [DVec3; NUM_JOINTS] =
+            std::array::from_fn(|j| unit[j].as_dvec3() * bone_length[j]);
         let upper: Vec<usize> = preset
             .modes
             .upper_body_joints
@@ -481,10 +543,40 @@ impl Retargeter {
                 position_offset: DVec3::from_array(t.position_offset_m),
             });
         }
+        let feet = if base_dofs.is_empty() {
+            Vec::new()
+        } else {
+            let fk = model.forward(&rest_qpos)?;
+            let mut placed = Vec::new();
+            LinkShapes::new(&model).place(&fk, &mut placed);
+            let floor = placed
+                .iter()
+                .map(PlacedGeom::lowest_z)
+                .fold(f64::INFINITY, f64::min);
+            targets
+                .iter()
+                .filter(|t| {
+                    t.human == SmplJoint::LeftAnkle.index()
+                        || t.human == SmplJoint::RightAnkle.index()
+                })
+                .filter_map(|t| {
+                    let z = fk.frame(t.frame)?.pos.z;
+                    (floor.is_finite()).then_some(Foot {
+                        human: t.human,
+                        rest_height_m: z - floor,
+                    })
+                })
+                .collect()
+        };
         let f = &preset.filter;
         // Active joints, then the base's position (3) and orientation quaternion (4).
         let filters = (0..active.len() + 7)
-            .map(|_| OneEuroFilter::new(f.min_cutoff_hz, f.beta, f.d_cutoff_hz))
+            .map(|_| match f.kind {
+                FilterKind::OneEuro => {
+                    OutputFilter::OneEuro(OneEuroFilter::new(f.min_cutoff_hz, f.beta, f.d_cutoff_hz))
+                }
+                FilterKind::Tracking => OutputFilter::Tracking(TrackingFilter::new(f.bandwidth_hz)),
+            })
             .collect();
         // Upper-body mode plays on the fixed-base scene: the base is welded to the world there,
         // which changes MuJoCo's parent filter for the base's children.
@@ -504,10 +596,14 @@ impl Retargeter {
             targets,
             active,
             base_dofs,
-            bone_scale,
+            bone_length,
+            rest_offsets,
+            feet,
             rest_qpos,
             calibration: None,
             previous: None,
+            before_previous: None,
+            whole_clip: false,
             filters,
             avoidance,
             collision_report,
@@ -548,18 +644,30 @@ impl Retargeter {
     pub fn begin(&mut self, calibration: HumanCalibration) {
         self.calibration = Some(calibration);
         self.previous = None;
+        self.before_previous = None;
         for f in &mut self.filters {
             f.reset();
         }
     }
 
-    /// Retargets a whole motion (calibrated on the motion itself).
+    /// Retargets a whole motion (calibrated on the motion itself). With the preset's
+    /// `filter.zero_phase_hz`, the frames are solved without the streaming filter and the whole
+    /// trajectory is then low-passed without lag ([`Retargeter::smooth_whole_clip`]).
     pub fn retarget(&mut self, motion: &Motion) -> Result<JointTrajectory, RetargetError> {
         self.begin(HumanCalibration::from_motion(motion, &self.preset)?);
-        let dt = 1.0 / f64::from(motion.fps());
+        let fps = f64::from(motion.fps());
+        let dt = 1.0 / fps;
+        let f = &self.preset.filter;
+        self.whole_clip = f.enabled && f.zero_phase_hz > 0.0;
         let mut qpos = Vec::with_capacity(motion.len());
-        for frame in motion.frames() {
+        let solved: Result<(), RetargetError> = motion.frames().iter().try_for_each(|frame| {
             qpos.push(self.step(frame, dt)?);
+            Ok(())
+        });
+        let whole_clip = std::mem::replace(&mut self.whole_clip, false);
+        solved?;
+        if whole_clip {
+            self.smooth_whole_clip(&mut qpos, fps)?;
         }
         let (joint_names, joint_qpos) = self
             .model
@@ -572,6 +680,53 @@ impl Retargeter {
             joint_qpos,
             qpos,
         })
+    }
+
+    /// The zero-phase low-pass of a solved clip: every active joint and the base position and
+    /// orientation (quaternion components on one hemisphere, renormalised), then frame by frame
+    /// the joint ranges, the velocity limits and the self-collision projection, as a streamed
+    /// frame gets them after its filter.
+    fn smooth_whole_clip(&mut self, qpos: &mut [Vec<f64>], fps: f64) -> Result<(), RetargetError> {
+        let cutoff = self.preset.filter.zero_phase_hz;
+        let mut columns: Vec<usize> = self.active.iter().map(|a| a.qpos).collect();
+        let base = match (self.base_dofs.is_empty(), self.model.free_joint()) {
+            (false, Some(f)) => Some(self.model.joints()[f].qpos_adr),
+            _ => None,
+        };
+        if let Some(adr) = base {
+            for k in 1..qpos.len() {
+                let (a, b) = (&qpos[k - 1][adr + 3..adr + 7], &qpos[k][adr + 3..adr + 7]);
+                if dot(a, b) < 0.0 {
+                    for v in &mut qpos[k][adr + 3..adr + 7] {
+                        *v = -*v;
+                    }
+                }
+            }
+            columns.extend(adr..adr + 7);
+        }
+        for c in columns {
+            let series: Vec<f64> = qpos.iter().map(|q| q[c]).collect();
+            for (q, v) in qpos.iter_mut().zip(zero_phase_lowpass(&series, cutoff, fps)) {
+                q[c] = v;
+            }
+        }
+        let dt = 1.0 / fps;
+        self.previous = None;
+        for k in 0..qpos.len() {
+            let mut q = std::mem::take(&mut qpos[k]);
+            if let Some(adr) = base {
+                let r = DQuat::from_xyzw(q[adr + 4], q[adr + 5], q[adr + 6], q[adr + 3]);
+                let r = if r.length() > 1e-9 { r.normalize() } else { DQuat::IDENTITY };
+                q[adr + 3..adr + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
+            }
+            for a in &self.active {
+                q[a.qpos] = self.limit(a, q[a.qpos], dt);
+            }
+            self.project_out_of_collision(&mut q, dt)?;
+            self.previous = Some(q.clone());
+            qpos[k] = q;
+        }
+        Ok(())
     }
 
     /// The targets (robot frame) of one frame: per SMPL-22 joint a position and orientation.
@@ -601,20 +756,49 @@ impl Retargeter {
                 (DQuat::from_rotation_z(-heading(&p)), base)
             }
         };
-        let mut t = [DVec3::ZERO; NUM_JOINTS];
-        t[0] = root;
-        for j in 1..NUM_JOINTS {
-            if let Some(parent) = PARENTS[j] {
-                t[j] =
-                    t[parent] + align * (p[j] - p[parent]) * (cal.size_scale * self.bone_scale[j]);
-            }
-        }
         let c = model_to_robot_quat();
         let global = global_rotations(&frame.rotations);
         let r: [DQuat; NUM_JOINTS] = std::array::from_fn(|j| {
             let g = global[j].as_dquat();
             (align * c * g * c.inverse()).normalize()
         });
+        // The human's bone directions with the robot's bone lengths: the target skeleton has
+        // the robot's proportions whatever the human's, so what it asks is within reach. Bones
+        // fixed in their parent's body (pelvis -> hips, chest -> collars) keep the reference
+        // skeleton's direction in that body: skeletons place their hip joints differently (a
+        // BVH's hips often level with its root, SMPL's below it), the robot has one geometry.
+        let mut t = [DVec3::ZERO; NUM_JOINTS];
+        t[0] = root;
+        for j in 1..NUM_JOINTS {
+            if let Some(parent) = PARENTS[j] {
+                let bone = if RIGID_BONES.contains(&j) {
+                    r[parent] * (c * self.rest_offsets[j])
+                } else {
+                    align * (p[j] - p[parent]).normalize_or_zero() * self.bone_length[j]
+                };
+                t[j] = t[parent] + bone;
+            }
+        }
+        // Full body: the height comes from the feet. Each ankle wants the robot's standing ankle
+        // height plus the human's ankle rise above their planted height (scaled); the skeleton
+        // is lifted until no ankle is below what it wants, so the lower foot stands on the
+        // floor exactly when the human's does and a jump lifts the robot.
+        if !self.feet.is_empty() {
+            let scale = cal.size_scale * self.preset.scale.robot_base_height_m
+                / self.preset.scale.reference_human_pelvis_height_m;
+            let lift = self
+                .feet
+                .iter()
+                .map(|f| {
+                    let want =
+                        (f.rest_height_m + scale * (p[f.human].z - cal.ankle_height_m)).max(0.0);
+                    want - t[f.human].z
+                })
+                .fold(f64::NEG_INFINITY, f64::max);
+            for v in &mut t {
+                v.z += lift;
+            }
+        }
         HumanTargets {
             facing: DQuat::from_rotation_z(heading(&t)),
             positions: t,
@@ -669,6 +853,17 @@ impl Retargeter {
         for _ in 0..iterations {
             self.ik_iteration(&mut q, &targets, dt_s, first)?;
         }
+        if self.preset.filter.enabled && !self.whole_clip {
+            self.output_filter(&mut q, dt_s);
+        }
+        // The filter's lag can cut a corner between two clear poses: push pairs back out.
+        self.project_out_of_collision(&mut q, dt_s)?;
+        self.before_previous = self.previous.replace(q.clone());
+        Ok(q)
+    }
+
+    /// The one-euro filter on the active joints and the base pose.
+    fn output_filter(&mut self, q: &mut [f64], dt_s: f64) {
         // Output filter, then the limits again: the filter must not push a joint past them.
         for (k, a) in self.active.iter().enumerate() {
             let y = self.filters[k].filter(q[a.qpos], dt_s);
@@ -699,10 +894,6 @@ impl Retargeter {
                 q[adr + 3..adr + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
             }
         }
-        // The filter's lag can cut a corner between two clear poses: push pairs back out.
-        self.project_out_of_collision(&mut q, dt_s)?;
-        self.previous = Some(q.clone());
-        Ok(q)
     }
 
     /// Clamps a joint value to its range and (after the first frame) to its velocity limit.
@@ -852,6 +1043,20 @@ impl Retargeter {
             let i = nb + k;
             h[i * n + i] += wpost;
             g[i] += wpost * (a.reference - q[a.qpos]);
+        }
+        let smoothing = self.preset.ik.smoothing_s;
+        if let (false, Some(p1), Some(p2)) = (
+            first || smoothing <= 0.0,
+            &self.previous,
+            &self.before_previous,
+        ) {
+            let w = (smoothing / dt_s).powi(4);
+            for (k, a) in self.active.iter().enumerate() {
+                let i = nb + k;
+                let predicted = 2.0 * p1[a.qpos] - p2[a.qpos];
+                h[i * n + i] += w;
+                g[i] += w * (predicted - q[a.qpos]);
+            }
         }
         let Some(l) = cholesky(&h, n) else {
             return Ok(());
