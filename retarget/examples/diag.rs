@@ -9,11 +9,34 @@ fn main() {
     let motion = read_motion_file(Path::new(&args[1]), &MotionReadOptions::default()).unwrap();
     let preset = std::env::var("PRESET").map(std::path::PathBuf::from).unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/g1/retarget.toml"));
     let mut r = Retargeter::from_preset_file(&preset, RetargetMode::FullBody).unwrap();
+    if let Some(sc) = r.self_collision() { println!("pairs {} geoms {}", sc.pairs().len(), r.model().geoms().len()); }
+    let mut best = f64::INFINITY;
+    for _ in 0..std::env::var("REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(1) {
+        let t0 = std::time::Instant::now();
+        let _ = r.retarget(&motion).unwrap();
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    println!("best of reps: {:.0} fps", motion.len() as f64 / best);
     let t0 = std::time::Instant::now();
     let traj = r.retarget(&motion).unwrap();
     let el = t0.elapsed().as_secs_f64();
     let q = symoflow_retarget::assess(&r, &motion, &traj).unwrap();
     println!("QUALITY ee {:.2} cm jitter in {:.0} out {:.0} joint {:.0} vel {} pen {} min {:.3} fps {:.0}", q.end_effector_error.mean_m*100., q.jitter_in_m_s3, q.jitter_out_m_s3, q.joint_jitter_rad_s3, q.velocity_violations, q.self_penetration_frames, q.min_self_distance_m, motion.len() as f64/el);
+    println!("HANDFOOT {:.2} cm drift {:?}", q.hand_foot_error.mean_m*100., q.planted_foot_drift);
+    if std::env::var("SMOOTH").is_ok() { println!("{:?}", symoflow_retarget::assess_smoothing(&r, &motion).unwrap()); }
+    if std::env::var("EPISODE").is_ok() {
+        let k = r.preset().target.iter().position(|t| t.human == "left_ankle").unwrap();
+        let mut start = None; let mut best = (0.0, 0, 0);
+        let pts: Vec<_> = traj.targets.iter().zip(&traj.qpos).map(|(t, q)| r.tracked_points(t, q).unwrap()).collect();
+        for (i, t) in traj.targets.iter().enumerate() {
+            if t.planted[k] { let s0 = *start.get_or_insert(i); let d = (pts[i][k].robot - pts[s0][k].robot).truncate().length(); if d > best.0 { best = (d, s0, i); } } else { start = None; }
+        }
+        println!("worst episode start {} (drift {:.3} at {})", best.1, best.0, best.2);
+        for i in best.1.saturating_sub(2)..(best.2 + 3) {
+            let p = &pts[i];
+            println!("{i} planted {} foot tgt {:.3} {:.3} {:.3} robot {:.3} {:.3} {:.3} | pelvis tgt {:.3} {:.3} {:.3} robot {:.3} {:.3} {:.3}", traj.targets[i].planted[k], p[k].target.x, p[k].target.y, p[k].target.z, p[k].robot.x, p[k].robot.y, p[k].robot.z, p[0].target.x, p[0].target.y, p[0].target.z, p[0].robot.x, p[0].robot.y, p[0].robot.z);
+        }
+    }
     if std::env::var("JOINTS").is_ok() {
         let fps = f64::from(motion.fps());
         let mut v: Vec<(f64, String)> = traj.joint_names.iter().enumerate().map(|(k, name)| {
@@ -27,7 +50,7 @@ fn main() {
     if std::env::var("QUIET").is_ok() { return; }
     let mut sums: Vec<(String, DVec3, f64, DVec3)> = Vec::new();
     let mut tz = vec![];
-    for (f, q) in motion.frames().iter().zip(&traj.qpos) {
+    for (f, q) in traj.targets.iter().zip(&traj.qpos) {
         let res = r.tracking_residuals(f, q).unwrap();
         let pts = r.tracked_points(f, q).unwrap();
         if sums.is_empty() { sums = res.iter().map(|(n, _)| (n.clone(), DVec3::ZERO, 0.0, DVec3::ZERO)).collect(); }
@@ -43,7 +66,7 @@ fn main() {
     let f0 = &motion.frames()[0];
     use symoflow_motion::skeleton::JOINT_NAMES;
     for j in [1usize,2,4,5,7,8,3,6,9] { let d = f0.positions[j] - f0.positions[symoflow_motion::skeleton::PARENTS[j].unwrap()]; println!("human bone {:12} {:6.3} {:6.3} {:6.3} len {:.3}", JOINT_NAMES[j], d.x, d.y, d.z, d.length()); }
-    let pts = r.tracked_points(f0, &traj.qpos[0]).unwrap();
+    let pts = r.tracked_points(&traj.targets[0], &traj.qpos[0]).unwrap();
     for p in &pts { let d = p.target - pts[0].target; let e = p.robot - pts[0].robot; println!("f0 {:12} target-pelvis {:6.3} {:6.3} {:6.3} | robot-pelvis {:6.3} {:6.3} {:6.3}", p.human, d.x,d.y,d.z,e.x,e.y,e.z); }
     let rest = r.rest_qpos().to_vec();
     let fk = r.model().forward(&rest).unwrap();

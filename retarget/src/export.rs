@@ -168,6 +168,7 @@ mod tests {
     fn fixture() -> (RobotModel, JointTrajectory) {
         let model = RobotModel::from_xml_str(XML, "test.xml").unwrap();
         let traj = JointTrajectory {
+            targets: Vec::new(),
             fps: 10.0,
             joint_names: vec!["j1".into(), "j2".into()],
             joint_qpos: vec![7, 8],

@@ -94,13 +94,14 @@ pub use model::{
     RobotModel, Site,
 };
 pub use preset::{
-    FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset, ScaleTable,
+    ContactSettings, FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset, ScaleTable,
     SelfCollisionSettings, TargetSpec,
 };
 pub use quality::{
-    END_EFFECTORS, ErrorStats, PointQuality, QualityReport, assess, mean_abs_jerk,
-    mean_abs_jerk_scalar,
+    END_EFFECTORS, ErrorStats, FootDrift, PointQuality, QualityReport, SmoothingCost,
+    SmoothingReport, assess, assess_smoothing, mean_abs_jerk, mean_abs_jerk_scalar,
 };
 pub use retarget::{
-    HumanCalibration, JointTrajectory, LimitReport, RetargetMode, Retargeter, TrackedPoint,
+    HumanCalibration, JointTrajectory, LimitReport, RetargetMode, Retargeter, TargetFrame,
+    TrackedPoint,
 };

@@ -65,6 +65,9 @@ pub struct RetargetPreset {
     /// Self-collision avoidance (on unless the preset turns it off).
     #[serde(default)]
     pub self_collision: SelfCollisionSettings,
+    /// Planted feet in full-body mode (on unless the preset turns it off).
+    #[serde(default)]
+    pub contact: ContactSettings,
     /// The folder of the preset file (set by [`RetargetPreset::from_file`]).
     #[serde(skip)]
     pub dir: PathBuf,
@@ -250,6 +253,10 @@ pub struct SelfCollisionSettings {
     /// Smallest surface-to-surface distance (m) the IK allows between a collision pair.
     #[serde(default = "default_self_collision_margin")]
     pub margin_m: f64,
+    /// The margin in full-body mode (m; default `margin_m`): standing and stepping put the legs
+    /// close together, which an upper-body margin sized for lagging arms would forbid.
+    #[serde(default)]
+    pub full_body_margin_m: Option<f64>,
     /// Pairs closer than `margin_m` + this (m) constrain the IK's step; farther ones are not
     /// measured beyond a bounding-sphere test.
     #[serde(default = "default_self_collision_influence")]
@@ -260,6 +267,57 @@ pub struct SelfCollisionSettings {
     /// 15 DeepMimic clips (g1 getup_faceup 145 -> 655 m/s^3).
     #[serde(default)]
     pub full_body: bool,
+}
+
+/// Contact-aware foot targets in full-body mode: a human foot that stands still on the floor is
+/// held where it landed (its target stops following the human's foot frame by frame) and
+/// weighted more, so the robot's foot stays put under it.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactSettings {
+    /// Whether planted feet are held.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// A foot is planted when its ankle is less than this (m, human) above the human's
+    /// planted-ankle height ...
+    #[serde(default = "default_contact_height")]
+    pub height_m: f64,
+    /// ... and moves horizontally slower than this (m/s, human). It lifts off above 1.5 x the
+    /// height or 2 x the speed (hysteresis, so noise does not flicker it).
+    #[serde(default = "default_contact_speed")]
+    pub speed_m_s: f64,
+    /// Multiplies the ankle target's position weight while the foot is planted.
+    #[serde(default = "default_contact_weight")]
+    pub weight: f64,
+    /// After lift-off, the held target blends back into the human's foot over this time (s):
+    /// the target never jumps.
+    #[serde(default = "default_contact_release")]
+    pub release_s: f64,
+}
+
+fn default_contact_height() -> f64 {
+    0.03
+}
+fn default_contact_speed() -> f64 {
+    0.3
+}
+fn default_contact_weight() -> f64 {
+    10.0
+}
+fn default_contact_release() -> f64 {
+    0.2
+}
+
+impl Default for ContactSettings {
+    fn default() -> Self {
+        ContactSettings {
+            enabled: true,
+            height_m: default_contact_height(),
+            speed_m_s: default_contact_speed(),
+            weight: default_contact_weight(),
+            release_s: default_contact_release(),
+        }
+    }
 }
 
 fn default_true() -> bool {
@@ -277,6 +335,7 @@ impl Default for SelfCollisionSettings {
         SelfCollisionSettings {
             enabled: true,
             margin_m: DEFAULT_SELF_COLLISION_MARGIN_M,
+            full_body_margin_m: None,
             influence_m: DEFAULT_SELF_COLLISION_INFLUENCE_M,
             full_body: false,
         }
@@ -389,6 +448,9 @@ impl RetargetPreset {
             self.self_collision.margin_m,
             MAX_SELF_COLLISION_MARGIN_M,
         )?;
+        if let Some(m) = self.self_collision.full_body_margin_m {
+            within("self_collision.full_body_margin_m", m, MAX_SELF_COLLISION_MARGIN_M)?;
+        }
         within(
             "self_collision.influence_m",
             self.self_collision.influence_m,
@@ -397,6 +459,13 @@ impl RetargetPreset {
         positive("filter.min_cutoff_hz", self.filter.min_cutoff_hz)?;
         non_negative("filter.beta", self.filter.beta)?;
         positive("filter.d_cutoff_hz", self.filter.d_cutoff_hz)?;
+        positive("filter.bandwidth_hz", self.filter.bandwidth_hz)?;
+        non_negative("filter.zero_phase_hz", self.filter.zero_phase_hz)?;
+        non_negative("ik.smoothing_s", self.ik.smoothing_s)?;
+        positive("contact.height_m", self.contact.height_m)?;
+        positive("contact.speed_m_s", self.contact.speed_m_s)?;
+        positive("contact.weight", self.contact.weight)?;
+        non_negative("contact.release_s", self.contact.release_s)?;
         Ok(())
     }
 

@@ -25,6 +25,9 @@ pub const END_EFFECTORS: [&str; 5] = [
     "right_ankle",
 ];
 const UPPER_END_EFFECTORS: [&str; 3] = ["head", "left_wrist", "right_wrist"];
+/// Hands and feet: the points a comparison with other retargeters pools (feet in full-body mode
+/// only).
+const HANDS_FEET: [&str; 4] = ["left_wrist", "right_wrist", "left_ankle", "right_ankle"];
 
 /// Error of one tracked robot frame over a trajectory.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -42,6 +45,11 @@ pub struct QualityReport {
     pub frames: usize,
     /// End effectors pooled (head, wrists, and in full-body mode ankles).
     pub end_effector_error: ErrorStats,
+    /// Hands and (full body) feet pooled: wrists and ankles.
+    pub hand_foot_error: ErrorStats,
+    /// How far the robot's feet slide while the human's are planted (full body with contact
+    /// targets; `None` otherwise).
+    pub planted_foot_drift: Option<FootDrift>,
     /// Per tracked frame, end effectors and the rest.
     pub per_target: Vec<PointQuality>,
     /// Jitter of the end effectors' scaled human targets (m/s^3).
@@ -61,6 +69,59 @@ pub struct QualityReport {
     pub min_self_distance_m: f64,
 }
 
+/// Sliding of the robot's planted feet: per contact episode (consecutive frames in which a foot's
+/// target is held), the largest horizontal distance of the robot's foot frame from where it was
+/// in the episode's first frame (a foot still settling vertically is not sliding).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct FootDrift {
+    /// Contact episodes (both feet).
+    pub episodes: usize,
+    /// Frames with a planted foot (counted per foot).
+    pub planted_frames: usize,
+    /// Mean over episodes (m).
+    pub mean_m: f64,
+    /// Largest (m).
+    pub max_m: f64,
+}
+
+fn foot_drift(traj: &JointTrajectory, robot: &[Vec<DVec3>]) -> Option<FootDrift> {
+    let tracked = traj.targets.first()?.planted.len();
+    let mut drifts = Vec::new();
+    let mut planted_frames = 0;
+    for k in 0..tracked {
+        let mut start: Option<DVec3> = None;
+        let mut worst = 0.0f64;
+        for (t, frame) in traj.targets.iter().enumerate() {
+            if frame.planted[k] {
+                planted_frames += 1;
+                let p = robot[t][k];
+                let s = *start.get_or_insert(p);
+                worst = worst.max((p - s).truncate().length());
+            } else if start.take().is_some() {
+                drifts.push(worst);
+                worst = 0.0;
+            }
+        }
+        if start.is_some() {
+            drifts.push(worst);
+        }
+    }
+    if std::env::var_os("SYMOFLOW_DRIFT_DEBUG").is_some() {
+        let mut d = drifts.clone();
+        d.sort_by(f64::total_cmp);
+        eprintln!("drift per episode (cm): {:?}", d.iter().map(|v| (v * 1000.0).round() / 10.0).collect::<Vec<_>>());
+    }
+    if drifts.is_empty() {
+        return None;
+    }
+    Some(FootDrift {
+        episodes: drifts.len(),
+        planted_frames,
+        mean_m: drifts.iter().sum::<f64>() / drifts.len() as f64,
+        max_m: drifts.iter().copied().fold(0.0, f64::max),
+    })
+}
+
 /// Measures `traj`, the output of `retargeter.retarget(motion)` (the retargeter must still hold
 /// that motion's calibration: call this before retargeting anything else).
 pub fn assess(
@@ -68,10 +129,11 @@ pub fn assess(
     motion: &Motion,
     traj: &JointTrajectory,
 ) -> Result<QualityReport, RetargetError> {
-    if traj.qpos.len() != motion.len() {
+    if traj.qpos.len() != motion.len() || traj.targets.len() != motion.len() {
         return Err(RetargetError::BadInput(format!(
-            "trajectory has {} frames, motion {}",
+            "trajectory has {} frames ({} with targets), motion {}",
             traj.qpos.len(),
+            traj.targets.len(),
             motion.len()
         )));
     }
@@ -83,7 +145,8 @@ pub fn assess(
     let mut robot_out = Vec::with_capacity(motion.len());
     let mut per_target: Vec<(String, Vec<f64>)> = Vec::new();
     let (mut self_penetration_frames, mut min_self_distance_m) = (0, f64::INFINITY);
-    for (frame, q) in motion.frames().iter().zip(&traj.qpos) {
+    let mut all_robot = Vec::with_capacity(motion.len());
+    for (targets, q) in traj.targets.iter().zip(&traj.qpos) {
         let closest = retargeter
             .self_collision_distances(q)?
             .iter()
@@ -91,7 +154,7 @@ pub fn assess(
             .fold(f64::INFINITY, f64::min);
         self_penetration_frames += usize::from(closest < 0.0);
         min_self_distance_m = min_self_distance_m.min(closest);
-        let points = retargeter.tracked_points(frame, q)?;
+        let points = retargeter.tracked_points(targets, q)?;
         if per_target.is_empty() {
             per_target = points
                 .iter()
@@ -101,6 +164,7 @@ pub fn assess(
         for (slot, p) in per_target.iter_mut().zip(&points) {
             slot.1.push(p.robot.distance(p.target));
         }
+        all_robot.push(points.iter().map(|p| p.robot).collect::<Vec<_>>());
         let chosen = points.iter().filter(|p| ee.contains(&p.human));
         targets_in.push(chosen.clone().map(|p| p.target).collect::<Vec<_>>());
         robot_out.push(chosen.map(|p| p.robot).collect::<Vec<_>>());
@@ -112,6 +176,12 @@ pub fn assess(
             .filter(|(h, _)| ee.contains(&h.as_str()))
             .flat_map(|(_, e)| e.iter().copied()),
     );
+    let hand_foot_error = ErrorStats::of(
+        per_target
+            .iter()
+            .filter(|(h, _)| HANDS_FEET.contains(&h.as_str()) && ee.contains(&h.as_str()))
+            .flat_map(|(_, e)| e.iter().copied()),
+    );
     let joints: Vec<Vec<f64>> = (0..traj.qpos.len())
         .filter_map(|i| traj.joint_positions(i))
         .collect();
@@ -119,6 +189,8 @@ pub fn assess(
     Ok(QualityReport {
         frames: motion.len(),
         end_effector_error,
+        hand_foot_error,
+        planted_foot_drift: foot_drift(traj, &all_robot),
         per_target: per_target
             .into_iter()
             .map(|(human, e)| PointQuality {
@@ -259,4 +331,130 @@ mod tests {
         assert_eq!(s.samples, 3);
         assert_eq!(ErrorStats::of([]), ErrorStats::default());
     }
+}
+
+/// What an output smoothing costs against the same clip solved without any
+/// ([`Retargeter::without_smoothing`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SmoothingCost {
+    /// Mean hand/foot error (m) with the smoothing.
+    pub hand_foot_error_m: f64,
+    /// That minus the unsmoothed solve's (m): the error the smoothing adds.
+    pub added_error_m: f64,
+    /// The time shift (ms) that best aligns the smoothed hands and feet with the unsmoothed ones
+    /// (least squares, 0.1-frame steps; positive: the smoothed ones are behind).
+    pub lag_ms: f64,
+    /// Joint jitter with the smoothing (rad/s^3).
+    pub joint_jitter_rad_s3: f64,
+}
+
+/// The output smoothing of both paths, measured on one clip: whole-clip retargeting
+/// ([`Retargeter::retarget`]: zero-phase when the preset sets `filter.zero_phase_hz`) and
+/// streaming ([`Retargeter::retarget_streaming`]: the causal filter, as the daemon runs it).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SmoothingReport {
+    /// Mean hand/foot error (m) of the unsmoothed solve.
+    pub unsmoothed_hand_foot_error_m: f64,
+    /// Joint jitter (rad/s^3) of the unsmoothed solve.
+    pub unsmoothed_joint_jitter_rad_s3: f64,
+    /// Whole-clip retargeting.
+    pub whole_clip: SmoothingCost,
+    /// Streaming.
+    pub streaming: SmoothingCost,
+}
+
+/// Hands and feet (robot frame positions and their errors) of a trajectory with targets.
+fn hands_feet(
+    retargeter: &Retargeter,
+    traj: &JointTrajectory,
+) -> Result<(Vec<Vec<DVec3>>, f64), RetargetError> {
+    let ee: &[&str] = match retargeter.mode() {
+        RetargetMode::FullBody => &END_EFFECTORS,
+        RetargetMode::UpperBody => &UPPER_END_EFFECTORS,
+    };
+    let mut points = Vec::with_capacity(traj.qpos.len());
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (targets, q) in traj.targets.iter().zip(&traj.qpos) {
+        let chosen: Vec<_> = retargeter
+            .tracked_points(targets, q)?
+            .into_iter()
+            .filter(|p| HANDS_FEET.contains(&p.human) && ee.contains(&p.human))
+            .collect();
+        sum += chosen.iter().map(|p| p.robot.distance(p.target)).sum::<f64>();
+        n += chosen.len();
+        points.push(chosen.into_iter().map(|p| p.robot).collect());
+    }
+    Ok((points, if n > 0 { sum / n as f64 } else { 0.0 }))
+}
+
+/// The shift (frames) minimising the mean squared distance between `smoothed[t]` and
+/// `reference[t - shift]` (linearly interpolated), over -5..=15 frames in 0.1-frame steps.
+fn best_shift_frames(smoothed: &[Vec<DVec3>], reference: &[Vec<DVec3>]) -> f64 {
+    let n = smoothed.len().min(reference.len());
+    let mut best = (f64::INFINITY, 0.0);
+    for step in -50i32..=150 {
+        let shift = f64::from(step) * 0.1;
+        let (mut sum, mut count) = (0.0, 0usize);
+        for (t, row) in smoothed.iter().enumerate().take(n) {
+            #[allow(clippy::cast_precision_loss)]
+            let at = t as f64 - shift;
+            if at < 0.0 || at > (n - 1) as f64 {
+                continue;
+            }
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let i = (at.floor() as usize).min(n.saturating_sub(2));
+            let w = at - i as f64;
+            for (k, p) in row.iter().enumerate() {
+                let r = reference[i][k].lerp(reference[(i + 1).min(n - 1)][k], w);
+                sum += p.distance_squared(r);
+                count += 1;
+            }
+        }
+        if count > 0 && sum / (count as f64) < best.0 {
+            best = (sum / count as f64, shift);
+        }
+    }
+    best.1
+}
+
+/// Measures the output smoothing of `retargeter`'s preset on `motion`: solves it unsmoothed,
+/// whole-clip and streaming, and compares (see [`SmoothingReport`]). Three solves of the clip.
+pub fn assess_smoothing(
+    retargeter: &Retargeter,
+    motion: &Motion,
+) -> Result<SmoothingReport, RetargetError> {
+    let fps = f64::from(motion.fps());
+    let mut raw = retargeter.without_smoothing()?;
+    let raw_traj = raw.retarget(motion)?;
+    let (raw_points, raw_error) = hands_feet(&raw, &raw_traj)?;
+    let jitter = |traj: &JointTrajectory| {
+        let joints: Vec<Vec<f64>> = (0..traj.qpos.len())
+            .filter_map(|i| traj.joint_positions(i))
+            .collect();
+        mean_abs_jerk_scalar(&joints, fps).unwrap_or(0.0)
+    };
+    let mut smoothed = Retargeter::new(
+        retargeter.model().clone(),
+        retargeter.preset().clone(),
+        retargeter.mode(),
+    )?;
+    let cost = |traj: &JointTrajectory| -> Result<SmoothingCost, RetargetError> {
+        let (points, error) = hands_feet(retargeter, traj)?;
+        Ok(SmoothingCost {
+            hand_foot_error_m: error,
+            added_error_m: error - raw_error,
+            lag_ms: best_shift_frames(&points, &raw_points) / fps * 1000.0,
+            joint_jitter_rad_s3: jitter(traj),
+        })
+    };
+    let whole = smoothed.retarget(motion)?;
+    let whole_clip = cost(&whole)?;
+    let streamed = smoothed.retarget_streaming(motion)?;
+    let streaming = cost(&streamed)?;
+    Ok(SmoothingReport {
+        unsmoothed_hand_foot_error_m: raw_error,
+        unsmoothed_joint_jitter_rad_s3: jitter(&raw_traj),
+        whole_clip,
+        streaming,
+    })
 }

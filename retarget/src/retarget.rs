@@ -43,6 +43,10 @@ const CONSTRAINT_SWEEPS: usize = 30;
 /// A collision constraint that the unconstrained step satisfies by more than this (m) is not
 /// part of the step's quadratic program.
 const INACTIVE_CONSTRAINT_SLACK_M: f64 = 0.01;
+/// Iterations that put a planted foot back on its target after a smoothing, and the distance
+/// (m) below which it counts as there.
+const PIN_ITERATIONS: usize = 3;
+const PIN_TOLERANCE_M: f64 = 1e-4;
 /// Iterations of the post-filter projection that pushes pairs back out to the margin.
 const PROJECTION_ITERATIONS: usize = 4;
 
@@ -185,6 +189,21 @@ pub struct JointTrajectory {
     pub joint_qpos: Vec<usize>,
     /// Full qpos per frame (free base included when the model has one).
     pub qpos: Vec<Vec<f64>>,
+    /// The targets each frame was solved for (empty when the trajectory was not made by
+    /// [`Retargeter::retarget`]).
+    pub targets: Vec<TargetFrame>,
+}
+
+/// What one frame asked of the robot: the tracked frames' targets as the IK saw them (a planted
+/// foot's held target included).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TargetFrame {
+    /// Per tracked frame, in the preset's target order: its scaled target (robot frame, m).
+    pub positions: Vec<DVec3>,
+    /// Per tracked frame: whether it is a foot held by a contact.
+    pub planted: Vec<bool>,
+    /// The human's facing (yaw, rad about robot z) in the target skeleton.
+    pub facing_rad: f64,
 }
 
 impl JointTrajectory {
@@ -226,12 +245,29 @@ struct HumanTargets {
     rotations: [DQuat; NUM_JOINTS],
     /// The human's facing (yaw only), for the targets' position offsets.
     facing: DQuat,
+    /// Per SMPL-22 joint: the human's own position (robot frame, on their floor, unscaled).
+    human: [DVec3; NUM_JOINTS],
+    /// Per SMPL-22 joint: held by a foot contact (its position is the held one).
+    planted: [bool; NUM_JOINTS],
 }
 
 impl HumanTargets {
     fn position(&self, t: &TargetState) -> DVec3 {
         self.positions[t.human] + self.facing * t.position_offset
     }
+}
+
+/// A foot's contact state while streaming.
+#[derive(Debug, Clone, Copy, Default)]
+struct FootContact {
+    planted: bool,
+    /// The held target while planted.
+    held: DVec3,
+    /// After lift-off: held minus the human's target at lift-off, fading out.
+    release_offset: DVec3,
+    release_left_s: f64,
+    /// The human's ankle (robot frame, unscaled) in the previous frame.
+    last: Option<DVec3>,
 }
 
 /// A scalar (hinge or slide) joint the IK may move.
@@ -262,6 +298,12 @@ pub struct Retargeter {
     rest_offsets: [DVec3; NUM_JOINTS],
     /// Full-body mode: the feet that carry the robot (see [`Foot`]).
     feet: Vec<Foot>,
+    /// Their contact state (same order).
+    contacts: Vec<FootContact>,
+    /// Full body: the last frame's root target and the human's root then (robot frame).
+    root_track: Option<(DVec3, DVec3)>,
+    /// The targets of the last frame solved.
+    last_targets: Option<TargetFrame>,
     rest_qpos: Vec<f64>,
     calibration: Option<HumanCalibration>,
     previous: Option<Vec<f64>>,
@@ -285,6 +327,8 @@ struct Foot {
     /// Height (m) of its robot frame above the robot's floor in the rest pose (the floor: the
     /// lowest point of the collision geoms there).
     rest_height_m: f64,
+    /// Its target's `position_offset_m` (in the human's facing frame).
+    position_offset: DVec3,
 }
 
 #[derive(Debug, Clone)]
@@ -564,6 +608,7 @@ impl Retargeter {
                     (floor.is_finite()).then_some(Foot {
                         human: t.human,
                         rest_height_m: z - floor,
+                        position_offset: t.position_offset,
                     })
                 })
                 .collect()
@@ -598,7 +643,10 @@ impl Retargeter {
             base_dofs,
             bone_length,
             rest_offsets,
+            contacts: vec![FootContact::default(); feet.len()],
+            root_track: None,
             feet,
+            last_targets: None,
             rest_qpos,
             calibration: None,
             previous: None,
@@ -645,6 +693,9 @@ impl Retargeter {
         self.calibration = Some(calibration);
         self.previous = None;
         self.before_previous = None;
+        self.last_targets = None;
+        self.contacts.fill(FootContact::default());
+        self.root_track = None;
         for f in &mut self.filters {
             f.reset();
         }
@@ -660,14 +711,16 @@ impl Retargeter {
         let f = &self.preset.filter;
         self.whole_clip = f.enabled && f.zero_phase_hz > 0.0;
         let mut qpos = Vec::with_capacity(motion.len());
+        let mut targets = Vec::with_capacity(motion.len());
         let solved: Result<(), RetargetError> = motion.frames().iter().try_for_each(|frame| {
             qpos.push(self.step(frame, dt)?);
+            targets.extend(self.last_targets.clone());
             Ok(())
         });
         let whole_clip = std::mem::replace(&mut self.whole_clip, false);
         solved?;
         if whole_clip {
-            self.smooth_whole_clip(&mut qpos, fps)?;
+            self.smooth_whole_clip(&mut qpos, &targets, fps)?;
         }
         let (joint_names, joint_qpos) = self
             .model
@@ -679,14 +732,54 @@ impl Retargeter {
             joint_names,
             joint_qpos,
             qpos,
+            targets,
         })
+    }
+
+    /// Retargets a whole motion frame by frame exactly as a stream is (calibrated on the motion
+    /// itself, the streaming filter, no look-ahead): what the daemon's robot receives.
+    pub fn retarget_streaming(&mut self, motion: &Motion) -> Result<JointTrajectory, RetargetError> {
+        self.begin(HumanCalibration::from_motion(motion, &self.preset)?);
+        let dt = 1.0 / f64::from(motion.fps());
+        let mut qpos = Vec::with_capacity(motion.len());
+        let mut targets = Vec::with_capacity(motion.len());
+        for frame in motion.frames() {
+            qpos.push(self.step(frame, dt)?);
+            targets.extend(self.last_targets.clone());
+        }
+        let (joint_names, joint_qpos) = self
+            .model
+            .scalar_joints()
+            .map(|(_, j)| (j.name.clone(), j.qpos_adr))
+            .unzip();
+        Ok(JointTrajectory {
+            fps: motion.fps(),
+            joint_names,
+            joint_qpos,
+            qpos,
+            targets,
+        })
+    }
+
+    /// The same robot, preset and mode with every output smoothing off (no filter, no IK
+    /// acceleration regularisation): the reference a smoothing's lag is measured against.
+    pub fn without_smoothing(&self) -> Result<Retargeter, RetargetError> {
+        let mut preset = self.preset.clone();
+        preset.filter.enabled = false;
+        preset.ik.smoothing_s = 0.0;
+        Retargeter::new(self.model.clone(), preset, self.mode)
     }
 
     /// The zero-phase low-pass of a solved clip: every active joint and the base position and
     /// orientation (quaternion components on one hemisphere, renormalised), then frame by frame
-    /// the joint ranges, the velocity limits and the self-collision projection, as a streamed
-    /// frame gets them after its filter.
-    fn smooth_whole_clip(&mut self, qpos: &mut [Vec<f64>], fps: f64) -> Result<(), RetargetError> {
+    /// the joint ranges, the velocity limits, the planted feet put back on their held targets
+    /// and the self-collision projection, as a streamed frame gets them after its filter.
+    fn smooth_whole_clip(
+        &mut self,
+        qpos: &mut [Vec<f64>],
+        targets: &[TargetFrame],
+        fps: f64,
+    ) -> Result<(), RetargetError> {
         let cutoff = self.preset.filter.zero_phase_hz;
         let mut columns: Vec<usize> = self.active.iter().map(|a| a.qpos).collect();
         let base = match (self.base_dofs.is_empty(), self.model.free_joint()) {
@@ -711,16 +804,34 @@ impl Retargeter {
             }
         }
         let dt = 1.0 / fps;
-        self.previous = None;
-        for k in 0..qpos.len() {
-            let mut q = std::mem::take(&mut qpos[k]);
-            if let Some(adr) = base {
+        if let Some(adr) = base {
+            for q in qpos.iter_mut() {
                 let r = DQuat::from_xyzw(q[adr + 4], q[adr + 5], q[adr + 6], q[adr + 3]);
                 let r = if r.length() > 1e-9 { r.normalize() } else { DQuat::IDENTITY };
                 q[adr + 3..adr + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
             }
+        }
+        // No velocity limit against a previous frame while the corrections are measured.
+        self.previous = None;
+        self.ramp_foot_pins(qpos, targets, fps)?;
+        for k in 0..qpos.len() {
+            let mut q = std::mem::take(&mut qpos[k]);
             for a in &self.active {
                 q[a.qpos] = self.limit(a, q[a.qpos], dt);
+            }
+            if let Some(frame) = targets.get(k) {
+                let pins: Vec<(FrameRef, DVec3, f64)> = self
+                    .targets
+                    .iter()
+                    .zip(frame.positions.iter().zip(&frame.planted))
+                    .filter(|(_, (_, planted))| **planted)
+                    .map(|(t, (p, _))| (t.frame, *p, 1.0))
+                    .collect();
+                let mut pinned = q.clone();
+                self.pin_feet(&mut pinned, &pins, dt)?;
+                if !self.collides(&pinned)? {
+                    q = pinned;
+                }
             }
             self.project_out_of_collision(&mut q, dt)?;
             self.previous = Some(q.clone());
@@ -803,6 +914,8 @@ impl Retargeter {
             facing: DQuat::from_rotation_z(heading(&t)),
             positions: t,
             rotations: r,
+            human: p,
+            planted: [false; NUM_JOINTS],
         }
     }
 
@@ -829,7 +942,8 @@ impl Retargeter {
                 c
             }
         };
-        let targets = self.human_targets(frame, &cal);
+        let mut targets = self.human_targets(frame, &cal);
+        self.place_on_feet(&mut targets, &cal, dt_s);
         let first = self.previous.is_none();
         let mut q = match &self.previous {
             Some(prev) => prev.clone(),
@@ -855,11 +969,132 @@ impl Retargeter {
         }
         if self.preset.filter.enabled && !self.whole_clip {
             self.output_filter(&mut q, dt_s);
+            // The filter lags the whole body, planted feet included: put them back.
+            let pins: Vec<(FrameRef, DVec3, f64)> = self
+                .targets
+                .iter()
+                .filter(|t| targets.planted[t.human])
+                .map(|t| (t.frame, targets.position(t), 1.0))
+                .collect();
+            self.pin_feet(&mut q, &pins, dt_s)?;
         }
-        // The filter's lag can cut a corner between two clear poses: push pairs back out.
-        self.project_out_of_collision(&mut q, dt_s)?;
+        // The filter's lag can cut a corner between two clear poses: push pairs back out. (A
+        // whole clip is projected after its zero-phase pass instead.)
+        if !self.whole_clip {
+            self.project_out_of_collision(&mut q, dt_s)?;
+        }
         self.before_previous = self.previous.replace(q.clone());
+        self.last_targets = Some(self.target_frame(&targets));
         Ok(q)
+    }
+
+    /// The targets of the last frame [`Retargeter::step`] solved (`None` before the first).
+    pub fn last_targets(&self) -> Option<&TargetFrame> {
+        self.last_targets.as_ref()
+    }
+
+    fn target_frame(&self, targets: &HumanTargets) -> TargetFrame {
+        let facing = targets.facing * DVec3::X;
+        TargetFrame {
+            positions: self.targets.iter().map(|t| targets.position(t)).collect(),
+            planted: self.targets.iter().map(|t| targets.planted[t.human]).collect(),
+            facing_rad: facing.y.atan2(facing.x),
+        }
+    }
+
+    /// Full body: where the target skeleton stands, and its planted feet.
+    ///
+    /// A human foot standing still on the floor is planted: its target is held where it landed
+    /// (and weighs `contact.weight` times more in the IK), and the skeleton is placed on the
+    /// held feet (horizontally; the height comes from the feet already): the planted ankles'
+    /// targets are where the skeleton's ankles are, so what the robot is asked to do is
+    /// reachable and its feet do not slide. With no foot planted (a jump, a stride's flight),
+    /// the skeleton moves on by the human's pelvis displacement, scaled. After lift-off a held
+    /// target blends back into the skeleton's ankle over `contact.release_s`. Contact uses this
+    /// frame and the one before (it streams), on the human's own ankle: within
+    /// `contact.height_m` of their planted height and slower than `contact.speed_m_s`
+    /// horizontally to land; 1.5 x the height or 2 x the speed to lift off.
+    fn place_on_feet(&mut self, targets: &mut HumanTargets, cal: &HumanCalibration, dt_s: f64) {
+        if self.feet.is_empty() {
+            return;
+        }
+        let c = &self.preset.contact;
+        let scale = cal.size_scale * self.preset.scale.robot_base_height_m
+            / self.preset.scale.reference_human_pelvis_height_m;
+        // Which feet land, stay or lift off this frame (human data only).
+        let mut anchored = Vec::new();
+        let mut landed = Vec::new();
+        for (k, (foot, state)) in self.feet.iter().zip(self.contacts.iter_mut()).enumerate() {
+            let ankle = targets.human[foot.human];
+            let height = ankle.z - cal.ankle_height_m;
+            let speed = state.last.map_or(f64::INFINITY, |last| {
+                (ankle - last).truncate().length() / dt_s
+            });
+            state.last = Some(ankle);
+            if !c.enabled {
+                continue;
+            }
+            if state.planted {
+                if height > 1.5 * c.height_m || speed > 2.0 * c.speed_m_s {
+                    state.planted = false;
+                    state.release_left_s = c.release_s;
+                    state.release_offset = DVec3::NAN; // set once the skeleton is placed
+                } else {
+                    anchored.push(k);
+                }
+            } else if height < c.height_m && speed < c.speed_m_s {
+                state.planted = true;
+                landed.push(k);
+            }
+        }
+        // Place the skeleton: on the feet that stay planted, else by the pelvis's displacement.
+        let human_root = targets.human[0];
+        let shift = if anchored.is_empty() {
+            match self.root_track {
+                Some((root, last_human)) => {
+                    let align = DQuat::from_rotation_z(-cal.heading_rad);
+                    let moved = align * (human_root - last_human) * scale;
+                    root + moved - targets.positions[0]
+                }
+                None => DVec3::ZERO,
+            }
+        } else {
+            let sum: DVec3 = anchored
+                .iter()
+                .map(|&k| self.contacts[k].held - self.following(targets, k))
+                .sum();
+            sum / anchored.len() as f64
+        };
+        let shift = DVec3::new(shift.x, shift.y, 0.0);
+        for v in &mut targets.positions {
+            *v += shift;
+        }
+        self.root_track = Some((targets.positions[0], human_root));
+        for k in 0..self.feet.len() {
+            let following = self.following(targets, k);
+            let j = self.feet[k].human;
+            let state = &mut self.contacts[k];
+            if landed.contains(&k) {
+                // Where the target is now, a fading release included: no jump.
+                let fade = if c.release_s > 0.0 && state.release_offset.is_finite() {
+                    (state.release_left_s / c.release_s).max(0.0)
+                } else {
+                    0.0
+                };
+                state.held = following + state.release_offset.map(|v| if v.is_finite() { v } else { 0.0 }) * fade;
+                state.release_left_s = 0.0;
+            }
+            if !state.planted && !state.release_offset.is_finite() {
+                state.release_offset = state.held - following;
+            }
+            if state.planted {
+                targets.positions[j] = state.held - targets.facing * self.feet[k].position_offset;
+                targets.planted[j] = true;
+            } else if state.release_left_s > 0.0 && c.release_s > 0.0 {
+                targets.positions[j] += state.release_offset * (state.release_left_s / c.release_s);
+                state.release_left_s -= dt_s;
+            }
+        }
     }
 
     /// The one-euro filter on the active joints and the base pose.
@@ -894,6 +1129,153 @@ impl Retargeter {
                 q[adr + 3..adr + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
             }
         }
+    }
+
+    /// Whole clip, after the low-pass: each planted foot's correction back onto its held target
+    /// (the joint change [`Retargeter::pin_feet`] makes), added to its frames, and faded in
+    /// before each landing and out after each lift-off over `contact.release_s` (smoothstep),
+    /// so the legs do not jump where a contact starts or ends. Per foot, so one foot's
+    /// correction does not move the other leg.
+    fn ramp_foot_pins(
+        &self,
+        qpos: &mut [Vec<f64>],
+        targets: &[TargetFrame],
+        fps: f64,
+    ) -> Result<(), RetargetError> {
+        let n = qpos.len().min(targets.len());
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let fade = (self.preset.contact.release_s * fps).round().max(1.0) as usize;
+        let dt = 1.0 / fps;
+        for (i, t) in self.targets.iter().enumerate() {
+            let planted: Vec<bool> = (0..n)
+                .map(|k| targets[k].planted.get(i).copied().unwrap_or(false))
+                .collect();
+            if !planted.contains(&true) {
+                continue;
+            }
+            // The correction in each planted frame (joint deltas of the active joints).
+            let mut delta: Vec<Option<Vec<f64>>> = vec![None; n];
+            for k in (0..n).filter(|&k| planted[k]) {
+                let mut q = qpos[k].clone();
+                self.pin_feet(&mut q, &[(t.frame, targets[k].positions[i], 1.0)], dt)?;
+                // A held foot the legs cannot reach without touching each other (a crossing
+                // step) stays where the collision-aware solve put it.
+                if self.collides(&q)? {
+                    continue;
+                }
+                delta[k] = Some(self.active.iter().map(|a| q[a.qpos] - qpos[k][a.qpos]).collect());
+            }
+            let mut ramped: Vec<Option<(f64, usize)>> = vec![None; n];
+            for k in (0..n).filter(|&k| planted[k]) {
+                let edge = (k > 0 && !planted[k - 1]) || (k + 1 < n && !planted[k + 1]);
+                if !edge {
+                    continue;
+                }
+                for m in k.saturating_sub(fade)..=(k + fade).min(n - 1) {
+                    if planted[m] {
+                        continue;
+                    }
+                    let x = 1.0 - m.abs_diff(k) as f64 / (fade + 1) as f64;
+                    let w = x * x * (3.0 - 2.0 * x);
+                    if ramped[m].is_none_or(|(best, _)| w > best) {
+                        ramped[m] = Some((w, k));
+                    }
+                }
+            }
+            for k in 0..n {
+                let (w, from) = match (planted[k], ramped[k]) {
+                    (true, _) => (1.0, k),
+                    (false, Some((w, from))) => (w, from),
+                    (false, None) => continue,
+                };
+                if let Some(d) = &delta[from] {
+                    for (a, dv) in self.active.iter().zip(d) {
+                        qpos[k][a.qpos] += w * dv;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The self-collision margin (m) of this mode.
+    fn collision_margin(&self) -> f64 {
+        let s = &self.preset.self_collision;
+        match self.mode {
+            RetargetMode::FullBody => s.full_body_margin_m.unwrap_or(s.margin_m),
+            RetargetMode::UpperBody => s.margin_m,
+        }
+    }
+
+    /// Whether some pair the IK keeps apart is closer than the margin in `q` (false without
+    /// avoidance).
+    fn collides(&self, q: &[f64]) -> Result<bool, RetargetError> {
+        let Some(sc) = &self.avoidance else {
+            return Ok(false);
+        };
+        let fk = self.model.forward(q)?;
+        let mut near = Vec::new();
+        sc.near(&fk, self.collision_margin() - 1e-3, &mut near);
+        Ok(!near.is_empty())
+    }
+
+    /// Puts planted feet back on their held targets after a smoothing moved them: a few damped
+    /// least-squares steps on each foot's position over the active joints of its own chain
+    /// (the base and the rest of the body stay), within the joint ranges and velocity limits.
+    fn pin_feet(
+        &self,
+        q: &mut [f64],
+        pins: &[(FrameRef, DVec3, f64)],
+        dt_s: f64,
+    ) -> Result<(), RetargetError> {
+        if pins.is_empty() {
+            return Ok(());
+        }
+        let damping = self.preset.ik.damping * self.preset.ik.damping;
+        for _ in 0..PIN_ITERATIONS {
+            let fk = self.model.forward(q)?;
+            let mut moved = false;
+            for &(frame, target, weight) in pins {
+                let Some(pose) = fk.frame(frame) else {
+                    continue;
+                };
+                let err = (target - pose.pos) * weight;
+                if err.length() < PIN_TOLERANCE_M {
+                    continue;
+                }
+                let jac = self.model.jacobian_frame(&fk, frame)?;
+                let cols: Vec<(usize, DVec3)> = self
+                    .active
+                    .iter()
+                    .enumerate()
+                    .map(|(k, a)| (k, jac.pos_column(a.dof)))
+                    .filter(|(_, c)| *c != DVec3::ZERO)
+                    .collect();
+                let mut a = DMat3::from_diagonal(DVec3::splat(damping));
+                for (_, c) in &cols {
+                    a += DMat3::from_cols(*c * c.x, *c * c.y, *c * c.z);
+                }
+                if a.determinant().abs() < 1e-15 {
+                    continue;
+                }
+                let y = a.inverse() * err;
+                for (k, c) in cols {
+                    let joint = &self.active[k];
+                    q[joint.qpos] = self.limit(joint, q[joint.qpos] + c.dot(y), dt_s);
+                }
+                moved = true;
+            }
+            if !moved {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// Where foot `k`'s target follows the skeleton (its ankle plus the target's offset).
+    fn following(&self, targets: &HumanTargets, k: usize) -> DVec3 {
+        let foot = &self.feet[k];
+        targets.positions[foot.human] + targets.facing * foot.position_offset
     }
 
     /// Clamps a joint value to its range and (after the first frame) to its velocity limit.
@@ -953,13 +1335,14 @@ impl Retargeter {
             return Ok(());
         };
         let s = &self.preset.self_collision;
+        let margin = self.collision_margin();
         let dofs: Vec<usize> = self.active.iter().map(|a| a.dof).collect();
         for _ in 0..PROJECTION_ITERATIONS {
             let fk = self.model.forward(q)?;
             // Pairs just outside the margin are constraints too: pushing one pair out must not
             // push its neighbour in (a hand between hip and thigh).
             let rows =
-                self.collision_rows(sc, &fk, &dofs, s.margin_m + s.influence_m, s.margin_m, 1.0)?;
+                self.collision_rows(sc, &fk, &dofs, margin + s.influence_m, margin, 1.0)?;
             if rows.iter().all(|(_, b)| *b <= 0.0) {
                 break;
             }
@@ -1018,7 +1401,12 @@ impl Retargeter {
             };
             if t.position_weight > 0.0 {
                 let err = targets.position(t) - pose.pos;
-                add_rows(err, &|d| jac.pos_column(d), t.position_weight);
+                let w = if targets.planted[t.human] {
+                    t.position_weight * self.preset.contact.weight
+                } else {
+                    t.position_weight
+                };
+                add_rows(err, &|d| jac.pos_column(d), w);
             }
             if t.orientation_weight > 0.0 {
                 let want = (targets.rotations[t.human] * t.offset).normalize();
@@ -1064,12 +1452,13 @@ impl Retargeter {
         let mut dx = cholesky_solve(&l, &g, n);
         if let Some(sc) = &self.avoidance {
             let s = &self.preset.self_collision;
+            let margin = self.collision_margin();
             let rows = self.collision_rows(
                 sc,
                 &fk,
                 &dofs,
-                s.margin_m + s.influence_m,
-                s.margin_m,
+                margin + s.influence_m,
+                margin,
                 SELF_COLLISION_GAIN,
             )?;
             if !rows.is_empty() {
@@ -1122,40 +1511,45 @@ impl Retargeter {
         report
     }
 
-    /// Position error (m) of every tracked frame for one human frame and robot qpos, in target
+    /// Position error (m) of every tracked frame for the targets of one frame
+    /// ([`JointTrajectory::targets`], [`Retargeter::last_targets`]) and a robot qpos, in target
     /// order (for tests and telemetry).
     pub fn tracking_errors(
         &self,
-        frame: &Frame,
+        targets: &TargetFrame,
         qpos: &[f64],
     ) -> Result<Vec<(String, f64)>, RetargetError> {
         Ok(self
-            .tracking_residuals(frame, qpos)?
+            .tracking_residuals(targets, qpos)?
             .into_iter()
             .map(|(name, r)| (name, r.length()))
             .collect())
     }
 
-    /// Per tracked frame, in target order: the SMPL-22 joint's name, its scaled target and the
-    /// robot frame's position (robot frame, m). The two positions are what the quality metrics
-    /// (error, jitter) compare.
+    /// Per tracked frame, in target order: the SMPL-22 joint's name, its target and the robot
+    /// frame's position (robot frame, m), for the targets of one frame. The two positions are
+    /// what the quality metrics (error, jitter) compare.
     pub fn tracked_points(
         &self,
-        frame: &Frame,
+        targets: &TargetFrame,
         qpos: &[f64],
     ) -> Result<Vec<TrackedPoint>, RetargetError> {
-        let cal = self.calibration.ok_or_else(|| {
-            RetargetError::BadInput("no calibration: call begin first".to_string())
-        })?;
-        let targets = self.human_targets(frame, &cal);
+        if targets.positions.len() != self.targets.len() {
+            return Err(RetargetError::BadInput(format!(
+                "{} targets for {} tracked frames",
+                targets.positions.len(),
+                self.targets.len()
+            )));
+        }
         let fk = self.model.forward(qpos)?;
         Ok(self
             .targets
             .iter()
-            .filter_map(|t| {
+            .zip(&targets.positions)
+            .filter_map(|(t, &target)| {
                 fk.frame(t.frame).map(|p| TrackedPoint {
                     human: JOINT_NAMES[t.human],
-                    target: targets.position(t),
+                    target,
                     robot: p.pos,
                 })
             })
@@ -1171,24 +1565,14 @@ impl Retargeter {
     /// left, z up), per tracked frame in target order: the data to fit `position_offset_m` from.
     pub fn tracking_residuals(
         &self,
-        frame: &Frame,
+        targets: &TargetFrame,
         qpos: &[f64],
     ) -> Result<Vec<(String, DVec3)>, RetargetError> {
-        let cal = self.calibration.ok_or_else(|| {
-            RetargetError::BadInput("no calibration: call begin first".to_string())
-        })?;
-        let targets = self.human_targets(frame, &cal);
-        let fk = self.model.forward(qpos)?;
-        let to_facing = targets.facing.inverse();
+        let to_facing = DQuat::from_rotation_z(-targets.facing_rad);
         Ok(self
-            .targets
-            .iter()
-            .filter_map(|t| {
-                fk.frame(t.frame).map(|p| {
-                    let r = to_facing * (p.pos - targets.position(t));
-                    (JOINT_NAMES[t.human].to_string(), r)
-                })
-            })
+            .tracked_points(targets, qpos)?
+            .into_iter()
+            .map(|p| (p.human.to_string(), to_facing * (p.robot - p.target)))
             .collect())
     }
 }

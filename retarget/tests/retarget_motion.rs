@@ -93,8 +93,8 @@ fn plausible_motions_are_tracked_closely() {
             assert_eq!(r.check_limits(&traj).range_violations, 0);
             let mut sum = 0.0;
             let mut n = 0;
-            for (frame, q) in motion.frames().iter().zip(&traj.qpos).skip(10) {
-                for (_, e) in r.tracking_errors(frame, q).unwrap() {
+            for (targets, q) in traj.targets.iter().zip(&traj.qpos).skip(10) {
+                for (_, e) in r.tracking_errors(targets, q).unwrap() {
                     sum += e;
                     n += 1;
                 }
