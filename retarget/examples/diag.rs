@@ -8,7 +8,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let motion = read_motion_file(Path::new(&args[1]), &MotionReadOptions::default()).unwrap();
     let preset = std::env::var("PRESET").map(std::path::PathBuf::from).unwrap_or_else(|_| Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/g1/retarget.toml"));
-    let mut r = Retargeter::from_preset_file(&preset, RetargetMode::FullBody).unwrap();
+    let mode = if std::env::var("UPPER").is_ok() { RetargetMode::UpperBody } else { RetargetMode::FullBody }; let mut r = Retargeter::from_preset_file(&preset, mode).unwrap();
     if let Some(sc) = r.self_collision() { println!("pairs {} geoms {}", sc.pairs().len(), r.model().geoms().len()); }
     let mut best = f64::INFINITY;
     for _ in 0..std::env::var("REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(1) {
@@ -24,6 +24,14 @@ fn main() {
     println!("QUALITY ee {:.2} cm jitter in {:.0} out {:.0} joint {:.0} vel {} pen {} min {:.3} fps {:.0}", q.end_effector_error.mean_m*100., q.jitter_in_m_s3, q.jitter_out_m_s3, q.joint_jitter_rad_s3, q.velocity_violations, q.self_penetration_frames, q.min_self_distance_m, motion.len() as f64/el);
     println!("HANDFOOT {:.2} cm drift {:?}", q.hand_foot_error.mean_m*100., q.planted_foot_drift);
     if std::env::var("SMOOTH").is_ok() { println!("{:?}", symoflow_retarget::assess_smoothing(&r, &motion).unwrap()); }
+    if std::env::var("PEN").is_ok() {
+        let mut n = 0;
+        for (i, q) in traj.qpos.iter().enumerate() {
+            for d in r.self_collision_distances(q).unwrap() { if d.distance < 0.0 && n < 20 { n += 1; let g = r.model().geoms(); println!("frame {i}: {:?} {:?} bodies {:?} d {:.3}", g[d.geoms.0].name, g[d.geoms.1].name, (r.model().bodies()[d.bodies.0].name.clone(), r.model().bodies()[d.bodies.1].name.clone()), d.distance); } }
+        }
+        if let Some(sc) = r.self_collision() { println!("avoid pairs {} report pairs {}", sc.pairs().len(), 0);
+            if let Ok(fi) = std::env::var("PENFRAME") { let fi: usize = fi.parse().unwrap(); let fk = r.model().forward(&traj.qpos[fi]).unwrap(); let mut v = vec![]; sc.near(&fk, 0.05, &mut v); for d in v { let g = r.model().geoms(); println!("near {:?} {:?} d {:.3} n {:?} pa {:?} pb {:?}", g[d.geoms.0].name, g[d.geoms.1].name, d.distance, d.normal, d.point_a, d.point_b); } } }
+    }
     if std::env::var("EPISODE").is_ok() {
         let k = r.preset().target.iter().position(|t| t.human == "left_ankle").unwrap();
         let mut start = None; let mut best = (0.0, 0, 0);

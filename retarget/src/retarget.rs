@@ -48,7 +48,7 @@ const INACTIVE_CONSTRAINT_SLACK_M: f64 = 0.01;
 const PIN_ITERATIONS: usize = 3;
 const PIN_TOLERANCE_M: f64 = 1e-4;
 /// Iterations of the post-filter projection that pushes pairs back out to the margin.
-const PROJECTION_ITERATIONS: usize = 4;
+const PROJECTION_ITERATIONS: usize = 12;
 
 /// Bones fixed in their parent's rigid body: pelvis -> hips, upper chest -> collars.
 const RIGID_BONES: [usize; 4] = [
@@ -268,6 +268,8 @@ struct FootContact {
     release_left_s: f64,
     /// The human's ankle (robot frame, unscaled) in the previous frame.
     last: Option<DVec3>,
+    /// Streaming: how much the foot is pinned after the filter (0..1, ramps with contact).
+    pin: f64,
 }
 
 /// A scalar (hinge or slide) joint the IK may move.
@@ -969,13 +971,24 @@ impl Retargeter {
         }
         if self.preset.filter.enabled && !self.whole_clip {
             self.output_filter(&mut q, dt_s);
-            // The filter lags the whole body, planted feet included: put them back.
-            let pins: Vec<(FrameRef, DVec3, f64)> = self
-                .targets
-                .iter()
-                .filter(|t| targets.planted[t.human])
-                .map(|t| (t.frame, targets.position(t), 1.0))
-                .collect();
+            // The filter lags the whole body, planted feet included: put them back, the pin
+            // fading in after a landing and out after a lift-off (over contact.release_s).
+            let ramp = self.preset.contact.release_s;
+            let mut pins: Vec<(FrameRef, DVec3, f64)> = Vec::new();
+            for (foot, state) in self.feet.iter().zip(self.contacts.iter_mut()) {
+                let step = if ramp > 0.0 { dt_s / ramp } else { 1.0 };
+                state.pin = if state.planted {
+                    (state.pin + step).min(1.0)
+                } else {
+                    (state.pin - step).max(0.0)
+                };
+                if state.pin > 0.0
+                    && let Some(t) = self.targets.iter().find(|t| t.human == foot.human)
+                {
+                    let w = state.pin * state.pin * (3.0 - 2.0 * state.pin);
+                    pins.push((t.frame, targets.position(t), w));
+                }
+            }
             self.pin_feet(&mut q, &pins, dt_s)?;
         }
         // The filter's lag can cut a corner between two clear poses: push pairs back out. (A
