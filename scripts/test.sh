@@ -4,6 +4,8 @@
 # - Python venv with the pinned sidecar packages (mujoco for the kinematics cross-check):
 #   scripts/setup-python.sh
 # - The 15 real DeepMimic motion-capture clips from pybullet's wheel: scripts/fetch-mocap.sh
+# - Four real BVH captures (LaFAN1 format, MocapBank, Mixamo) from two PyPI source archives:
+#   scripts/fetch-bvh.sh
 # - One cargo profile (dev, dependencies at opt-level 3) for the tests and the `symoflow` binary
 #   the end-to-end tests start.
 set -euo pipefail
@@ -13,6 +15,7 @@ export SYMOFLOW_CACHE="${SYMOFLOW_CACHE:-$HOME/.cache/symoflow}"
 
 if [ -x scripts/setup-python.sh ]; then scripts/setup-python.sh; fi
 scripts/fetch-mocap.sh
+scripts/fetch-bvh.sh
 
 # One invocation for the binary the e2e tests start and every test target: cargo resolves
 # features per invocation (dev-dependencies count only when a test target is built), and a

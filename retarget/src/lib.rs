@@ -94,8 +94,8 @@ pub use model::{
     RobotModel, Site,
 };
 pub use preset::{
-    ContactSettings, FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset, ScaleTable,
-    SelfCollisionSettings, TargetSpec,
+    ContactSettings, FilterSettings, IkSettings, Limits, Modes, Posture, RetargetPreset,
+    ScaleTable, SelfCollisionSettings, TargetSpec,
 };
 pub use quality::{
     END_EFFECTORS, ErrorStats, FootDrift, PointQuality, QualityReport, SmoothingCost,

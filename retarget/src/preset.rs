@@ -449,7 +449,11 @@ impl RetargetPreset {
             MAX_SELF_COLLISION_MARGIN_M,
         )?;
         if let Some(m) = self.self_collision.full_body_margin_m {
-            within("self_collision.full_body_margin_m", m, MAX_SELF_COLLISION_MARGIN_M)?;
+            within(
+                "self_collision.full_body_margin_m",
+                m,
+                MAX_SELF_COLLISION_MARGIN_M,
+            )?;
         }
         within(
             "self_collision.influence_m",

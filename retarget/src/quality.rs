@@ -106,11 +106,6 @@ fn foot_drift(traj: &JointTrajectory, robot: &[Vec<DVec3>]) -> Option<FootDrift>
             drifts.push(worst);
         }
     }
-    if std::env::var_os("SYMOFLOW_DRIFT_DEBUG").is_some() {
-        let mut d = drifts.clone();
-        d.sort_by(f64::total_cmp);
-        eprintln!("drift per episode (cm): {:?}", d.iter().map(|v| (v * 1000.0).round() / 10.0).collect::<Vec<_>>());
-    }
     if drifts.is_empty() {
         return None;
     }
@@ -380,7 +375,10 @@ fn hands_feet(
             .into_iter()
             .filter(|p| HANDS_FEET.contains(&p.human) && ee.contains(&p.human))
             .collect();
-        sum += chosen.iter().map(|p| p.robot.distance(p.target)).sum::<f64>();
+        sum += chosen
+            .iter()
+            .map(|p| p.robot.distance(p.target))
+            .sum::<f64>();
         n += chosen.len();
         points.push(chosen.into_iter().map(|p| p.robot).collect());
     }

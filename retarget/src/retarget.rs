@@ -498,9 +498,8 @@ impl Retargeter {
                 bone_scale[j] = s;
             }
         }
-        let bone_length: [f64; NUM_JOINTS] = std::array::from_fn(|j| {
-            bone_scale[j] * f64::from(skeleton::REST_BONE_LENGTHS_M[j])
-        });
+        let bone_length: [f64; NUM_JOINTS] =
+            std::array::from_fn(|j| bone_scale[j] * f64::from(skeleton::REST_BONE_LENGTHS_M[j]));
         let unit = skeleton::rest_offsets_with_lengths(&[1.0; NUM_JOINTS]);
         let rest_offsets: [DVec3; NUM_JOINTS] =
             std::array::from_fn(|j| unit[j].as_dvec3() * bone_length[j]);
@@ -619,9 +618,11 @@ impl Retargeter {
         // Active joints, then the base's position (3) and orientation quaternion (4).
         let filters = (0..active.len() + 7)
             .map(|_| match f.kind {
-                FilterKind::OneEuro => {
-                    OutputFilter::OneEuro(OneEuroFilter::new(f.min_cutoff_hz, f.beta, f.d_cutoff_hz))
-                }
+                FilterKind::OneEuro => OutputFilter::OneEuro(OneEuroFilter::new(
+                    f.min_cutoff_hz,
+                    f.beta,
+                    f.d_cutoff_hz,
+                )),
                 FilterKind::Tracking => OutputFilter::Tracking(TrackingFilter::new(f.bandwidth_hz)),
             })
             .collect();
@@ -740,7 +741,10 @@ impl Retargeter {
 
     /// Retargets a whole motion frame by frame exactly as a stream is (calibrated on the motion
     /// itself, the streaming filter, no look-ahead): what the daemon's robot receives.
-    pub fn retarget_streaming(&mut self, motion: &Motion) -> Result<JointTrajectory, RetargetError> {
+    pub fn retarget_streaming(
+        &mut self,
+        motion: &Motion,
+    ) -> Result<JointTrajectory, RetargetError> {
         self.begin(HumanCalibration::from_motion(motion, &self.preset)?);
         let dt = 1.0 / f64::from(motion.fps());
         let mut qpos = Vec::with_capacity(motion.len());
@@ -801,7 +805,10 @@ impl Retargeter {
         }
         for c in columns {
             let series: Vec<f64> = qpos.iter().map(|q| q[c]).collect();
-            for (q, v) in qpos.iter_mut().zip(zero_phase_lowpass(&series, cutoff, fps)) {
+            for (q, v) in qpos
+                .iter_mut()
+                .zip(zero_phase_lowpass(&series, cutoff, fps))
+            {
                 q[c] = v;
             }
         }
@@ -809,7 +816,11 @@ impl Retargeter {
         if let Some(adr) = base {
             for q in qpos.iter_mut() {
                 let r = DQuat::from_xyzw(q[adr + 4], q[adr + 5], q[adr + 6], q[adr + 3]);
-                let r = if r.length() > 1e-9 { r.normalize() } else { DQuat::IDENTITY };
+                let r = if r.length() > 1e-9 {
+                    r.normalize()
+                } else {
+                    DQuat::IDENTITY
+                };
                 q[adr + 3..adr + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
             }
         }
@@ -1010,7 +1021,11 @@ impl Retargeter {
         let facing = targets.facing * DVec3::X;
         TargetFrame {
             positions: self.targets.iter().map(|t| targets.position(t)).collect(),
-            planted: self.targets.iter().map(|t| targets.planted[t.human]).collect(),
+            planted: self
+                .targets
+                .iter()
+                .map(|t| targets.planted[t.human])
+                .collect(),
             facing_rad: facing.y.atan2(facing.x),
         }
     }
@@ -1094,7 +1109,11 @@ impl Retargeter {
                 } else {
                     0.0
                 };
-                state.held = following + state.release_offset.map(|v| if v.is_finite() { v } else { 0.0 }) * fade;
+                state.held = following
+                    + state
+                        .release_offset
+                        .map(|v| if v.is_finite() { v } else { 0.0 })
+                        * fade;
                 state.release_left_s = 0.0;
             }
             if !state.planted && !state.release_offset.is_finite() {
@@ -1176,7 +1195,12 @@ impl Retargeter {
                 if self.collides(&q)? {
                     continue;
                 }
-                delta[k] = Some(self.active.iter().map(|a| q[a.qpos] - qpos[k][a.qpos]).collect());
+                delta[k] = Some(
+                    self.active
+                        .iter()
+                        .map(|a| q[a.qpos] - qpos[k][a.qpos])
+                        .collect(),
+                );
             }
             let mut ramped: Vec<Option<(f64, usize)>> = vec![None; n];
             for k in (0..n).filter(|&k| planted[k]) {
@@ -1354,8 +1378,7 @@ impl Retargeter {
             let fk = self.model.forward(q)?;
             // Pairs just outside the margin are constraints too: pushing one pair out must not
             // push its neighbour in (a hand between hip and thigh).
-            let rows =
-                self.collision_rows(sc, &fk, &dofs, margin + s.influence_m, margin, 1.0)?;
+            let rows = self.collision_rows(sc, &fk, &dofs, margin + s.influence_m, margin, 1.0)?;
             if rows.iter().all(|(_, b)| *b <= 0.0) {
                 break;
             }

@@ -15,7 +15,8 @@ use symoflow_motion::Motion;
 use symoflow_motion::io::{MotionReadOptions, parse_joint_map, read_motion_file};
 use symoflow_motion::skeleton::Joint;
 use symoflow_retarget::{
-    QualityReport, RetargetMode, Retargeter, assess, trajectory_csv, trajectory_npz,
+    QualityReport, RetargetMode, Retargeter, SmoothingReport, assess, assess_smoothing,
+    trajectory_csv, trajectory_npz,
 };
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -60,6 +61,10 @@ pub struct RetargetArgs {
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Leave out the smoothing report (the lag and error the output smoothing costs, measured
+    /// by solving the clip twice more: unsmoothed and streamed).
+    #[arg(long)]
+    pub no_smoothing_report: bool,
 }
 
 /// Accepts `full_body` as well as clap's `full-body`.
@@ -98,6 +103,8 @@ struct Report<'a> {
     retarget_frames_per_s: f64,
     #[serde(flatten)]
     quality: QualityReport,
+    /// `None` with `--no-smoothing-report`.
+    smoothing: Option<SmoothingReport>,
 }
 
 #[allow(clippy::print_stdout)] // printing the report is this command's job
@@ -125,6 +132,11 @@ pub fn run(args: RetargetArgs) -> Result<()> {
         .with_context(|| format!("retargeting {}", args.input.display()))?;
     let elapsed_s = start.elapsed().as_secs_f64();
     let quality = assess(&retargeter, &motion, &traj)?;
+    let smoothing = if args.no_smoothing_report {
+        None
+    } else {
+        Some(assess_smoothing(&retargeter, &motion)?)
+    };
     let bytes = if ext.as_deref() == Some("csv") {
         trajectory_csv(retargeter.model(), &traj)?.into_bytes()
     } else {
@@ -144,6 +156,7 @@ pub fn run(args: RetargetArgs) -> Result<()> {
         joints: traj.joint_names.len(),
         retarget_frames_per_s: motion.len() as f64 / elapsed_s.max(1e-9),
         quality,
+        smoothing,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -178,13 +191,48 @@ fn text_report(r: &Report<'_>) -> String {
         );
     }
     s += &format!(
+        "hand/foot error (m): mean {:.4}, max {:.4}\n",
+        q.hand_foot_error.mean_m, q.hand_foot_error.max_m
+    );
+    match &q.planted_foot_drift {
+        Some(d) => {
+            s += &format!(
+                "planted feet: {} contacts over {} foot-frames; robot foot drift while planted (cm): mean {:.2}, max {:.2}\n",
+                d.episodes,
+                d.planted_frames,
+                d.mean_m * 100.0,
+                d.max_m * 100.0
+            );
+        }
+        None => s += "planted feet: none (upper-body mode, or no foot stands still)\n",
+    }
+    s += &format!(
         "joint-limit violations: {} range, {} velocity\n",
         q.range_violations, q.velocity_violations
+    );
+    s += &format!(
+        "self-collision: {} frames with an overlapping pair, closest pair {:.4} m\n",
+        q.self_penetration_frames, q.min_self_distance_m
     );
     s += &format!(
         "jitter (mean |jerk| of end effectors, m/s^3): human targets {:.2}, robot {:.2}; joints {:.2} rad/s^3\n",
         q.jitter_in_m_s3, q.jitter_out_m_s3, q.joint_jitter_rad_s3
     );
+    if let Some(m) = &r.smoothing {
+        s += &format!(
+            "smoothing against the unsmoothed solve (hand/foot {:.4} m, joints {:.1} rad/s^3):\n",
+            m.unsmoothed_hand_foot_error_m, m.unsmoothed_joint_jitter_rad_s3
+        );
+        for (name, c) in [
+            ("whole clip (this output)", &m.whole_clip),
+            ("streaming (the daemon)", &m.streaming),
+        ] {
+            s += &format!(
+                "  {name:<25} lag {:>6.1} ms, adds {:.4} m hand/foot error, joints {:.1} rad/s^3\n",
+                c.lag_ms, c.added_error_m, c.joint_jitter_rad_s3
+            );
+        }
+    }
     s += &format!(
         "retargeting speed: {:.0} frames/s\n",
         r.retarget_frames_per_s
