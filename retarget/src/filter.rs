@@ -210,4 +210,82 @@ mod tests {
         }
         assert!((y - 1.0).abs() < 1e-3, "after 3 s of a step: {y}");
     }
+
+    #[test]
+    fn tracking_filter_follows_a_ramp_without_lag_and_damps_noise() {
+        let mut f = TrackingFilter::new(2.0);
+        let dt = 1.0 / 30.0;
+        let mut y = 0.0;
+        for i in 0..300 {
+            y = f.filter(0.5 * f64::from(i) * dt, dt);
+        }
+        let want = 0.5 * 299.0 * dt;
+        assert!(
+            (y - want).abs() < 1e-6,
+            "after 10 s of a ramp: {y} vs {want}"
+        );
+        // A first-order low-pass at the same cut-off lags the ramp by 1 / (2 pi f) s.
+        let mut lp = OneEuroFilter::new(2.0, 0.0, 1.0);
+        let mut z = 0.0;
+        for i in 0..300 {
+            z = lp.filter(0.5 * f64::from(i) * dt, dt);
+        }
+        assert!(want - z > 0.03, "the low-pass lags: {z} vs {want}");
+        let mut rng = Rng::new(3);
+        let mut f = TrackingFilter::new(2.0);
+        let (mut raw, mut out) = (0.0, 0.0);
+        for i in 0..900 {
+            let noise = f64::from(rng.normal()) * 0.01;
+            let y = f.filter(noise, dt);
+            if i > 60 {
+                raw += noise * noise;
+                out += y * y;
+            }
+        }
+        assert!(out < raw * 0.8, "filtered variance {out} vs raw {raw}");
+        assert_eq!(
+            f.filter(5.0, 0.0),
+            f.filter(5.0, f64::NAN),
+            "bad dt keeps the output"
+        );
+    }
+
+    #[test]
+    fn zero_phase_lowpass_has_no_lag_keeps_ramps_and_removes_noise() {
+        let fps = 30.0;
+        // A 0.5 Hz sine well below the 3 Hz cut-off comes back in phase and nearly whole.
+        let sine: Vec<f64> = (0..300)
+            .map(|i| (2.0 * std::f64::consts::PI * 0.5 * f64::from(i) / fps).sin())
+            .collect();
+        let out = zero_phase_lowpass(&sine, 3.0, fps);
+        let worst = sine
+            .iter()
+            .zip(&out)
+            .skip(30)
+            .take(240)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.01, "in-band sine changed by {worst}");
+        // A ramp is kept to its ends (odd reflection).
+        let ramp: Vec<f64> = (0..100).map(|i| 0.01 * f64::from(i)).collect();
+        let out = zero_phase_lowpass(&ramp, 3.0, fps);
+        for (a, b) in ramp.iter().zip(&out) {
+            assert!((a - b).abs() < 1e-5, "ramp {a} -> {b}");
+        }
+        // Frame-to-frame noise (near Nyquist) is mostly removed.
+        let alternating: Vec<f64> = (0..200)
+            .map(|i| if i % 2 == 0 { 0.01 } else { -0.01 })
+            .collect();
+        let out = zero_phase_lowpass(&alternating, 3.0, fps);
+        let peak = out
+            .iter()
+            .skip(20)
+            .take(160)
+            .map(|v| v.abs())
+            .fold(0.0, f64::max);
+        assert!(peak < 1e-4, "Nyquist noise left: {peak}");
+        // Degenerate input comes back unchanged.
+        assert_eq!(zero_phase_lowpass(&[1.0, 2.0], 3.0, fps), vec![1.0, 2.0]);
+        assert_eq!(zero_phase_lowpass(&sine, 20.0, fps), sine);
+    }
 }

@@ -42,10 +42,25 @@
 //!   for streaming. [`HumanCalibration::from_motion`] / [`HumanCalibration::from_frame`] measure
 //!   the human (size from bone lengths, floor height, first-frame heading and position).
 //! - Per frame: human joints to the robot frame (`symoflow_motion::frames::model_to_robot`), onto
-//!   the human's floor, turned so the first frame faces +x, rebuilt bone by bone with the scale
-//!   table; then damped-least-squares IK (warm-started from the previous frame, more iterations on
-//!   the first) on position and orientation targets with posture regularisation; joint ranges and
-//!   velocity limits are enforced after every iteration and after the [`OneEuroFilter`].
+//!   the human's floor, turned so the first frame faces +x, and rebuilt as a target skeleton with
+//!   the human's bone directions and the *robot's* bone lengths (the preset's scale table times
+//!   the SMPL rest lengths; pelvis -> hips and chest -> collars keep the reference skeleton's
+//!   direction in the parent's frame), so what it asks is reachable whatever the human's
+//!   proportions. Full body: its height comes from the feet (the lower ankle stands at the
+//!   robot's ankle height when the human's is planted), and contact-aware feet: a human foot
+//!   standing still on the floor is planted, its target held where it landed (weight x
+//!   `contact.weight`), and the skeleton is placed on the held feet (so they do not slide);
+//!   with no foot planted it moves on by the human's pelvis displacement, scaled. Then
+//!   damped-least-squares IK (warm-started from the previous frame, more iterations on the
+//!   first) on position and orientation targets with posture regularisation; joint ranges and
+//!   velocity limits are enforced after every iteration and after the output filter.
+//! - Output smoothing ([`filter`](crate::OutputFilter)): streaming ([`Retargeter::step`], the
+//!   daemon) runs a causal filter ([`OneEuroFilter`] or the alpha-beta [`TrackingFilter`]),
+//!   then pins planted feet back (fading in and out); whole clips ([`Retargeter::retarget`])
+//!   with `filter.zero_phase_hz` are solved unfiltered and low-passed without lag
+//!   ([`zero_phase_lowpass`]), planted feet pinned back unless the legs would touch, then the
+//!   limits and the self-collision projection again. [`assess_smoothing`] measures both
+//!   against the unsmoothed solve: lag (ms) and added error.
 //! - Self-collision avoidance ([`SelfCollision`], preset `[self_collision]`): the MJCF's
 //!   collision geoms (capsules, spheres, boxes; cylinders and ellipsoids as enclosing capsules
 //!   and spheres) and exactly the pairs MuJoCo would collide (contype / conaffinity, welds, the
@@ -54,23 +69,26 @@
 //!   than margin + influence add `n . (J_a - J_b) dx >= 0.5 (margin - d)` (witness points'
 //!   Jacobians along the normal), solved by projected Gauss-Seidel on the dual; after the
 //!   output filter, a projection pushes any pair back out to the margin. On in upper-body mode
-//!   (the fixed base) by default, in full-body mode only with `full_body = true`.
+//!   (the fixed base) by default, in full-body mode with `full_body = true` (the g1 preset,
+//!   with its own `full_body_margin_m`).
 //!   [`closest_points_segments`] is the segment-segment kernel.
 //! - [`RetargetMode::FullBody`] moves the free base and every joint;
 //!   [`RetargetMode::UpperBody`] moves only the preset's `upper_body_joints`, the rest hold the
 //!   posture reference and the base stays.
 //! - [`Retargeter::check_limits`] counts range and velocity violations ([`LimitReport`]);
 //!   [`Retargeter::tracking_errors`] / [`Retargeter::tracking_residuals`] give the per-target
-//!   position errors (the residuals, in the human's facing frame, are what a preset's
-//!   `position_offset_m` is fitted from); [`Retargeter::tracked_points`] gives target and
-//!   robot positions per tracked frame.
+//!   position errors for one frame's [`TargetFrame`] (from [`JointTrajectory::targets`] or
+//!   [`Retargeter::last_targets`]; the residuals, in the human's facing frame, are what a
+//!   preset's `position_offset_m` is fitted from); [`Retargeter::tracked_points`] gives target
+//!   and robot positions per tracked frame.
 //!
 //! # Quality and export
 //! - [`mean_abs_jerk`] (m/s^3) / [`mean_abs_jerk_scalar`]: the jitter measure, the same on the
 //!   human targets and on the robot; [`ErrorStats`]: mean / max end-effector error;
 //!   [`assess`]`(&retargeter, &motion, &traj) -> QualityReport` puts errors, jitter, limit
 //!   violations and self-penetrating frames ([`Retargeter::self_collision_distances`]) of one
-//!   retargeted motion together.
+//!   retargeted motion together, with the hand/foot error and the planted-foot drift
+//!   ([`FootDrift`]: how far the robot's feet slide while the human's are planted).
 //! - [`trajectory_csv`] and [`trajectory_npz`] (numpy-loadable), columns named by
 //!   [`qpos_names`].
 
@@ -88,7 +106,7 @@ mod xml;
 pub use collision::{LinkShapes, PairDistance, PlacedGeom, SelfCollision, closest_points_segments};
 pub use error::{KinematicsError, MjcfError, PresetError, RetargetError, SourceLocation};
 pub use export::{ExportError, qpos_names, trajectory_csv, trajectory_npz};
-pub use filter::{FilterKind, OneEuroFilter, OutputFilter, TrackingFilter};
+pub use filter::{FilterKind, OneEuroFilter, OutputFilter, TrackingFilter, zero_phase_lowpass};
 pub use model::{
     Body, ForwardKinematics, FrameRef, Geom, GeomType, Jacobian, Joint, JointKind, Pose,
     RobotModel, Site,

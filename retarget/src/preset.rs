@@ -196,10 +196,16 @@ pub struct FilterSettings {
     pub kind: FilterKind,
     /// Whole-clip retargeting ([`crate::Retargeter::retarget`], where every frame is known):
     /// instead of the streaming filter, a zero-phase low-pass of the solved trajectory at this
-    /// cut-off (Hz; [`crate::filter::zero_phase_lowpass`]), then the joint ranges, velocity
+    /// cut-off (Hz; [`crate::zero_phase_lowpass`]), then the joint ranges, velocity
     /// limits and self-collision projection again. 0: the streaming filter there too.
     #[serde(default)]
     pub zero_phase_hz: f64,
+    /// Also in upper-body mode (off by default: a fixed-base robot's arms then follow the human
+    /// without the streaming filter's lag, faster than the G1's position actuators track
+    /// without brushing its hips: 19 against 7 of 1620 DeepMimic frames touching in MuJoCo,
+    /// tests/tests/retarget_cli.rs).
+    #[serde(default)]
+    pub zero_phase_upper_body: bool,
     /// The tracking filter's bandwidth (Hz).
     #[serde(default = "default_bandwidth")]
     pub bandwidth_hz: f64,
@@ -233,6 +239,7 @@ impl Default for FilterSettings {
             enabled: true,
             kind: FilterKind::OneEuro,
             zero_phase_hz: 0.0,
+            zero_phase_upper_body: false,
             bandwidth_hz: DEFAULT_FILTER_BANDWIDTH_HZ,
             min_cutoff_hz: DEFAULT_FILTER_MIN_CUTOFF_HZ,
             beta: DEFAULT_FILTER_BETA,

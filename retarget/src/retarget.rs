@@ -705,14 +705,17 @@ impl Retargeter {
     }
 
     /// Retargets a whole motion (calibrated on the motion itself). With the preset's
-    /// `filter.zero_phase_hz`, the frames are solved without the streaming filter and the whole
-    /// trajectory is then low-passed without lag ([`Retargeter::smooth_whole_clip`]).
+    /// `filter.zero_phase_hz` (full-body mode, or upper-body with `zero_phase_upper_body`), the
+    /// frames are solved without the streaming filter and the whole trajectory is then
+    /// low-passed without lag ([`Retargeter::smooth_whole_clip`]).
     pub fn retarget(&mut self, motion: &Motion) -> Result<JointTrajectory, RetargetError> {
         self.begin(HumanCalibration::from_motion(motion, &self.preset)?);
         let fps = f64::from(motion.fps());
         let dt = 1.0 / fps;
         let f = &self.preset.filter;
-        self.whole_clip = f.enabled && f.zero_phase_hz > 0.0;
+        self.whole_clip = f.enabled
+            && f.zero_phase_hz > 0.0
+            && (self.mode == RetargetMode::FullBody || f.zero_phase_upper_body);
         let mut qpos = Vec::with_capacity(motion.len());
         let mut targets = Vec::with_capacity(motion.len());
         let solved: Result<(), RetargetError> = motion.frames().iter().try_for_each(|frame| {
@@ -983,13 +986,14 @@ impl Retargeter {
         if self.preset.filter.enabled && !self.whole_clip {
             self.output_filter(&mut q, dt_s);
             // The filter lags the whole body, planted feet included: put them back, the pin
-            // fading in after a landing and out after a lift-off (over contact.release_s).
+            // fading in over a quarter of contact.release_s after a landing (a foot that slides
+            // while it fades in is what the pin is for) and out over all of it after a lift-off.
             let ramp = self.preset.contact.release_s;
             let mut pins: Vec<(FrameRef, DVec3, f64)> = Vec::new();
             for (foot, state) in self.feet.iter().zip(self.contacts.iter_mut()) {
                 let step = if ramp > 0.0 { dt_s / ramp } else { 1.0 };
                 state.pin = if state.planted {
-                    (state.pin + step).min(1.0)
+                    (state.pin + 4.0 * step).min(1.0)
                 } else {
                     (state.pin - step).max(0.0)
                 };

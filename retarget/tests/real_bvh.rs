@@ -189,3 +189,39 @@ fn smoothing_lag_is_measured_and_bounded_on_a_real_capture() {
         s.streaming.lag_ms
     );
 }
+
+/// Streaming (the daemon's path, frame by frame, the causal filter): the planted feet are held
+/// there too, and the trajectory's targets say which frames were planted.
+#[test]
+fn streaming_holds_planted_feet_too() {
+    let path = bvh_dir().join("bvhtools_test2.bvh");
+    assert!(
+        path.is_file(),
+        "{} missing (run scripts/fetch-bvh.sh)",
+        path.display()
+    );
+    let motion = read_motion_file(&path, &MotionReadOptions::default()).unwrap();
+    let motion = motion.slice(0, 900).unwrap();
+    let mut r = Retargeter::from_preset_file(g1_preset(), RetargetMode::FullBody).unwrap();
+    let traj = r.retarget_streaming(&motion).unwrap();
+    assert_eq!(traj.targets.len(), motion.len());
+    let q = assess(&r, &motion, &traj).unwrap();
+    let drift = q.planted_foot_drift.unwrap();
+    println!("streaming: {q:#?}");
+    assert!(drift.episodes >= 10, "{drift:?}");
+    assert!(
+        drift.mean_m <= 0.02,
+        "streaming planted-foot drift {drift:?}"
+    );
+    assert_eq!(q.velocity_violations + q.range_violations, 0);
+    // Upper-body mode has no feet to plant.
+    let mut r = Retargeter::from_preset_file(g1_preset(), RetargetMode::UpperBody).unwrap();
+    let traj = r.retarget_streaming(&motion).unwrap();
+    assert!(traj.targets.iter().all(|t| t.planted.iter().all(|p| !p)));
+    assert!(
+        assess(&r, &motion, &traj)
+            .unwrap()
+            .planted_foot_drift
+            .is_none()
+    );
+}

@@ -164,5 +164,46 @@ fn a_broken_preset_names_the_key() {
     std::fs::write(&bad, format!("{text}\nsurprise = 1\n")).unwrap();
     let err = RetargetPreset::from_file(&bad).unwrap_err().to_string();
     assert!(err.contains("surprise"), "{err}");
+    // The contact and smoothing keys: a bad value names its key, NaN included.
+    for (section, key, value) in [
+        ("contact", "weight", "0.0"),
+        ("contact", "height_m", "nan"),
+        ("contact", "release_s", "-0.1"),
+        ("filter", "zero_phase_hz", "-3.0"),
+        ("filter", "bandwidth_hz", "0.0"),
+        ("ik", "smoothing_s", "inf"),
+    ] {
+        // A key the preset sets already (once) is replaced, not repeated.
+        let prefix = format!("{key} = ");
+        let base: String = if text.matches(&prefix).count() == 1 {
+            text.lines()
+                .filter(|l| !l.starts_with(&prefix))
+                .map(|l| format!("{l}\n"))
+                .collect()
+        } else {
+            text.clone()
+        };
+        let edited = if base.contains(&format!("[{section}]")) {
+            base.replace(
+                &format!("[{section}]"),
+                &format!("[{section}]\n{key} = {value}"),
+            )
+        } else {
+            format!("{base}\n[{section}]\n{key} = {value}\n")
+        };
+        std::fs::write(&bad, edited).unwrap();
+        let err = RetargetPreset::from_file(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("{section}.{key}")),
+            "{section}.{key} = {value}: {err}"
+        );
+    }
+    std::fs::write(
+        &bad,
+        text.replace("[filter]", "[filter]\nkind = \"kalman\""),
+    )
+    .unwrap();
+    let err = RetargetPreset::from_file(&bad).unwrap_err().to_string();
+    assert!(err.contains("kalman"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -242,7 +242,9 @@ fn venv_python() -> PathBuf {
 /// the torso). With the IK's avoidance (presets' [self_collision], margin op3 1 cm, g1 4 cm):
 /// op3 0 / 1620, g1 4 / 1620 = 0.0025 (right elbow / torso in backflip, right wrist / pelvis in
 /// spin: the commanded poses keep 4 cm, but the position actuators lag these fast arm motions by
-/// up to 0.6 rad). Bounds: op3 at most 3 frames, g1 about 2x.
+/// up to 0.6 rad). Bounds: op3 at most 3 frames, g1 about 2x. Since the targets have the
+/// robot's bone lengths (2026-12-22): g1 7 / 1620 = 0.0043 (6 of them the left wrist against the
+/// left hip in the roll, 1 in the backflip), still within it; the retargeting is deterministic.
 fn self_contact_fraction_bound(robot: &str) -> f64 {
     if robot == "op3" { 0.002 } else { 0.005 }
 }

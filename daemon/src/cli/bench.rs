@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use serde::Serialize;
 use symoflow_model::ModelConfig;
@@ -35,6 +35,10 @@ pub enum BenchCommand {
         /// ${SYMOFLOW_CACHE:-~/.cache/symoflow}/deepmimic]; skipped when absent.
         #[arg(long)]
         deepmimic_dir: Option<PathBuf>,
+        /// Also a human motion file (any `symoflow retarget --input`, e.g. a real BVH capture
+        /// from scripts/fetch-bvh.sh); repeat for several.
+        #[arg(long, value_name = "FILE")]
+        input: Vec<PathBuf>,
         /// Robots folder [default: as for `symoflow retarget`].
         #[arg(long)]
         robots_dir: Option<PathBuf>,
@@ -136,12 +140,14 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             repetitions,
             synth_clips,
             deepmimic_dir,
+            input,
             robots_dir,
         } => bench_retarget(
             out.as_deref(),
             repetitions.max(1),
             synth_clips,
             deepmimic_dir,
+            &input,
             robots_dir,
         ),
         BenchCommand::Model {
@@ -264,7 +270,11 @@ fn bench_model(
     write_report(out, &report)
 }
 
-fn clip_set(synth_clips: usize, deepmimic_dir: Option<PathBuf>) -> Result<Vec<(String, Motion)>> {
+fn clip_set(
+    synth_clips: usize,
+    deepmimic_dir: Option<PathBuf>,
+    inputs: &[PathBuf],
+) -> Result<Vec<(String, Motion)>> {
     let mut clips = Vec::new();
     for i in 0..synth_clips {
         let c = synth::generate_clip(0, i).clip;
@@ -284,6 +294,15 @@ fn clip_set(synth_clips: usize, deepmimic_dir: Option<PathBuf>) -> Result<Vec<(S
             clips.push((format!("deepmimic/{}", f.display()), m));
         }
     }
+    for f in inputs {
+        clips.push((
+            f.display().to_string(),
+            super::retarget::read_motion(f, None)?,
+        ));
+    }
+    if clips.is_empty() {
+        bail!("no clips: --synth-clips 0, no DeepMimic folder and no --input");
+    }
     Ok(clips)
 }
 
@@ -292,10 +311,11 @@ fn bench_retarget(
     repetitions: usize,
     synth_clips: usize,
     deepmimic_dir: Option<PathBuf>,
+    inputs: &[PathBuf],
     robots_dir: Option<PathBuf>,
 ) -> Result<()> {
     let robots_dir = robots_dir.unwrap_or_else(symoflow_daemon::paths::robots_dir);
-    let clips = clip_set(synth_clips, deepmimic_dir)?;
+    let clips = clip_set(synth_clips, deepmimic_dir, inputs)?;
     let frames: usize = clips.iter().map(|(_, m)| m.len()).sum();
     let mut results = Vec::new();
     for robot in ["op3", "g1"] {
