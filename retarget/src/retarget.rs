@@ -49,6 +49,8 @@ const PIN_ITERATIONS: usize = 3;
 const PIN_TOLERANCE_M: f64 = 1e-4;
 /// Iterations of the post-filter projection that pushes pairs back out to the margin.
 const PROJECTION_ITERATIONS: usize = 12;
+/// How far inside the margin (m) the projection leaves a pair.
+const PROJECTION_TOLERANCE_M: f64 = 1e-4;
 
 /// Bones fixed in their parent's rigid body: pelvis -> hips, upper chest -> collars.
 const RIGID_BONES: [usize; 4] = [
@@ -1383,7 +1385,9 @@ impl Retargeter {
             // Pairs just outside the margin are constraints too: pushing one pair out must not
             // push its neighbour in (a hand between hip and thigh).
             let rows = self.collision_rows(sc, &fk, &dofs, margin + s.influence_m, margin, 1.0)?;
-            if rows.iter().all(|(_, b)| *b <= 0.0) {
+            // Out to the margin within a tenth of a millimetre: a pair projected exactly onto
+            // it stays a hair inside by rounding and would keep the loop going.
+            if rows.iter().all(|(_, b)| *b <= PROJECTION_TOLERANCE_M) {
                 break;
             }
             let identity = |v: &[f64]| v.to_vec();
