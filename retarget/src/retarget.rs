@@ -730,18 +730,7 @@ impl Retargeter {
         if whole_clip {
             self.smooth_whole_clip(&mut qpos, &targets, fps)?;
         }
-        let (joint_names, joint_qpos) = self
-            .model
-            .scalar_joints()
-            .map(|(_, j)| (j.name.clone(), j.qpos_adr))
-            .unzip();
-        Ok(JointTrajectory {
-            fps: motion.fps(),
-            joint_names,
-            joint_qpos,
-            qpos,
-            targets,
-        })
+        Ok(self.trajectory(motion.fps(), qpos, targets))
     }
 
     /// Retargets a whole motion frame by frame exactly as a stream is (calibrated on the motion
@@ -758,18 +747,28 @@ impl Retargeter {
             qpos.push(self.step(frame, dt)?);
             targets.extend(self.last_targets.clone());
         }
+        Ok(self.trajectory(motion.fps(), qpos, targets))
+    }
+
+    /// A trajectory of this robot from solved frames.
+    fn trajectory(
+        &self,
+        fps: f32,
+        qpos: Vec<Vec<f64>>,
+        targets: Vec<TargetFrame>,
+    ) -> JointTrajectory {
         let (joint_names, joint_qpos) = self
             .model
             .scalar_joints()
             .map(|(_, j)| (j.name.clone(), j.qpos_adr))
             .unzip();
-        Ok(JointTrajectory {
-            fps: motion.fps(),
+        JointTrajectory {
+            fps,
             joint_names,
             joint_qpos,
             qpos,
             targets,
-        })
+        }
     }
 
     /// The same robot, preset and mode with every output smoothing off (no filter, no IK

@@ -26,6 +26,18 @@ fn g1_preset() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/g1/retarget.toml")
 }
 
+/// The first `frames` frames of the LaFAN1-format capture.
+fn lafan_capture(frames: usize) -> symoflow_motion::Motion {
+    let path = bvh_dir().join("bvhtools_test2.bvh");
+    assert!(
+        path.is_file(),
+        "{} missing (run scripts/fetch-bvh.sh)",
+        path.display()
+    );
+    let motion = read_motion_file(&path, &MotionReadOptions::default()).unwrap();
+    motion.slice(0, frames).unwrap()
+}
+
 /// One capture's goals.
 struct Capture {
     file: &'static str,
@@ -154,15 +166,8 @@ fn real_bvh_captures_on_g1_full_body_meet_the_goals() {
 /// measured and bounded (the daemon's robot gets it).
 #[test]
 fn smoothing_lag_is_measured_and_bounded_on_a_real_capture() {
-    let path = bvh_dir().join("bvhtools_test2.bvh");
-    assert!(
-        path.is_file(),
-        "{} missing (run scripts/fetch-bvh.sh)",
-        path.display()
-    );
-    let motion = read_motion_file(&path, &MotionReadOptions::default()).unwrap();
     // 40 s of the capture keep the three solves quick in a debug build.
-    let motion = motion.slice(0, 1200).unwrap();
+    let motion = lafan_capture(1200);
     let r = Retargeter::from_preset_file(g1_preset(), RetargetMode::FullBody).unwrap();
     let s = assess_smoothing(&r, &motion).unwrap();
     println!("{s:#?}");
@@ -194,14 +199,7 @@ fn smoothing_lag_is_measured_and_bounded_on_a_real_capture() {
 /// there too, and the trajectory's targets say which frames were planted.
 #[test]
 fn streaming_holds_planted_feet_too() {
-    let path = bvh_dir().join("bvhtools_test2.bvh");
-    assert!(
-        path.is_file(),
-        "{} missing (run scripts/fetch-bvh.sh)",
-        path.display()
-    );
-    let motion = read_motion_file(&path, &MotionReadOptions::default()).unwrap();
-    let motion = motion.slice(0, 900).unwrap();
+    let motion = lafan_capture(900);
     let mut r = Retargeter::from_preset_file(g1_preset(), RetargetMode::FullBody).unwrap();
     let traj = r.retarget_streaming(&motion).unwrap();
     assert_eq!(traj.targets.len(), motion.len());
