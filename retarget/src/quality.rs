@@ -69,6 +69,22 @@ pub struct QualityReport {
     pub min_self_distance_m: f64,
 }
 
+/// The end effectors reported in `mode` (ankles only in full-body mode).
+fn end_effectors(mode: RetargetMode) -> &'static [&'static str] {
+    match mode {
+        RetargetMode::FullBody => &END_EFFECTORS,
+        RetargetMode::UpperBody => &UPPER_END_EFFECTORS,
+    }
+}
+
+/// Jitter of a trajectory's hinge and slide joints (rad/s^3; 0 when too short).
+fn joint_jitter(traj: &JointTrajectory, fps: f64) -> f64 {
+    let joints: Vec<Vec<f64>> = (0..traj.qpos.len())
+        .filter_map(|i| traj.joint_positions(i))
+        .collect();
+    mean_abs_jerk_scalar(&joints, fps).unwrap_or(0.0)
+}
+
 /// Sliding of the robot's planted feet: per contact episode (consecutive frames in which a foot's
 /// target is held), the largest horizontal distance of the robot's foot frame from where it was
 /// in the episode's first frame (a foot still settling vertically is not sliding).
@@ -132,10 +148,7 @@ pub fn assess(
             motion.len()
         )));
     }
-    let ee: &[&str] = match retargeter.mode() {
-        RetargetMode::FullBody => &END_EFFECTORS,
-        RetargetMode::UpperBody => &UPPER_END_EFFECTORS,
-    };
+    let ee = end_effectors(retargeter.mode());
     let mut targets_in = Vec::with_capacity(motion.len());
     let mut robot_out = Vec::with_capacity(motion.len());
     let mut per_target: Vec<(String, Vec<f64>)> = Vec::new();
@@ -177,9 +190,6 @@ pub fn assess(
             .filter(|(h, _)| HANDS_FEET.contains(&h.as_str()) && ee.contains(&h.as_str()))
             .flat_map(|(_, e)| e.iter().copied()),
     );
-    let joints: Vec<Vec<f64>> = (0..traj.qpos.len())
-        .filter_map(|i| traj.joint_positions(i))
-        .collect();
     let limits = retargeter.check_limits(traj);
     Ok(QualityReport {
         frames: motion.len(),
@@ -195,7 +205,7 @@ pub fn assess(
             .collect(),
         jitter_in_m_s3: mean_abs_jerk(&targets_in, fps).unwrap_or(0.0),
         jitter_out_m_s3: mean_abs_jerk(&robot_out, fps).unwrap_or(0.0),
-        joint_jitter_rad_s3: mean_abs_jerk_scalar(&joints, fps).unwrap_or(0.0),
+        joint_jitter_rad_s3: joint_jitter(traj, fps),
         range_violations: limits.range_violations,
         velocity_violations: limits.velocity_violations,
         self_penetration_frames,
@@ -363,10 +373,7 @@ fn hands_feet(
     retargeter: &Retargeter,
     traj: &JointTrajectory,
 ) -> Result<(Vec<Vec<DVec3>>, f64), RetargetError> {
-    let ee: &[&str] = match retargeter.mode() {
-        RetargetMode::FullBody => &END_EFFECTORS,
-        RetargetMode::UpperBody => &UPPER_END_EFFECTORS,
-    };
+    let ee = end_effectors(retargeter.mode());
     let mut points = Vec::with_capacity(traj.qpos.len());
     let (mut sum, mut n) = (0.0, 0usize);
     for (targets, q) in traj.targets.iter().zip(&traj.qpos) {
@@ -425,12 +432,6 @@ pub fn assess_smoothing(
     let mut raw = retargeter.without_smoothing()?;
     let raw_traj = raw.retarget(motion)?;
     let (raw_points, raw_error) = hands_feet(&raw, &raw_traj)?;
-    let jitter = |traj: &JointTrajectory| {
-        let joints: Vec<Vec<f64>> = (0..traj.qpos.len())
-            .filter_map(|i| traj.joint_positions(i))
-            .collect();
-        mean_abs_jerk_scalar(&joints, fps).unwrap_or(0.0)
-    };
     let mut smoothed = Retargeter::new(
         retargeter.model().clone(),
         retargeter.preset().clone(),
@@ -442,7 +443,7 @@ pub fn assess_smoothing(
             hand_foot_error_m: error,
             added_error_m: error - raw_error,
             lag_ms: best_shift_frames(&points, &raw_points) / fps * 1000.0,
-            joint_jitter_rad_s3: jitter(traj),
+            joint_jitter_rad_s3: joint_jitter(traj, fps),
         })
     };
     let whole = smoothed.retarget(motion)?;
@@ -451,7 +452,7 @@ pub fn assess_smoothing(
     let streaming = cost(&streamed)?;
     Ok(SmoothingReport {
         unsmoothed_hand_foot_error_m: raw_error,
-        unsmoothed_joint_jitter_rad_s3: jitter(&raw_traj),
+        unsmoothed_joint_jitter_rad_s3: joint_jitter(&raw_traj, fps),
         whole_clip,
         streaming,
     })

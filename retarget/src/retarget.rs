@@ -331,7 +331,8 @@ struct Foot {
     /// Height (m) of its robot frame above the robot's floor in the rest pose (the floor: the
     /// lowest point of the collision geoms there).
     rest_height_m: f64,
-    /// Its target's `position_offset_m` (in the human's facing frame).
+    /// Its target's robot frame and `position_offset_m` (in the human's facing frame).
+    frame: FrameRef,
     position_offset: DVec3,
 }
 
@@ -611,6 +612,7 @@ impl Retargeter {
                     (floor.is_finite()).then_some(Foot {
                         human: t.human,
                         rest_height_m: z - floor,
+                        frame: t.frame,
                         position_offset: t.position_offset,
                     })
                 })
@@ -718,15 +720,9 @@ impl Retargeter {
         self.whole_clip = f.enabled
             && f.zero_phase_hz > 0.0
             && (self.mode == RetargetMode::FullBody || f.zero_phase_upper_body);
-        let mut qpos = Vec::with_capacity(motion.len());
-        let mut targets = Vec::with_capacity(motion.len());
-        let solved: Result<(), RetargetError> = motion.frames().iter().try_for_each(|frame| {
-            qpos.push(self.step(frame, dt)?);
-            targets.extend(self.last_targets.clone());
-            Ok(())
-        });
+        let solved = self.solve_frames(motion, dt);
         let whole_clip = std::mem::replace(&mut self.whole_clip, false);
-        solved?;
+        let (mut qpos, targets) = solved?;
         if whole_clip {
             self.smooth_whole_clip(&mut qpos, &targets, fps)?;
         }
@@ -740,14 +736,24 @@ impl Retargeter {
         motion: &Motion,
     ) -> Result<JointTrajectory, RetargetError> {
         self.begin(HumanCalibration::from_motion(motion, &self.preset)?);
-        let dt = 1.0 / f64::from(motion.fps());
+        let (qpos, targets) = self.solve_frames(motion, 1.0 / f64::from(motion.fps()))?;
+        Ok(self.trajectory(motion.fps(), qpos, targets))
+    }
+
+    /// Every frame of `motion` through [`Retargeter::step`], `dt_s` apart: the qpos and the
+    /// targets of each.
+    fn solve_frames(
+        &mut self,
+        motion: &Motion,
+        dt_s: f64,
+    ) -> Result<(Vec<Vec<f64>>, Vec<TargetFrame>), RetargetError> {
         let mut qpos = Vec::with_capacity(motion.len());
         let mut targets = Vec::with_capacity(motion.len());
         for frame in motion.frames() {
-            qpos.push(self.step(frame, dt)?);
+            qpos.push(self.step(frame, dt_s)?);
             targets.extend(self.last_targets.clone());
         }
-        Ok(self.trajectory(motion.fps(), qpos, targets))
+        Ok((qpos, targets))
     }
 
     /// A trajectory of this robot from solved frames.
@@ -912,8 +918,7 @@ impl Retargeter {
         // is lifted until no ankle is below what it wants, so the lower foot stands on the
         // floor exactly when the human's does and a jump lifts the robot.
         if !self.feet.is_empty() {
-            let scale = cal.size_scale * self.preset.scale.robot_base_height_m
-                / self.preset.scale.reference_human_pelvis_height_m;
+            let scale = self.root_scale(cal);
             let lift = self
                 .feet
                 .iter()
@@ -990,19 +995,19 @@ impl Retargeter {
             // fading in over a quarter of contact.release_s after a landing (a foot that slides
             // while it fades in is what the pin is for) and out over all of it after a lift-off.
             let ramp = self.preset.contact.release_s;
+            let step = if ramp > 0.0 { dt_s / ramp } else { 1.0 };
             let mut pins: Vec<(FrameRef, DVec3, f64)> = Vec::new();
-            for (foot, state) in self.feet.iter().zip(self.contacts.iter_mut()) {
-                let step = if ramp > 0.0 { dt_s / ramp } else { 1.0 };
+            for k in 0..self.feet.len() {
+                let state = &mut self.contacts[k];
                 state.pin = if state.planted {
                     (state.pin + 4.0 * step).min(1.0)
                 } else {
                     (state.pin - step).max(0.0)
                 };
-                if state.pin > 0.0
-                    && let Some(t) = self.targets.iter().find(|t| t.human == foot.human)
-                {
-                    let w = state.pin * state.pin * (3.0 - 2.0 * state.pin);
-                    pins.push((t.frame, targets.position(t), w));
+                let pin = state.pin;
+                if pin > 0.0 {
+                    let w = pin * pin * (3.0 - 2.0 * pin);
+                    pins.push((self.feet[k].frame, self.following(&targets, k), w));
                 }
             }
             self.pin_feet(&mut q, &pins, dt_s)?;
@@ -1052,11 +1057,11 @@ impl Retargeter {
             return;
         }
         let c = &self.preset.contact;
-        let scale = cal.size_scale * self.preset.scale.robot_base_height_m
-            / self.preset.scale.reference_human_pelvis_height_m;
+        let scale = self.root_scale(cal);
         // Which feet land, stay or lift off this frame (human data only).
         let mut anchored = Vec::new();
         let mut landed = Vec::new();
+        let mut lifted = Vec::new();
         for (k, (foot, state)) in self.feet.iter().zip(self.contacts.iter_mut()).enumerate() {
             let ankle = targets.human[foot.human];
             let height = ankle.z - cal.ankle_height_m;
@@ -1071,7 +1076,7 @@ impl Retargeter {
                 if height > 1.5 * c.height_m || speed > 2.0 * c.speed_m_s {
                     state.planted = false;
                     state.release_left_s = c.release_s;
-                    state.release_offset = DVec3::NAN; // set once the skeleton is placed
+                    lifted.push(k);
                 } else {
                     anchored.push(k);
                 }
@@ -1109,19 +1114,16 @@ impl Retargeter {
             let state = &mut self.contacts[k];
             if landed.contains(&k) {
                 // Where the target is now, a fading release included: no jump.
-                let fade = if c.release_s > 0.0 && state.release_offset.is_finite() {
+                let fade = if c.release_s > 0.0 {
                     (state.release_left_s / c.release_s).max(0.0)
                 } else {
                     0.0
                 };
-                state.held = following
-                    + state
-                        .release_offset
-                        .map(|v| if v.is_finite() { v } else { 0.0 })
-                        * fade;
+                state.held = following + state.release_offset * fade;
                 state.release_left_s = 0.0;
             }
-            if !state.planted && !state.release_offset.is_finite() {
+            if lifted.contains(&k) {
+                // Measured once the skeleton is placed.
                 state.release_offset = state.held - following;
             }
             if state.planted {
@@ -1132,6 +1134,13 @@ impl Retargeter {
                 state.release_left_s -= dt_s;
             }
         }
+    }
+
+    /// Full body: how far the target skeleton's root moves per metre the human's pelvis moves
+    /// (their size scale times the robot's base height over the reference pelvis height).
+    fn root_scale(&self, cal: &HumanCalibration) -> f64 {
+        cal.size_scale * self.preset.scale.robot_base_height_m
+            / self.preset.scale.reference_human_pelvis_height_m
     }
 
     /// The one-euro filter on the active joints and the base pose.
