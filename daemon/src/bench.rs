@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use symoflow_drivers::{Clock, ManualClock, SystemClock};
+use symoflow_model::fast::FastInterM;
 use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
 use symoflow_model::vqvae::JointNorm;
 use symoflow_model::{ModelConfig, ModelError, VqVaeConfig};
@@ -394,6 +395,11 @@ fn paper_model(like: &SymoflowModel) -> Result<SymoflowModel, BenchError> {
         stats: like.stats.clone(),
         config,
         vq,
+        fast: like
+            .fast
+            .as_ref()
+            .map(|_| FastInterM::from_burn(&net))
+            .transpose()?,
         net,
         text_encoder,
         device,

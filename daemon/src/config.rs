@@ -300,6 +300,10 @@ pub struct ModelSection {
     /// burn backend (`flex`, `ndarray`).
     #[serde(default = "default_backend")]
     pub backend: String,
+    /// The transformer's forward: `fast` (the fused CPU path, about 2x burn's forward) or
+    /// `burn` (burn's own, on `backend`).
+    #[serde(default)]
+    pub inference: ModelInference,
     /// A hop is an overrun when it takes longer than this multiple of the hop's duration.
     #[serde(default = "default_deadline_factor")]
     pub deadline_factor: f64,
@@ -323,8 +327,29 @@ impl Default for ModelSection {
             seed: 0,
             threads: None,
             backend: DEFAULT_BACKEND.into(),
+            inference: ModelInference::Fast,
             deadline_factor: DEFAULT_DEADLINE_FACTOR,
             prompt_key: DEFAULT_PROMPT_KEY.into(),
+        }
+    }
+}
+
+/// Which forward of the transformer the engine runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelInference {
+    /// The fused CPU inference path (symoflow_model::fast).
+    #[default]
+    Fast,
+    /// burn's forward on `model.backend`.
+    Burn,
+}
+
+impl From<ModelInference> for symoflow_model::pipeline::Inference {
+    fn from(m: ModelInference) -> Self {
+        match m {
+            ModelInference::Fast => Self::Fast,
+            ModelInference::Burn => Self::Burn,
         }
     }
 }

@@ -12,7 +12,8 @@ use symoflow_motion::rng::Rng;
 use crate::backend::device_by_name;
 use crate::config::ModelConfig;
 use crate::error::ModelError;
-use crate::net::denoiser::{TokenGrid, generate_reaction, infill};
+use crate::fast::FastInterM;
+use crate::net::denoiser::{TokenGrid, TokenNet, generate_reaction, infill};
 use crate::online::HOP_FRAMES;
 
 /// What to measure.
@@ -111,6 +112,67 @@ pub struct BackendBench {
     pub matmul_size: usize,
     pub matmul: Timing,
     pub matmul_gflop_per_s: f64,
+    /// The same work on the fast inference path ([`crate::fast`], on the CPU whatever the
+    /// backend), measured right after burn's.
+    pub fast: FastBench,
+}
+
+/// The fast path's figures beside burn's forward ([`BackendBench`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct FastBench {
+    /// The element-wise kernels' instruction set: `avx2+fma` or `baseline`.
+    pub kernels: &'static str,
+    pub forward: Timing,
+    pub forward_gflop_per_s: f64,
+    pub reaction: Timing,
+    pub hop: Timing,
+    /// burn's median over the fast path's.
+    pub forward_speedup: f64,
+    pub reaction_speedup: f64,
+    pub hop_speedup: f64,
+    /// Largest |fast - burn| logit over the largest |burn| logit, on the forward's input.
+    pub logits_relative_gap: f64,
+}
+
+/// The CPU a benchmark ran on: its name and the flags that decide the kernels.
+#[derive(Debug, Clone, Serialize)]
+pub struct CpuInfo {
+    pub model_name: String,
+    pub threads: usize,
+    /// Of `avx2 fma avx512f avx512_bf16 amx_bf16 amx_tile`, those `/proc/cpuinfo` lists.
+    pub flags: Vec<String>,
+}
+
+/// This machine's [`CpuInfo`] (`unknown` name and no flags where `/proc/cpuinfo` is absent).
+pub fn cpu_info() -> CpuInfo {
+    let text = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |key: &str| {
+        text.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == key))
+            .and_then(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    let have: Vec<String> = field("flags")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(str::to_string)
+        .collect();
+    CpuInfo {
+        model_name: field("model name").unwrap_or_else(|| "unknown".into()),
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        flags: [
+            "avx2",
+            "fma",
+            "avx512f",
+            "avx512_bf16",
+            "amx_bf16",
+            "amx_tile",
+        ]
+        .iter()
+        .filter(|f| have.iter().any(|h| h == *f))
+        .map(|f| f.to_string())
+        .collect(),
+    }
 }
 
 fn time_ms(f: &mut dyn FnMut() -> Result<(), ModelError>) -> Result<f64, ModelError> {
@@ -207,10 +269,13 @@ pub fn bench_backend(
     let mut sampler = config.flow.sampler_options()?;
     sampler.nfe = opts.nfe.max(1);
     let partner = random_tokens(&mut rng, grid.len(), codebook);
-    let reaction = repeat(1, opts.reaction_repetitions.max(1), &mut || {
-        let mut r = Rng::new(opts.seed);
-        generate_reaction(&net, grid, &partner, text(), &sampler, &mut r).map(|_| ())
-    })?;
+    let reaction_of = |net: &dyn TokenNet| {
+        repeat(1, opts.reaction_repetitions.max(1), &mut || {
+            let mut r = Rng::new(opts.seed);
+            generate_reaction(net, grid, &partner, text(), &sampler, &mut r).map(|_| ())
+        })
+    };
+    let reaction = reaction_of(&net)?;
 
     let mut hop_sampler = sampler;
     hop_sampler.nfe = opts.hop_nfe.max(1);
@@ -224,20 +289,23 @@ pub fn bench_backend(
     let executed = (opts.hop_frames - HOP_FRAMES) / d * joints;
     let clamp: Vec<bool> = (0..hop_grid.len()).map(|i| i < executed).collect();
     let hop_partner = random_tokens(&mut rng, hop_grid.len(), codebook);
-    let hop = repeat(1, opts.reaction_repetitions.max(1), &mut || {
-        let mut r = Rng::new(opts.seed);
-        infill(
-            &net,
-            hop_grid,
-            hop_partner.clone(),
-            Some(&clamp),
-            &hop_partner,
-            text(),
-            &hop_sampler,
-            &mut r,
-        )
-        .map(|_| ())
-    })?;
+    let hop_of = |net: &dyn TokenNet| {
+        repeat(1, opts.reaction_repetitions.max(1), &mut || {
+            let mut r = Rng::new(opts.seed);
+            infill(
+                net,
+                hop_grid,
+                hop_partner.clone(),
+                Some(&clamp),
+                &hop_partner,
+                text(),
+                &hop_sampler,
+                &mut r,
+            )
+            .map(|_| ())
+        })
+    };
+    let hop = hop_of(&net)?;
 
     let n = opts.matmul_size.max(1);
     let a = Tensor::<2>::random([n, n], Distribution::Normal(0.0, 1.0), &device);
@@ -248,6 +316,66 @@ pub fn bench_backend(
 
     let flops = config.transformer.forward_flops(codebook, joints, steps, 2);
     let per_s = |flop: f64, t: &Timing| flop / (t.median_ms * 1e-3) / 1e9;
+
+    // The fast path on the same work, and its logits against burn's on one input.
+    let fast_net = FastInterM::from_burn(&net)?;
+    let floats = |t: Tensor<1>| -> Result<Vec<f32>, ModelError> {
+        t.into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| ModelError::TensorShape {
+                what: "benchmark input",
+                expected: "f32 values".into(),
+                got: format!("{e:?}"),
+            })
+    };
+    let ids_of = |t: &Tensor<3, Int>| -> Result<Vec<u32>, ModelError> {
+        let v = t.clone().into_data().convert::<i64>();
+        let v = v.as_slice::<i64>().map_err(|e| ModelError::TensorShape {
+            what: "benchmark tokens",
+            expected: "i64".into(),
+            got: format!("{e:?}"),
+        })?;
+        Ok(v.iter().map(|&x| x as u32).collect())
+    };
+    let (fx, fz) = (ids_of(&x_t)?, ids_of(&z_cond)?);
+    let one_text = text();
+    let text_v = floats(one_text.clone().reshape([text_dim]))?;
+    let fast_forward = repeat(2, opts.forward_repetitions.max(1), &mut || {
+        fast_net
+            .forward_guided(&fx, &fz, &text_v, &[0.5], grid)
+            .map(|_| ())
+    })?;
+    let burn_logits = net.forward_guided(x_t.clone(), z_cond.clone(), one_text, t.clone())?;
+    let (fc, fu) = fast_net.forward_guided(&fx, &fz, &text_v, &[0.5], grid)?;
+    let ours = [fc, fu].concat();
+    let theirs = [
+        floats(burn_logits.cond.reshape([grid.len() * codebook]))?,
+        floats(burn_logits.uncond.reshape([grid.len() * codebook]))?,
+    ]
+    .concat();
+    let scale = theirs.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
+    let gap = ours
+        .iter()
+        .zip(&theirs)
+        .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+    let fast_reaction = reaction_of(&fast_net)?;
+    let fast_hop = hop_of(&fast_net)?;
+    let fast = FastBench {
+        kernels: if crate::fast::kernels::avx2() {
+            "avx2+fma"
+        } else {
+            "baseline"
+        },
+        forward_gflop_per_s: per_s(flops, &fast_forward),
+        forward_speedup: forward.median_ms / fast_forward.median_ms,
+        reaction_speedup: reaction.median_ms / fast_reaction.median_ms,
+        hop_speedup: hop.median_ms / fast_hop.median_ms,
+        forward: fast_forward,
+        reaction: fast_reaction,
+        hop: fast_hop,
+        logits_relative_gap: f64::from(gap / scale),
+    };
     Ok(BackendBench {
         backend: backend.to_string(),
         blas: cfg!(feature = "openblas") && backend == "ndarray",
@@ -266,6 +394,7 @@ pub fn bench_backend(
         matmul_size: n,
         matmul_gflop_per_s: per_s(2.0 * (n as f64).powi(3), &matmul),
         matmul,
+        fast,
     })
 }
 
@@ -303,6 +432,15 @@ mod tests {
         assert_eq!(b.reaction_nfe, 2);
         assert_eq!((b.hop_nfe, b.hop_t_start), (1, 0.5));
         assert!(b.hop.median_ms > 0.0);
+        assert!(b.fast.forward.median_ms > 0.0 && b.fast.hop.median_ms > 0.0);
+        assert!(b.fast.forward_speedup.is_finite() && b.fast.forward_speedup > 0.0);
+        // Zero-initialised gates make the random network's logits the head's alone; still
+        // the two paths must agree on them.
+        assert!(
+            b.fast.logits_relative_gap < 1e-5,
+            "{}",
+            b.fast.logits_relative_gap
+        );
         assert!(b.forward.median_ms > 0.0 && b.forward_gflop_per_s.is_finite());
         let expected = ModelConfig::tiny().transformer.forward_flops(64, 5, 4, 2) / 1e9;
         assert_eq!(b.forward_gflop, expected);

@@ -37,6 +37,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod error;
 pub mod eval;
+pub mod fast;
 pub mod flow;
 pub mod net;
 pub mod online;

@@ -20,17 +20,74 @@ use symoflow_motion::stats::NormStats;
 
 use crate::config::{ModelConfig, VqVaeConfig};
 use crate::error::ModelError;
+use crate::fast::FastInterM;
 use crate::flow::{SamplerOptions, warm_start};
-use crate::net::{InterM, TokenGrid, generate_interaction, generate_reaction, infill};
+use crate::net::{InterM, TokenGrid, TokenNet, generate_interaction, generate_reaction, infill};
 use crate::train::{FLOW_CKPT, VQ_CKPT};
 use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts};
 
 /// A loaded model on one device.
+/// Which forward of the transformer the generation modes run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Inference {
+    /// [`crate::fast`]: the trained weights re-laid for the CPU, fused kernels (the default;
+    /// it runs on the CPU whatever the burn backend).
+    #[default]
+    Fast,
+    /// burn's own [`InterM::forward`] on the model's device (a GPU backend's choice).
+    Burn,
+}
+
+impl Inference {
+    pub const NAMES: [&'static str; 2] = ["fast", "burn"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fast => "fast",
+            Self::Burn => "burn",
+        }
+    }
+
+    /// The default for a burn backend: the fast path for the CPU backends, burn's forward
+    /// for the others (the fast path would leave their GPU idle).
+    pub fn default_for_backend(backend: &str) -> Self {
+        if matches!(backend, "flex" | "ndarray") {
+            Self::Fast
+        } else {
+            Self::Burn
+        }
+    }
+}
+
+impl std::str::FromStr for Inference {
+    type Err = ModelError;
+
+    fn from_str(s: &str) -> Result<Self, ModelError> {
+        match s {
+            "fast" => Ok(Self::Fast),
+            "burn" => Ok(Self::Burn),
+            other => Err(ModelError::InvalidConfig {
+                field: "inference",
+                reason: format!("{other:?} is not one of fast, burn"),
+            }),
+        }
+    }
+}
+
+impl std::fmt::Display for Inference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 #[derive(Debug)]
 pub struct SymoflowModel {
     pub config: ModelConfig,
     pub vq: VqVae,
     pub net: InterM,
+    /// `net` laid out for the fast path when [`Inference::Fast`] is chosen
+    /// ([`SymoflowModel::set_inference`]; [`SymoflowModel::load`] chooses it).
+    pub fast: Option<FastInterM>,
     pub stats: NormStats,
     pub norm: JointNorm,
     /// The text encoder the transformer was trained with (`minilm-l6-v2`, `hash-32`, ...).
@@ -53,7 +110,9 @@ pub struct GeneratedPair {
 pub const MODEL_FPS: f32 = symoflow_motion::interhuman::INTERHUMAN_FPS;
 
 impl SymoflowModel {
-    /// Load `dir/vq.ckpt` and `dir/flow.ckpt`; their configs must agree.
+    /// Load `dir/vq.ckpt` and `dir/flow.ckpt`; their configs must agree. Generation runs on
+    /// the fast path ([`Inference::Fast`]) until [`SymoflowModel::set_inference`] says
+    /// otherwise.
     pub fn load(dir: &Path, device: &Device) -> Result<Self, ModelError> {
         let flow_path = dir.join(FLOW_CKPT);
         let (net, config) = InterM::load_checkpoint(&flow_path, device)?;
@@ -73,6 +132,7 @@ impl SymoflowModel {
             norm: JointNorm::from_stats(&stats)?,
             config,
             vq: vq.model,
+            fast: Some(FastInterM::from_burn(&net)?),
             net,
             stats,
             text_encoder,
@@ -82,6 +142,34 @@ impl SymoflowModel {
 
     pub fn latent_joints(&self) -> usize {
         self.config.vq.latent_joints()
+    }
+
+    /// Run the generation modes on the fast path or on burn's forward.
+    pub fn set_inference(&mut self, inference: Inference) -> Result<(), ModelError> {
+        self.fast = match inference {
+            Inference::Fast => match self.fast.take() {
+                Some(f) => Some(f),
+                None => Some(FastInterM::from_burn(&self.net)?),
+            },
+            Inference::Burn => None,
+        };
+        Ok(())
+    }
+
+    pub fn inference(&self) -> Inference {
+        if self.fast.is_some() {
+            Inference::Fast
+        } else {
+            Inference::Burn
+        }
+    }
+
+    /// The network the generation modes sample from.
+    pub fn token_net(&self) -> &dyn TokenNet {
+        match &self.fast {
+            Some(f) => f,
+            None => &self.net,
+        }
     }
 
     /// Longest clip the transformer takes, in frames.
@@ -225,7 +313,7 @@ impl SymoflowModel {
             .map(|k| {
                 let mut rng = Rng::derive(seed, k as u64);
                 let (a, b) =
-                    generate_interaction(&self.net, grid, text.clone(), options, &mut rng)?;
+                    generate_interaction(self.token_net(), grid, text.clone(), options, &mut rng)?;
                 self.pair_from_tokens([a, b], &origin)
             })
             .collect()
@@ -287,7 +375,7 @@ impl SymoflowModel {
             .map(|k| {
                 let mut rng = Rng::derive(seed, k as u64);
                 let b = generate_reaction(
-                    &self.net,
+                    self.token_net(),
                     grid,
                     &partner_tokens,
                     text.clone(),
@@ -358,7 +446,7 @@ impl SymoflowModel {
         )?;
         let known: Vec<bool> = clamped.iter().map(Option::is_some).collect();
         infill(
-            &self.net,
+            self.token_net(),
             grid,
             z0,
             Some(&known),

@@ -234,6 +234,7 @@ fn write_report(out: Option<&Path>, report: &impl Serialize) -> Result<()> {
 struct ModelBenchReport {
     build: &'static str,
     cpu_threads: usize,
+    cpu: symoflow_model::bench::CpuInfo,
     /// The goals for this machine at the paper config.
     goal_forward_ms: f64,
     goal_hop_ms: f64,
@@ -262,6 +263,7 @@ fn bench_model(
     let report = ModelBenchReport {
         build: build_profile(),
         cpu_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        cpu: symoflow_model::bench::cpu_info(),
         goal_forward_ms: 56.0,
         // 8 frames at 30 fps.
         goal_hop_ms: 8.0 / 30.0 * 1e3,

@@ -22,7 +22,7 @@ use symoflow_model::eval::{
 };
 use symoflow_model::eval::{Evaluator, evaluator::SHIPPED_STEPS};
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::pipeline::{MINILM_NAME, SymoflowModel, text_encoder_by_name};
+use symoflow_model::pipeline::{MINILM_NAME, text_encoder_by_name};
 use symoflow_model::text::TextEncoder;
 use symoflow_motion::interhuman::{InterHumanDir, Split};
 
@@ -194,6 +194,10 @@ pub struct ScoreArgs {
     pub export: Option<PathBuf>,
     #[arg(long, default_value = symoflow_model::backend::DEFAULT_BACKEND)]
     pub backend: String,
+    /// The transformer's forward: fast (the fused CPU path) or burn (burn's own, on
+    /// --backend) [default: fast on the CPU backends, burn on a GPU one].
+    #[arg(long, value_parser = super::generate::parse_inference)]
+    pub inference: Option<symoflow_model::pipeline::Inference>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -522,9 +526,8 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             eval_dir.display()
         );
     }
-    let device = symoflow_model::backend::device_by_name(&a.backend)?;
-    let model = SymoflowModel::load(&model_dir, &device)
-        .with_context(|| format!("loading the model in {}", model_dir.display()))?;
+    let model = super::generate::load_model(&model_dir, &a.backend, a.inference)?;
+    let device = model.device.clone();
     let options = match daemon_options {
         Some(o) => o,
         None => {

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 use symoflow_model::flow::SamplerOptions;
-use symoflow_model::pipeline::{GeneratedPair, SymoflowModel, text_encoder_by_name};
+use symoflow_model::pipeline::{GeneratedPair, Inference, SymoflowModel, text_encoder_by_name};
 use symoflow_motion::{Motion, bvh, interhuman};
 
 #[derive(Debug, Args)]
@@ -49,6 +49,29 @@ pub struct GenerateArgs {
     pub frames: Option<usize>,
     #[arg(long, default_value = symoflow_model::backend::DEFAULT_BACKEND)]
     pub backend: String,
+    /// The transformer's forward: fast (the fused CPU path) or burn (burn's own, on
+    /// --backend) [default: fast on the CPU backends, burn on a GPU one].
+    #[arg(long, value_parser = parse_inference)]
+    pub inference: Option<Inference>,
+}
+
+/// `--inference fast|burn`.
+pub fn parse_inference(s: &str) -> Result<Inference, String> {
+    s.parse::<Inference>().map_err(|e| e.to_string())
+}
+
+/// Load the model in `dir` on `backend`, its forward chosen by `inference` (or the backend's
+/// default).
+pub fn load_model(
+    dir: &Path,
+    backend: &str,
+    inference: Option<Inference>,
+) -> Result<SymoflowModel> {
+    let device = symoflow_model::backend::device_by_name(backend)?;
+    let mut model = SymoflowModel::load(dir, &device)
+        .with_context(|| format!("loading the model in {}", dir.display()))?;
+    model.set_inference(inference.unwrap_or_else(|| Inference::default_for_backend(backend)))?;
+    Ok(model)
 }
 
 #[derive(Debug, Serialize)]
@@ -59,6 +82,8 @@ struct Summary {
     samples: usize,
     nfe: usize,
     cfg_scale: f32,
+    /// `fast` or `burn`.
+    inference: &'static str,
     files: Vec<PathBuf>,
     seconds: f64,
 }
@@ -103,9 +128,8 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         .model
         .clone()
         .unwrap_or_else(symoflow_daemon::paths::model_dir);
-    let device = symoflow_model::backend::device_by_name(&args.backend)?;
-    let model = SymoflowModel::load(&dir, &device)
-        .with_context(|| format!("loading the model in {}", dir.display()))?;
+    let model = load_model(&dir, &args.backend, args.inference)?;
+    let device = model.device.clone();
     let encoder = text_encoder_by_name(&model.text_encoder, &device).with_context(|| {
         format!(
             "the text encoder '{}' the model was trained with",
@@ -165,6 +189,7 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         samples: args.samples,
         nfe: options.nfe,
         cfg_scale: options.cfg_scale,
+        inference: model.inference().name(),
         files,
         seconds: started.elapsed().as_secs_f64(),
     };

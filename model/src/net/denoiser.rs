@@ -9,8 +9,88 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use symoflow_motion::rng::Rng;
 
 use crate::error::ModelError;
+use crate::fast::{FastDenoiser, FastInterM};
 use crate::flow::{LogitsModel, SamplerOptions, Source, StepLogits, sample, sample_source};
 use crate::net::{InterM, InterMInput};
+
+/// A network the generation modes can sample from: burn's [`InterM`] or the fast CPU path
+/// [`FastInterM`] built from it.
+pub trait TokenNet: std::fmt::Debug + Sync {
+    fn codebook_size(&self) -> usize;
+    /// The sampler's model for one generation: `z_cond` and `text` `(B, text_dim)` fixed.
+    fn denoiser<'a>(
+        &'a self,
+        grid: TokenGrid,
+        z_cond: &[u32],
+        text: &Tensor<2>,
+    ) -> Result<Box<dyn LogitsModel + 'a>, ModelError>;
+}
+
+impl TokenNet for InterM {
+    fn codebook_size(&self) -> usize {
+        InterM::codebook_size(self)
+    }
+
+    fn denoiser<'a>(
+        &'a self,
+        grid: TokenGrid,
+        z_cond: &[u32],
+        text: &Tensor<2>,
+    ) -> Result<Box<dyn LogitsModel + 'a>, ModelError> {
+        let device = text.device();
+        Ok(Box::new(InterMDenoiser {
+            model: self,
+            grid,
+            z_cond: tokens_tensor(z_cond, grid, &device)?,
+            text: text.clone(),
+            device,
+        }))
+    }
+}
+
+impl TokenNet for FastInterM {
+    fn codebook_size(&self) -> usize {
+        FastInterM::codebook_size(self)
+    }
+
+    fn denoiser<'a>(
+        &'a self,
+        grid: TokenGrid,
+        z_cond: &[u32],
+        text: &Tensor<2>,
+    ) -> Result<Box<dyn LogitsModel + 'a>, ModelError> {
+        if z_cond.len() != grid.len() {
+            return Err(ModelError::ShapeMismatch {
+                what: "token grid",
+                expected: grid.len(),
+                got: z_cond.len(),
+            });
+        }
+        if text.dims() != [grid.batch, self.text_dim()] {
+            return Err(ModelError::TensorShape {
+                what: "text embedding",
+                expected: format!("{:?}", [grid.batch, self.text_dim()]),
+                got: format!("{:?}", text.dims()),
+            });
+        }
+        let text = text
+            .clone()
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| ModelError::TensorShape {
+                what: "text embedding data",
+                expected: "f32 values".into(),
+                got: format!("{e:?}"),
+            })?;
+        Ok(Box::new(FastDenoiser {
+            model: self,
+            grid,
+            z_cond: z_cond.to_vec(),
+            text,
+        }))
+    }
+}
 
 /// Batch geometry of a generation: `batch` examples of `steps x latent_joints` tokens.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -103,8 +183,8 @@ impl LogitsModel for InterMDenoiser<'_> {
 
 /// Infilling: generate the unclamped positions of `z0` given the condition person `z_cond`.
 #[allow(clippy::too_many_arguments)] // the sampler's inputs, each distinct
-pub fn infill(
-    model: &InterM,
+pub fn infill<N: TokenNet + ?Sized>(
+    model: &N,
     grid: TokenGrid,
     z0: Vec<u32>,
     clamp: Option<&[bool]>,
@@ -113,16 +193,9 @@ pub fn infill(
     options: &SamplerOptions,
     rng: &mut Rng,
 ) -> Result<Vec<u32>, ModelError> {
-    let device = text.device();
-    let mut denoiser = InterMDenoiser {
-        model,
-        grid,
-        z_cond: tokens_tensor(z_cond, grid, &device)?,
-        text,
-        device,
-    };
+    let mut denoiser = model.denoiser(grid, z_cond, &text)?;
     sample(
-        &mut denoiser,
+        denoiser.as_mut(),
         z0,
         clamp,
         model.codebook_size(),
@@ -133,8 +206,8 @@ pub fn infill(
 
 /// Reaction: B's tokens given A's (`partner`): B's path starts from A's tokens and
 /// `z_cond = A` (paper section 3.4).
-pub fn generate_reaction(
-    model: &InterM,
+pub fn generate_reaction<N: TokenNet + ?Sized>(
+    model: &N,
     grid: TokenGrid,
     partner: &[u32],
     text: Tensor<2>,
@@ -155,8 +228,8 @@ pub fn generate_reaction(
 
 /// Interaction: A from uniform noise with a noise condition, then B as A's reaction.
 /// Returns `(A, B)`.
-pub fn generate_interaction(
-    model: &InterM,
+pub fn generate_interaction<N: TokenNet + ?Sized>(
+    model: &N,
     grid: TokenGrid,
     text: Tensor<2>,
     options: &SamplerOptions,

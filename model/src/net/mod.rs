@@ -32,7 +32,9 @@ use crate::error::ModelError;
 
 pub mod denoiser;
 pub mod train;
-pub use denoiser::{InterMDenoiser, TokenGrid, generate_interaction, generate_reaction, infill};
+pub use denoiser::{
+    InterMDenoiser, TokenGrid, TokenNet, generate_interaction, generate_reaction, infill,
+};
 pub use train::{
     ConsistencyTarget, FlowBatch, FlowLossValues, TokenPair, flow_loss, flow_train_step,
     make_flow_batch,
@@ -41,7 +43,7 @@ pub use train::{
 /// LayerNorm epsilon (InterMask: 1e-6).
 pub const LN_EPS: f64 = 1e-6;
 /// Sub-layers modulated by AdaLN in one block.
-const BLOCK_MODULATIONS: usize = 5;
+pub(crate) const BLOCK_MODULATIONS: usize = 5;
 
 /// LayerNorm over the last dimension without affine parameters.
 pub fn layer_norm<const D: usize>(x: Tensor<D>) -> Tensor<D> {
@@ -72,9 +74,9 @@ fn attention(config: &TransformerConfig, device: &Device) -> MultiHeadAttention 
 /// `Linear -> GELU -> Dropout -> Linear -> Dropout`.
 #[derive(Module, Debug)]
 pub struct FeedForward {
-    up: Linear,
-    down: Linear,
-    dropout: Dropout,
+    pub(crate) up: Linear,
+    pub(crate) down: Linear,
+    pub(crate) dropout: Dropout,
 }
 
 impl FeedForward {
@@ -96,14 +98,14 @@ impl FeedForward {
 #[derive(Module, Debug)]
 pub struct InterMBlock {
     /// `SiLU(c) -> (shift, scale, gate) x 5`, zero-initialised.
-    modulation: Linear,
-    global_attn: MultiHeadAttention,
-    ffn_global: FeedForward,
-    spatial_attn: MultiHeadAttention,
-    temporal_attn: MultiHeadAttention,
-    cross_attn: MultiHeadAttention,
-    ffn_out: FeedForward,
-    width: usize,
+    pub(crate) modulation: Linear,
+    pub(crate) global_attn: MultiHeadAttention,
+    pub(crate) ffn_global: FeedForward,
+    pub(crate) spatial_attn: MultiHeadAttention,
+    pub(crate) temporal_attn: MultiHeadAttention,
+    pub(crate) cross_attn: MultiHeadAttention,
+    pub(crate) ffn_out: FeedForward,
+    pub(crate) width: usize,
 }
 
 impl InterMBlock {
@@ -199,24 +201,24 @@ impl InterMBlock {
 /// The Inter-M network.
 #[derive(Module, Debug)]
 pub struct InterM {
-    code_embedding: Embedding,
-    code_proj: Linear,
+    pub(crate) code_embedding: Embedding,
+    pub(crate) code_proj: Linear,
     /// Learned embedding of the two roles (0: condition person, 1: generated person).
-    role_embedding: Param<Tensor<2>>,
-    text_proj: Linear,
+    pub(crate) role_embedding: Param<Tensor<2>>,
+    pub(crate) text_proj: Linear,
     /// The text embedding used when text is dropped (CFG's unconditional branch).
-    null_text: Param<Tensor<1>>,
-    time_in: Linear,
-    time_out: Linear,
-    blocks: Vec<InterMBlock>,
-    head_in: Linear,
-    head_modulation: Linear,
-    head_out: Linear,
-    codebook_size: usize,
-    latent_joints: usize,
-    width: usize,
-    text_dim: usize,
-    max_latent_steps: usize,
+    pub(crate) null_text: Param<Tensor<1>>,
+    pub(crate) time_in: Linear,
+    pub(crate) time_out: Linear,
+    pub(crate) blocks: Vec<InterMBlock>,
+    pub(crate) head_in: Linear,
+    pub(crate) head_modulation: Linear,
+    pub(crate) head_out: Linear,
+    pub(crate) codebook_size: usize,
+    pub(crate) latent_joints: usize,
+    pub(crate) width: usize,
+    pub(crate) text_dim: usize,
+    pub(crate) max_latent_steps: usize,
 }
 
 /// One forward's input. All persons' grids are `(B, n, j)` code ids.
@@ -263,7 +265,7 @@ fn sinusoid(positions: &[f32], dim: usize) -> Vec<f32> {
 
 /// 2D encoding of the `(n, j)` grid, `(n j, W)` time-major: the first half of the channels
 /// encodes the time step, the second half the spatial index.
-fn grid_encoding(n: usize, j: usize, width: usize) -> Vec<f32> {
+pub(crate) fn grid_encoding(n: usize, j: usize, width: usize) -> Vec<f32> {
     let half = width / 2;
     let time = sinusoid(&(0..n).map(|v| v as f32).collect::<Vec<_>>(), half);
     let space = sinusoid(&(0..j).map(|v| v as f32).collect::<Vec<_>>(), width - half);
