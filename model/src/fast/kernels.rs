@@ -67,7 +67,14 @@ impl<'a> SrcMat<'a> {
     }
 }
 
-/// Products at least this large (multiply-adds) use the gemm crate's threads.
+struct SendPtr(*mut f32);
+// SAFETY: shared only by the column-split product, whose parts write disjoint columns.
+unsafe impl Sync for SendPtr {}
+struct SendConst(*const f32);
+// SAFETY: read-only pointer into a slice borrowed for the whole product.
+unsafe impl Sync for SendConst {}
+
+/// Products at least this large (multiply-adds) are split over rayon's threads.
 const PARALLEL_MACS: usize = 1 << 21;
 
 fn bad(what: &'static str, detail: String) -> ModelError {
@@ -131,11 +138,6 @@ pub fn gemm(
     let stride = |v: usize| -> Result<isize, ModelError> {
         isize::try_from(v).map_err(|_| bad("fast gemm stride", format!("{v}")))
     };
-    let parallelism = if threads && m * n * k >= PARALLEL_MACS {
-        gemm::Parallelism::Rayon(0)
-    } else {
-        gemm::Parallelism::None
-    };
     let (dst_rs, a_rs, a_cs, b_rs, b_cs) = (
         stride(dst.rs)?,
         stride(a.rs)?,
@@ -143,14 +145,61 @@ pub fn gemm(
         stride(b.rs)?,
         stride(b.cs)?,
     );
+    // Large products: one single-threaded product per thread over its share of the columns,
+    // so each thread packs only its part of the right operand (the weights, the larger one).
+    // Measured side by side on the paper config (median of 10): forward 119-133 ms against
+    // 136-140 with the rows split instead and 128 with the gemm crate's own threads; the
+    // sliding-window hop 129-133 against 157-164.
+    let col_parts = rayon::current_num_threads().min(n / 64).max(1);
+    if threads && m * n * k >= PARALLEL_MACS && col_parts > 1 {
+        use rayon::prelude::*;
+        let cols_per = n.div_ceil(col_parts).next_multiple_of(16);
+        let out = SendPtr(dst.data.as_mut_ptr());
+        let (a_ptr, b_ptr) = (SendConst(a.data.as_ptr()), SendConst(b.data.as_ptr()));
+        let b_col = b.cs;
+        (0..n.div_ceil(cols_per)).into_par_iter().for_each(|p| {
+            let c0 = p * cols_per;
+            let cols = cols_per.min(n - c0);
+            let (out, a_ptr, b_ptr) = (&out, &a_ptr, &b_ptr);
+            // SAFETY: as for the single product below (the whole product's indices were
+            // checked against the slices); this part reads columns c0..c0 + cols of `b` and
+            // writes the same columns of `dst`, and the parts' column ranges are disjoint, so
+            // no two threads write one element.
+            unsafe {
+                gemm::gemm(
+                    m,
+                    cols,
+                    k,
+                    out.0.add(c0),
+                    1,
+                    dst_rs,
+                    accumulate,
+                    a_ptr.0,
+                    a_cs,
+                    a_rs,
+                    b_ptr.0.add(c0 * b_col),
+                    b_cs,
+                    b_rs,
+                    1.0,
+                    scale,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+        });
+        return Ok(());
+    }
+    let parallelism = gemm::Parallelism::None;
     // SAFETY: every element the product reads is at `r * rs + c * cs` with `r < rows` and
     // `c < cols`, at most `max_index`, checked above to lie inside each source slice; every
     // element it writes is at `r * dst.rs + c` with `r < m`, `c < n`, at most
     // `(m - 1) * dst.rs + n - 1 < dst.data.len()` (checked), and since `dst.rs >= n` with unit
-    // column stride no two of them coincide, so the crate's threads never write one element
-    // twice. `dst` is borrowed mutably, so it aliases neither source. With `read_dst` false the
-    // destination's old values are never read (alpha is ignored); with it true they are
-    // initialised f32s.
+    // column stride no two of them coincide. The product runs on this thread alone
+    // (`Parallelism::None`). `dst` is borrowed mutably, so it aliases neither source. With
+    // `read_dst` false the destination's old values are never read (alpha is ignored); with it
+    // true they are initialised f32s.
     unsafe {
         gemm::gemm(
             m,
@@ -552,6 +601,36 @@ mod tests {
         };
         let over = SrcMat::rows(&a, m, k, k + 1);
         assert!(gemm(dst, over, b, 1.0, false, false).is_err());
+    }
+
+    #[test]
+    fn column_split_product_matches_a_naive_one() {
+        // Large enough (2^21 multiply-adds) for the threaded column split, with a column
+        // count that is not a multiple of the parts' width.
+        let (m, k, n) = (64, 128, 264);
+        let a = lcg(9, m * k, 1.0);
+        let b = lcg(10, k * n, 1.0);
+        let mut c = vec![0.5; m * n];
+        gemm(
+            DstMat {
+                data: &mut c,
+                rows: m,
+                cols: n,
+                rs: n,
+            },
+            SrcMat::rows(&a, m, k, k),
+            SrcMat::rows(&b, k, n, n),
+            1.0,
+            true,
+            true,
+        )
+        .unwrap();
+        for r in 0..m {
+            for col in 0..n {
+                let want: f32 = (0..k).map(|i| a[r * k + i] * b[i * n + col]).sum();
+                assert!((c[r * n + col] - 0.5 - want).abs() < 1e-3, "({r}, {col})");
+            }
+        }
     }
 
     #[test]

@@ -396,6 +396,13 @@ impl FastInterM {
 
     /// Logits of `z1` for the generated person, `(B, n, j, |C|)` flat.
     pub fn forward(&self, input: FastInput<'_>) -> Result<Vec<f32>, ModelError> {
+        // On a worker of rayon's current pool, so the ~150 parallel sections of a forward fork
+        // from inside the pool (cheap) instead of each being injected from outside (measured
+        // 2-3 % of the paper forward).
+        rayon::scope(|_| self.forward_on_pool(input))
+    }
+
+    fn forward_on_pool(&self, input: FastInput<'_>) -> Result<Vec<f32>, ModelError> {
         self.check(&input)?;
         let (b, n, j, w) = (input.batch, input.steps, self.latent_joints, self.width);
         let per = n * j;
