@@ -107,6 +107,25 @@ fn bad_files_name_the_key() {
     assert!(e.contains("port"), "{e}");
     let e = load_text(&good.replace("yaw_rad = 3.14159", "yaw_rad = inf"));
     assert!(e.contains("partner.yaw_rad"), "{e}");
+    assert!(good.contains("\n[model]\n"));
+    let e = load_text(&good.replace("\n[model]\n", "\n[model]\ninference = \"gpu\"\n"));
+    assert!(
+        e.contains("bad.toml") && e.contains("inference") && e.contains("gpu"),
+        "{e}"
+    );
+}
+
+#[test]
+fn model_inference_picks_the_forward_the_engine_runs() {
+    use symoflow_daemon::config::ModelInference;
+    use symoflow_model::pipeline::Inference;
+    let mut cfg = DaemonConfig::from_file(&paths::configs_dir().join("op3-mock.toml")).unwrap();
+    assert_eq!(cfg.model.inference, ModelInference::Fast, "the default");
+    let model = symoflow_daemon::daemon::load_model(&cfg).unwrap();
+    assert_eq!(model.inference(), Inference::Fast);
+    cfg.model.inference = ModelInference::Burn;
+    let model = symoflow_daemon::daemon::load_model(&cfg).unwrap();
+    assert_eq!(model.inference(), Inference::Burn);
 }
 
 #[test]

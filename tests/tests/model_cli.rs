@@ -214,6 +214,45 @@ fn train_resume_and_generate_from_the_command_line() {
         &bvh[..bvh.len().min(80)]
     );
 
+    // The same reaction on burn's forward: the summary says which forward ran; a forward
+    // that does not exist is refused naming the flag and the choices.
+    let on_burn = ok(&symoflow(&[
+        "generate",
+        "--model",
+        s(&flow),
+        "--text",
+        "The other waves back.",
+        "--partner",
+        s(&partner),
+        "--out",
+        s(&tmp.path().join("gen/react-burn.npy")),
+        "--nfe",
+        "2",
+        "--inference",
+        "burn",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&on_burn).unwrap();
+    assert_eq!(v["inference"], "burn", "{on_burn}");
+    assert_eq!(v["mode"], "reaction", "{on_burn}");
+    assert!(tmp.path().join("gen/react-burn.p2.npy").is_file());
+    let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(v["inference"], "fast", "the default: {summary}");
+    let bad = failed(&symoflow(&[
+        "generate",
+        "--model",
+        s(&flow),
+        "--text",
+        "x",
+        "--out",
+        s(&out),
+        "--inference",
+        "gpu",
+    ]));
+    assert!(
+        bad.contains("--inference") && bad.contains("gpu") && bad.contains("fast, burn"),
+        "{bad}"
+    );
+
     // Bad input: a missing model folder and an unsupported output name are clear errors.
     let missing = failed(&symoflow(&[
         "generate",
@@ -283,6 +322,17 @@ fn bench_model_writes_its_figures_as_json() {
         assert!(ms.is_finite() && ms > 0.0, "{k}: {r}");
     }
     assert!((file["goal_hop_ms"].as_f64().unwrap() - 266.67).abs() < 0.01);
+    // The fast path beside burn's forward, and the CPU it ran on.
+    for k in ["forward", "reaction", "hop"] {
+        let ms = r["fast"][k]["median_ms"].as_f64().unwrap();
+        assert!(ms.is_finite() && ms > 0.0, "fast {k}: {r}");
+    }
+    assert!(
+        r["fast"]["logits_relative_gap"].as_f64().unwrap() < 1e-5,
+        "{r}"
+    );
+    assert!(file["cpu"]["flags"].is_array(), "{file}");
+    assert!(file["cpu"]["model_name"].is_string(), "{file}");
     // A hop start outside [0, 1) is refused with the field's name.
     let err = failed(&symoflow(&[
         "bench",

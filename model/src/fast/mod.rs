@@ -497,6 +497,7 @@ impl FastInterM {
 
     /// LayerNorm (+ modulation of example `e`) of `rows` rows of `src` picked by `row_of`
     /// into `out`, `(rows, W)`.
+    #[allow(clippy::type_complexity)] // a type alias would fix the closure's lifetime to 'static
     fn gather_norm<'m>(
         &self,
         src: &[f32],
