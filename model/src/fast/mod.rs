@@ -592,22 +592,9 @@ impl FastInterM {
         self.gather_norm(h, b * len, &all, Some(&m0), &mut s.rows, &mut s.x);
         blk.global_qkv.apply(&s.x, b * len, &mut s.wide)?;
         s.ctx.resize(b * len * w, 0.0);
-        let groups: Vec<Group> = (0..b)
-            .map(|e| Group {
-                q_row: e * len,
-                kv_row: e * len,
-                step: 1,
-            })
-            .collect();
         attention(
-            Qkv {
-                q: &s.wide,
-                k: &s.wide[w..],
-                v: &s.wide[2 * w..],
-                q_rs: 3 * w,
-                kv_rs: 3 * w,
-            },
-            &groups,
+            Qkv::fused(&s.wide, w, 3 * w),
+            &Group::consecutive(b, len),
             (len, len, heads, dk, scale),
             &mut s.ctx,
             w,
@@ -627,22 +614,9 @@ impl FastInterM {
         self.gather_norm(h, prow, &person_row, Some(&m2), &mut s.rows, &mut s.x);
         blk.st_qkv.apply(&s.x, prow, &mut s.wide)?;
         s.ctx.resize(prow * 2 * w, 0.0);
-        let spatial: Vec<Group> = (0..2 * b * n)
-            .map(|g| Group {
-                q_row: g * j,
-                kv_row: g * j,
-                step: 1,
-            })
-            .collect();
         attention(
-            Qkv {
-                q: &s.wide,
-                k: &s.wide[w..],
-                v: &s.wide[2 * w..],
-                q_rs: 6 * w,
-                kv_rs: 6 * w,
-            },
-            &spatial,
+            Qkv::fused(&s.wide, w, 6 * w),
+            &Group::consecutive(2 * b * n, j),
             (j, j, heads, dk, scale),
             &mut s.ctx,
             2 * w,
@@ -655,13 +629,7 @@ impl FastInterM {
             })
             .collect();
         attention(
-            Qkv {
-                q: &s.wide[3 * w..],
-                k: &s.wide[4 * w..],
-                v: &s.wide[5 * w..],
-                q_rs: 6 * w,
-                kv_rs: 6 * w,
-            },
+            Qkv::fused(&s.wide[3 * w..], w, 6 * w),
             &temporal,
             (n, n, heads, dk, scale),
             &mut s.ctx[w..],
@@ -680,13 +648,6 @@ impl FastInterM {
         self.gather_norm(h, grow, &cond_row, None, &mut s.rows, &mut s.x);
         blk.cross_kv.apply(&s.x, grow, &mut s.wide)?;
         s.ctx.resize(grow * w, 0.0);
-        let groups: Vec<Group> = (0..b)
-            .map(|e| Group {
-                q_row: e * per,
-                kv_row: e * per,
-                step: 1,
-            })
-            .collect();
         attention(
             Qkv {
                 q: &s.proj,
@@ -695,7 +656,7 @@ impl FastInterM {
                 q_rs: w,
                 kv_rs: 2 * w,
             },
-            &groups,
+            &Group::consecutive(b, per),
             (per, per, heads, dk, scale),
             &mut s.ctx,
             w,
@@ -718,12 +679,38 @@ struct Qkv<'a> {
     kv_rs: usize,
 }
 
+impl<'a> Qkv<'a> {
+    /// q, k, v side by side in each row of `buf` (row stride `rs`), each `w` wide.
+    fn fused(buf: &'a [f32], w: usize, rs: usize) -> Self {
+        Self {
+            q: buf,
+            k: &buf[w..],
+            v: &buf[2 * w..],
+            q_rs: rs,
+            kv_rs: rs,
+        }
+    }
+}
+
 /// One attention group: its `i`-th query is row `q_row + i * step`, its keys likewise.
 #[derive(Debug, Clone, Copy)]
 struct Group {
     q_row: usize,
     kv_row: usize,
     step: usize,
+}
+
+impl Group {
+    /// `count` groups of `len` consecutive rows.
+    fn consecutive(count: usize, len: usize) -> Vec<Self> {
+        (0..count)
+            .map(|g| Self {
+                q_row: g * len,
+                kv_row: g * len,
+                step: 1,
+            })
+            .collect()
+    }
 }
 
 /// Groups at least this long (query x key pairs) go through gemm, shorter ones a direct loop.
