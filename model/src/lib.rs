@@ -11,6 +11,8 @@
 //!   positions. The network plugs in through [`flow::LogitsModel`].
 //! - [`vqvae`]: the motion VQ-VAE ([`vqvae::VqVae`]): encoder, EMA codebook with dead-code
 //!   reset and straight-through estimator, decoder, and the training loss of paper eq. 11-12.
+//! - [`fast`]: the trained Inter-M run outside burn for CPU inference (fused layers, strided
+//!   attention, AVX2 kernels; the generation modes' default, [`pipeline::Inference`]).
 //! - [`checkpoint`]: one-file checkpoints that carry their kind, format version and config.
 //! - [`backend`]: the device by name at run time ([`backend::device_by_name`]).
 //!
