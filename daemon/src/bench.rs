@@ -20,7 +20,6 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use symoflow_drivers::{Clock, ManualClock, SystemClock};
-use symoflow_model::fast::FastInterM;
 use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
 use symoflow_model::vqvae::JointNorm;
 use symoflow_model::{ModelConfig, ModelError, VqVaeConfig};
@@ -390,20 +389,18 @@ fn paper_model(like: &SymoflowModel) -> Result<SymoflowModel, BenchError> {
             .transformer
             .init(config.vq.codebook_size, config.vq.latent_joints(), &device)?;
     let text_encoder = format!("hash-{}", config.transformer.text_dim);
-    Ok(SymoflowModel {
+    let mut model = SymoflowModel {
         norm: JointNorm::from_stats(&like.stats)?,
         stats: like.stats.clone(),
         config,
         vq,
-        fast: like
-            .fast
-            .as_ref()
-            .map(|_| FastInterM::from_burn(&net))
-            .transpose()?,
+        fast: None,
         net,
         text_encoder,
         device,
-    })
+    };
+    model.set_inference(like.inference())?;
+    Ok(model)
 }
 
 /// `debug` or `release`: which build measured.

@@ -475,11 +475,8 @@ pub fn load_model(cfg: &DaemonConfig) -> Result<SymoflowModel, String> {
     let device = symoflow_model::backend::device_by_name(&cfg.model.backend)
         .map_err(|e| format!("model.backend: {e}"))?;
     let t0 = std::time::Instant::now();
-    let mut model =
-        SymoflowModel::load(&dir, &device).map_err(|e| format!("model {}: {e}", dir.display()))?;
-    model
-        .set_inference(cfg.model.inference.into())
-        .map_err(|e| format!("model.inference: {e}"))?;
+    let model = SymoflowModel::load_with(&dir, &device, cfg.model.inference.into())
+        .map_err(|e| format!("model {}: {e}", dir.display()))?;
     tracing::info!(
         model = %dir.display(),
         inference = %model.inference(),

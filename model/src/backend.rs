@@ -2,9 +2,25 @@
 //! build carries every backend its cargo features enable and the user chooses by name
 //! (`--backend flex|ndarray|cuda|wgpu`).
 
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 
 use crate::error::ModelError;
+
+/// A float tensor's values read back to the host as f32 (waits for the backend); `what` names
+/// the tensor in the error.
+pub fn f32_values<const D: usize>(
+    t: Tensor<D>,
+    what: &'static str,
+) -> Result<Vec<f32>, ModelError> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| ModelError::TensorShape {
+            what,
+            expected: "f32 values".into(),
+            got: format!("{e:?}"),
+        })
+}
 
 /// The default CPU backend when the `flex` feature is on (it is by default).
 pub const DEFAULT_BACKEND: &str = "flex";

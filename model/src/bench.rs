@@ -9,7 +9,7 @@ use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use serde::Serialize;
 use symoflow_motion::rng::Rng;
 
-use crate::backend::device_by_name;
+use crate::backend::{device_by_name, f32_values};
 use crate::config::ModelConfig;
 use crate::error::ModelError;
 use crate::fast::FastInterM;
@@ -198,15 +198,7 @@ fn repeat(
 
 fn sync<const D: usize>(t: Tensor<D>) -> Result<(), ModelError> {
     // Reading the values back waits for the backend (lazy or asynchronous ones included).
-    t.into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .map(|_| ())
-        .map_err(|e| ModelError::TensorShape {
-            what: "benchmark output",
-            expected: "f32 values".into(),
-            got: format!("{e:?}"),
-        })
+    f32_values(t, "benchmark output").map(|_| ())
 }
 
 fn random_tokens(rng: &mut Rng, len: usize, vocab: usize) -> Vec<u32> {
@@ -251,14 +243,16 @@ pub fn bench_backend(
     let mut rng = Rng::new(opts.seed);
     let text_dim = config.transformer.text_dim;
     let text = || Tensor::<2>::random([1, text_dim], Distribution::Normal(0.0, 1.0), &device);
-    let ids = |rng: &mut Rng| -> Tensor<3, Int> {
-        let v: Vec<i64> = random_tokens(rng, grid.len(), codebook)
-            .into_iter()
-            .map(i64::from)
-            .collect();
+    // The forward's tokens, kept for the fast path too.
+    let (fx, fz) = (
+        random_tokens(&mut rng, grid.len(), codebook),
+        random_tokens(&mut rng, grid.len(), codebook),
+    );
+    let ids = |v: &[u32]| -> Tensor<3, Int> {
+        let v: Vec<i64> = v.iter().map(|&t| i64::from(t)).collect();
         Tensor::from_data(TensorData::new(v, [1, steps, joints]), &device)
     };
-    let (x_t, z_cond) = (ids(&mut rng), ids(&mut rng));
+    let (x_t, z_cond) = (ids(&fx), ids(&fz));
     let t = Tensor::<1>::from_data(TensorData::new(vec![0.5f32], [1]), &device);
     let forward = repeat(2, opts.forward_repetitions.max(1), &mut || {
         let g = net.forward_guided(x_t.clone(), z_cond.clone(), text(), t.clone())?;
@@ -319,28 +313,8 @@ pub fn bench_backend(
 
     // The fast path on the same work, and its logits against burn's on one input.
     let fast_net = FastInterM::from_burn(&net)?;
-    let floats = |t: Tensor<1>| -> Result<Vec<f32>, ModelError> {
-        t.into_data()
-            .convert::<f32>()
-            .try_to_vec::<f32>()
-            .map_err(|e| ModelError::TensorShape {
-                what: "benchmark input",
-                expected: "f32 values".into(),
-                got: format!("{e:?}"),
-            })
-    };
-    let ids_of = |t: &Tensor<3, Int>| -> Result<Vec<u32>, ModelError> {
-        let v = t.clone().into_data().convert::<i64>();
-        let v = v.as_slice::<i64>().map_err(|e| ModelError::TensorShape {
-            what: "benchmark tokens",
-            expected: "i64".into(),
-            got: format!("{e:?}"),
-        })?;
-        Ok(v.iter().map(|&x| x as u32).collect())
-    };
-    let (fx, fz) = (ids_of(&x_t)?, ids_of(&z_cond)?);
     let one_text = text();
-    let text_v = floats(one_text.clone().reshape([text_dim]))?;
+    let text_v = f32_values(one_text.clone(), "benchmark input")?;
     let fast_forward = repeat(2, opts.forward_repetitions.max(1), &mut || {
         fast_net
             .forward_guided(&fx, &fz, &text_v, &[0.5], grid)
@@ -350,15 +324,10 @@ pub fn bench_backend(
     let (fc, fu) = fast_net.forward_guided(&fx, &fz, &text_v, &[0.5], grid)?;
     let ours = [fc, fu].concat();
     let theirs = [
-        floats(burn_logits.cond.reshape([grid.len() * codebook]))?,
-        floats(burn_logits.uncond.reshape([grid.len() * codebook]))?,
+        f32_values(burn_logits.cond, "benchmark logits")?,
+        f32_values(burn_logits.uncond, "benchmark logits")?,
     ]
     .concat();
-    let scale = theirs.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-12);
-    let gap = ours
-        .iter()
-        .zip(&theirs)
-        .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
     let fast_reaction = reaction_of(&fast_net)?;
     let fast_hop = hop_of(&fast_net)?;
     let fast = FastBench {
@@ -374,7 +343,7 @@ pub fn bench_backend(
         forward: fast_forward,
         reaction: fast_reaction,
         hop: fast_hop,
-        logits_relative_gap: f64::from(gap / scale),
+        logits_relative_gap: f64::from(crate::fast::relative_gap(&ours, &theirs)),
     };
     Ok(BackendBench {
         backend: backend.to_string(),

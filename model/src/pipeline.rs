@@ -26,7 +26,6 @@ use crate::net::{InterM, TokenGrid, TokenNet, generate_interaction, generate_rea
 use crate::train::{FLOW_CKPT, VQ_CKPT};
 use crate::vqvae::{JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts};
 
-/// A loaded model on one device.
 /// Which forward of the transformer the generation modes run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Inference {
@@ -68,7 +67,7 @@ impl std::str::FromStr for Inference {
             "burn" => Ok(Self::Burn),
             other => Err(ModelError::InvalidConfig {
                 field: "inference",
-                reason: format!("{other:?} is not one of fast, burn"),
+                reason: format!("{other:?} is not one of {}", Self::NAMES.join(", ")),
             }),
         }
     }
@@ -80,6 +79,7 @@ impl std::fmt::Display for Inference {
     }
 }
 
+/// A loaded model on one device.
 #[derive(Debug)]
 pub struct SymoflowModel {
     pub config: ModelConfig,
@@ -114,6 +114,16 @@ impl SymoflowModel {
     /// the fast path ([`Inference::Fast`]) until [`SymoflowModel::set_inference`] says
     /// otherwise.
     pub fn load(dir: &Path, device: &Device) -> Result<Self, ModelError> {
+        Self::load_with(dir, device, Inference::Fast)
+    }
+
+    /// [`SymoflowModel::load`] with generation on `inference` (the fast path's weights are
+    /// laid out only when it is chosen).
+    pub fn load_with(
+        dir: &Path,
+        device: &Device,
+        inference: Inference,
+    ) -> Result<Self, ModelError> {
         let flow_path = dir.join(FLOW_CKPT);
         let (net, config) = InterM::load_checkpoint(&flow_path, device)?;
         let vq_path = dir.join(VQ_CKPT);
@@ -132,7 +142,10 @@ impl SymoflowModel {
             norm: JointNorm::from_stats(&stats)?,
             config,
             vq: vq.model,
-            fast: Some(FastInterM::from_burn(&net)?),
+            fast: match inference {
+                Inference::Fast => Some(FastInterM::from_burn(&net)?),
+                Inference::Burn => None,
+            },
             net,
             stats,
             text_encoder,

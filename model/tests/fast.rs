@@ -48,15 +48,10 @@ fn float_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
 }
 
-/// Max |a - b| over max |b|.
+/// Max |a - b| over max |b|, of equally long slices.
 fn relative_gap(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
-    let gap = a
-        .iter()
-        .zip(b)
-        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
-    gap / scale
+    symoflow_model::fast::relative_gap(a, b)
 }
 
 /// Burn's and the fast forward on one random input of `b` examples x `n` steps.

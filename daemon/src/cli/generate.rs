@@ -68,10 +68,9 @@ pub fn load_model(
     inference: Option<Inference>,
 ) -> Result<SymoflowModel> {
     let device = symoflow_model::backend::device_by_name(backend)?;
-    let mut model = SymoflowModel::load(dir, &device)
-        .with_context(|| format!("loading the model in {}", dir.display()))?;
-    model.set_inference(inference.unwrap_or_else(|| Inference::default_for_backend(backend)))?;
-    Ok(model)
+    let inference = inference.unwrap_or_else(|| Inference::default_for_backend(backend));
+    SymoflowModel::load_with(dir, &device, inference)
+        .with_context(|| format!("loading the model in {}", dir.display()))
 }
 
 #[derive(Debug, Serialize)]

@@ -27,6 +27,7 @@ use burn::nn::attention::MultiHeadAttention;
 use burn::tensor::Tensor;
 use rayon::prelude::*;
 
+use crate::backend::f32_values;
 use crate::error::ModelError;
 use crate::flow::{LogitsModel, StepLogits};
 use crate::net::{BLOCK_MODULATIONS, FeedForward, InterM, InterMBlock, LN_EPS, TokenGrid};
@@ -41,16 +42,9 @@ struct Dense {
     d_out: usize,
 }
 
+/// A trained parameter's values; NaN or infinite weights are refused.
 fn values<const D: usize>(t: Tensor<D>, what: &'static str) -> Result<Vec<f32>, ModelError> {
-    let v = t
-        .into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .map_err(|e| ModelError::TensorShape {
-            what,
-            expected: "f32 values".into(),
-            got: format!("{e:?}"),
-        })?;
+    let v = f32_values(t, what)?;
     if v.iter().any(|x| !x.is_finite()) {
         return Err(ModelError::NonFiniteInput { what });
     }
@@ -206,8 +200,10 @@ pub struct FastInterM {
     max_latent_steps: usize,
     /// `(|C| + 2, W)`: code embedding times its projection, plus the projection's bias.
     embed_table: Vec<f32>,
-    /// `(2, W)`: condition, generated.
-    roles: Vec<f32>,
+    /// `(2, max_latent_steps x j, W)`: the 2D grid encoding plus the role embedding of each
+    /// role (condition, generated), for the longest grid; a shorter grid's is its prefix
+    /// (time-major), so no forward recomputes it.
+    positions: Vec<f32>,
     text_proj: Dense,
     null_text: Vec<f32>,
     time_in: Dense,
@@ -266,6 +262,15 @@ impl FastInterM {
             &net.head_modulation,
             "fast path head modulation",
         )?);
+        let roles = values(net.role_embedding.val(), "fast path role embedding")?;
+        let grid = crate::net::grid_encoding(net.max_latent_steps, net.latent_joints, w);
+        let positions = roles
+            .chunks_exact(w)
+            .flat_map(|role| {
+                grid.chunks_exact(w)
+                    .flat_map(move |g| g.iter().zip(role).map(|(g, r)| g + r))
+            })
+            .collect();
         Ok(Self {
             width: w,
             heads,
@@ -274,7 +279,7 @@ impl FastInterM {
             text_dim: net.text_dim,
             max_latent_steps: net.max_latent_steps,
             embed_table,
-            roles: values(net.role_embedding.val(), "fast path role embedding")?,
+            positions,
             text_proj: Dense::from_linear(&net.text_proj, "fast path text projection")?,
             null_text: values(net.null_text.val(), "fast path null text")?,
             time_in: Dense::from_linear(&net.time_in, "fast path time embedding")?,
@@ -407,7 +412,7 @@ impl FastInterM {
         let (b, n, j, w) = (input.batch, input.steps, self.latent_joints, self.width);
         let per = n * j;
         let len = 2 * per + 1;
-        let grid = crate::net::grid_encoding(n, j, w);
+        let role_len = self.max_latent_steps * j * w;
         let mut h = vec![0.0f32; b * len * w];
         for e in 0..b {
             for i in 0..len {
@@ -424,10 +429,9 @@ impl FastInterM {
                 let row = &mut h[(e * len + i) * w..(e * len + i + 1) * w];
                 row.copy_from_slice(&self.embed_table[id * w..(id + 1) * w]);
                 if let Some((p, role)) = pos {
-                    let g = &grid[p * w..(p + 1) * w];
-                    let r = &self.roles[role * w..(role + 1) * w];
-                    for c in 0..w {
-                        row[c] += g[c] + r[c];
+                    let at = role * role_len + p * w;
+                    for (v, q) in row.iter_mut().zip(&self.positions[at..at + w]) {
+                        *v += q;
                     }
                 }
             }
@@ -804,6 +808,20 @@ fn attention(
         }
     }
     Ok(())
+}
+
+/// Largest `|ours - reference|` over the largest `|reference|` (floored at 1e-6): the parity
+/// measure of the fast path against burn's forward (`bench model`, the tests).
+pub fn relative_gap(ours: &[f32], reference: &[f32]) -> f32 {
+    let scale = reference
+        .iter()
+        .fold(0.0f32, |m, v| m.max(v.abs()))
+        .max(1e-6);
+    let gap = ours
+        .iter()
+        .zip(reference)
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    gap / scale
 }
 
 /// [`FastInterM`] with a fixed condition person and text, as a [`LogitsModel`].

@@ -8,6 +8,7 @@
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use symoflow_motion::rng::Rng;
 
+use crate::backend::f32_values;
 use crate::error::ModelError;
 use crate::fast::{FastDenoiser, FastInterM};
 use crate::flow::{LogitsModel, SamplerOptions, Source, StepLogits, sample, sample_source};
@@ -73,16 +74,7 @@ impl TokenNet for FastInterM {
                 got: format!("{:?}", text.dims()),
             });
         }
-        let text = text
-            .clone()
-            .into_data()
-            .convert::<f32>()
-            .try_to_vec::<f32>()
-            .map_err(|e| ModelError::TensorShape {
-                what: "text embedding data",
-                expected: "f32 values".into(),
-                got: format!("{e:?}"),
-            })?;
+        let text = f32_values(text.clone(), "text embedding data")?;
         Ok(Box::new(FastDenoiser {
             model: self,
             grid,
@@ -142,14 +134,7 @@ pub(crate) fn tokens_tensor(
 }
 
 fn logits_vec(t: Tensor<4>) -> Result<Vec<f32>, ModelError> {
-    t.into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .map_err(|e| ModelError::TensorShape {
-            what: "logits data",
-            expected: "f32 values".into(),
-            got: format!("{e:?}"),
-        })
+    f32_values(t, "logits data")
 }
 
 impl LogitsModel for InterMDenoiser<'_> {

@@ -467,15 +467,7 @@ impl TextEncoder for MiniLm {
             return Ok(Vec::new());
         }
         let t = self.embed_on_device(sentences)?;
-        let values = t
-            .into_data()
-            .convert::<f32>()
-            .try_to_vec::<f32>()
-            .map_err(|e| ModelError::TensorShape {
-                what: "MiniLM embeddings data",
-                expected: "f32 values".into(),
-                got: format!("{e:?}"),
-            })?;
+        let values = crate::backend::f32_values(t, "MiniLM embeddings data")?;
         let dim = self.dim();
         Ok(values.chunks(dim).map(<[f32]>::to_vec).collect())
     }
