@@ -166,6 +166,28 @@ impl Checkpoint {
         Ok(())
     }
 
+    /// Fail unless `stored` (a view of the stored config, e.g. its architecture) equals
+    /// `expected`, naming the first differing key.
+    pub fn expect_config_of<C: Serialize>(
+        &self,
+        stored: &C,
+        expected: &C,
+    ) -> Result<(), ModelError> {
+        let json = |c: &C| {
+            serde_json::to_value(c).map_err(|e| ModelError::CheckpointFormat {
+                path: self.path.clone(),
+                reason: e.to_string(),
+            })
+        };
+        if let Some(diff) = first_difference("", &json(stored)?, &json(expected)?) {
+            return Err(ModelError::CheckpointConfigMismatch {
+                path: self.path.clone(),
+                diff,
+            });
+        }
+        Ok(())
+    }
+
     /// Apply the weights to a freshly built module of the right config.
     pub fn load_into<M: Module>(&self, module: M) -> Result<M, ModelError> {
         let weights_err = |reason: String| ModelError::CheckpointWeights {

@@ -131,12 +131,41 @@ pub struct VqVaeConfig {
     /// (large position spread) are otherwise learnt last (model/README.md, "Configs").
     /// Optional so that configs written before it existed still load (`None` = 0).
     pub lambda_pos: Option<f32>,
+    /// Weight of an acceleration term: mean L1 between the second frame differences of the
+    /// ground-truth and decoded joint positions in metres (not in the paper: 0 there; issue 18,
+    /// model/README.md "Smoothness"). The velocity term alone lets the decoder add
+    /// frame-to-frame wobble whose first differences are small but whose second are not.
+    /// Optional so that configs written before it existed still load (`None` = 0).
+    pub lambda_acc: Option<f32>,
 }
 
 impl VqVaeConfig {
     /// The joint-position weight (`lambda_pos`, 0 when unset).
     pub fn lambda_pos(&self) -> f32 {
         self.lambda_pos.unwrap_or(0.0)
+    }
+
+    /// The acceleration weight (`lambda_acc`, 0 when unset).
+    pub fn lambda_acc(&self) -> f32 {
+        self.lambda_acc.unwrap_or(0.0)
+    }
+
+    /// The network this config builds, without what only training reads (loss weights,
+    /// commitment factor, dropout, codebook EMA decay): two configs with the same architecture
+    /// load each other's weights and give the same tokens and decodings.
+    pub fn architecture(&self) -> Self {
+        Self {
+            dropout: 0.0,
+            commitment_beta: 0.0,
+            ema_decay: 0.0,
+            lambda_recon: 0.0,
+            lambda_vel: 0.0,
+            lambda_fc: 0.0,
+            lambda_bl: 0.0,
+            lambda_pos: None,
+            lambda_acc: None,
+            ..self.clone()
+        }
     }
 
     /// Latent joints `j`: 5 for 22 joints (two stride-2 convs) and for 56 (a third,
@@ -229,6 +258,7 @@ impl VqVaeConfig {
             self.lambda_fc,
             self.lambda_bl,
             self.lambda_pos(),
+            self.lambda_acc(),
         ];
         if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
             return bad("vq.loss weights", "must be finite and >= 0".into());
@@ -236,10 +266,11 @@ impl VqVaeConfig {
         let geometric = self.lambda_vel > 0.0
             || self.lambda_fc > 0.0
             || self.lambda_bl > 0.0
-            || self.lambda_pos() > 0.0;
+            || self.lambda_pos() > 0.0
+            || self.lambda_acc() > 0.0;
         if geometric && (self.joints != SMPL_JOINTS || self.joint_features != 12) {
             return bad(
-                "vq.lambda_vel/fc/bl/pos",
+                "vq.lambda_vel/fc/bl/pos/acc",
                 "the geometric losses need the SMPL-22 12-per-joint layout; set them to 0 for others"
                     .into(),
             );

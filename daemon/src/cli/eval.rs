@@ -15,6 +15,7 @@ use symoflow_daemon::config::DaemonConfig;
 use symoflow_daemon::engine::GeneratorSettings;
 use symoflow_model::error::ModelError;
 use symoflow_model::eval::metrics::{Interval, R_PRECISION_BATCH};
+use symoflow_model::eval::motion::{CONTACT_TOLERANCE_S, MotionSummary, SKATE_SPEED_M_S, TOUCH_M};
 use symoflow_model::eval::{
     EVALUATOR_FILE, EvalError, EvalGenerator, EvalTask, EvaluatorConfig, EvaluatorStep,
     EvaluatorTrainOptions, ExportSample, GroundTruthQuality, MetricSummary, OnlineSettings,
@@ -133,6 +134,10 @@ pub struct ScoreArgs {
     /// Classifier-free guidance scale [default: the model's config].
     #[arg(long)]
     pub cfg: Option<f32>,
+    /// Sampling temperature of the token draws (>= 0; below 1 sharpens them) [default: the
+    /// model's config].
+    #[arg(long)]
+    pub temperature: Option<f32>,
     /// online-reaction: start each hop's sampler at this time in [0, 1) from the previous
     /// window's estimate of the tokens it shares with this one (0: every hop from scratch).
     /// The hop then costs --nfe forwards over [T, 1).
@@ -154,15 +159,15 @@ pub struct ScoreArgs {
     pub anticipation: bool,
     /// online-reaction: score the engine settings of this daemon config: `[model]`
     /// window_frames, hop_frames, horizon_frames, steps_per_hop (as --nfe), guidance (as
-    /// --cfg), temperature and mode (anticipation or causal), no warm start; and
+    /// --cfg), temperature (as --temperature) and mode (anticipation or causal), no warm start; and
     /// `robot.mode`: `upper_body` (a fixed base) pins the reaction's root where it starts and
     /// re-encodes each hop's committed steps from the pinned motion, as the engine does.
-    /// Conflicts with --nfe, --cfg, --warm-start, --window-frames, --horizon-frames and
+    /// Conflicts with --nfe, --cfg, --temperature, --warm-start, --window-frames, --horizon-frames and
     /// --anticipation.
     #[arg(
         long,
         value_name = "FILE",
-        conflicts_with_all = ["nfe", "cfg", "warm_start", "window_frames", "horizon_frames", "anticipation"]
+        conflicts_with_all = ["nfe", "cfg", "temperature", "warm_start", "window_frames", "horizon_frames", "anticipation"]
     )]
     pub daemon_config: Option<PathBuf>,
     /// Replications (each regenerates the set unless --generate-once).
@@ -344,6 +349,8 @@ fn train_evaluator_cmd(a: TrainEvaluatorArgs) -> Result<()> {
 struct Row {
     name: String,
     metrics: MetricSummary,
+    /// Motion-space metrics (jitter, foot skating, interpenetration, contact).
+    motion: MotionSummary,
 }
 
 #[derive(Debug, Serialize)]
@@ -415,6 +422,58 @@ fn markdown(r: &EvalReport) -> String {
                 .map_or_else(|| "-".to_string(), fmt_interval),
         ));
     }
+    s.push_str(
+        "\n| Method | Accel. m/s² (P1 / P2) | × GT | Jerk m/s³ (P1 / P2) | × GT | Token-boundary accel. × inside (P2) | Foot skating m/s (P2) | Skating frames (P2) | Penetration cm | Frames > 2 cm | Closest hands cm | − GT cm | Touch rate |\n",
+    );
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for row in &r.rows {
+        let m = &row.motion;
+        let opt = |i: &Option<Interval>, scale: f64| {
+            i.as_ref().map_or_else(
+                || "-".to_string(),
+                |i| format!("{:.2} ± {:.2}", i.mean * scale, i.conf * scale),
+            )
+        };
+        s.push_str(&format!(
+            "| {} | {:.3} / {:.3} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} | {:.3} | {:.3} | {:.2} | {:.3} | {} | {} | {} |\n",
+            row.name,
+            m.acceleration[0].mean,
+            m.acceleration[1].mean,
+            m.acceleration_ratio[0],
+            m.acceleration_ratio[1],
+            m.jerk[0].mean,
+            m.jerk[1].mean,
+            m.jerk_ratio[0],
+            m.jerk_ratio[1],
+            m.boundary_ratio[1].mean,
+            m.foot_skating[1].mean,
+            m.skating_frames[1].mean,
+            m.penetration_m.mean * 100.0,
+            m.penetration_frames.mean,
+            opt(&m.closest_m, 100.0),
+            opt(&m.closest_excess_m, 100.0),
+            opt(&m.touch_rate, 1.0),
+        ));
+    }
+    s.push_str(&format!(
+        "\nMotion metrics on joint positions (person 1's canonical frame, the clips' frame rate), \
+         mean over clips: acceleration and jerk over all joints and frames, × GT their ratio to \
+         the ground truth's; token-boundary acceleration over inside-token acceleration; foot \
+         skating as the horizontal speed of grounded ankles and feet, skating frames those \
+         faster than {SKATE_SPEED_M_S} m/s; penetration the deepest overlap of the two capsule \
+         bodies outside allowed contacts, per frame; on the {} clips whose caption asks for \
+         touch, the closest distance of person 2's hands to the partner's hands (hug: torso), \
+         its excess over the ground truth's, and the share touching (< {} cm) within the \
+         ground truth's contact window ± {CONTACT_TOLERANCE_S} s.{}\n",
+        r.rows.first().map_or(0, |row| row.motion.contact_clips),
+        TOUCH_M * 100.0,
+        if r.task == EvalTask::Interaction {
+            ""
+        } else {
+            " Contact and penetration are measured against the real partner (ground-truth \
+             person 1), as the robot meets it."
+        }
+    ));
     s.push_str(&format!(
         "\nModel `{}`, NFE {}, CFG {}, warm start {}; evaluator `{}` ({}); R-precision batch {}, diversity \
          pairs {}, MultiModality {} texts x {} generations x {} pairs; {} replications, mean ± \
@@ -534,6 +593,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             let mut o: SamplerOptions = model.config.flow.sampler_options()?;
             o.nfe = a.nfe.unwrap_or(o.nfe);
             o.cfg_scale = a.cfg.unwrap_or(o.cfg_scale);
+            o.temperature = a.temperature.unwrap_or(o.temperature);
             o.t_start = a.warm_start;
             o
         }
@@ -768,10 +828,17 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             Row {
                 name: "Ground truth".into(),
                 metrics: outcome.ground_truth,
+                motion: outcome.ground_truth_motion,
+            },
+            Row {
+                name: "VQ round trip (ground truth encoded and decoded)".into(),
+                metrics: outcome.round_trip,
+                motion: outcome.round_trip_motion,
             },
             Row {
                 name: format!("SyMoFlow ({name})"),
                 metrics: outcome.model,
+                motion: outcome.model_motion,
             },
         ],
         export,

@@ -14,6 +14,9 @@
 //!   generated sets ([`EvalGenerator`]; the online reaction runs the daemon's
 //!   `StreamingReaction` with its [`OnlineSettings`]), and the ground-truth and model rows over
 //!   the replications ([`run_protocol`]). `symoflow eval` is a shell over it.
+//! - [`motion`]: what the robot would execute, in joint positions: jitter (acceleration,
+//!   jerk, token-boundary ratio), foot skating, interpenetration of the two bodies, contact on
+//!   the captions that ask for touch; the protocol adds a VQ round-trip row.
 //! - [`export`]: a generated set in the InterGen contract (`.npz` with `m1`, `m2`
 //!   `(N, T, 262)`, `lens`, `texts`), for scoring with the official evaluator elsewhere.
 //!
@@ -26,6 +29,7 @@ mod error;
 pub mod evaluator;
 pub mod export;
 pub mod metrics;
+pub mod motion;
 pub mod protocol;
 
 pub use error::EvalError;
@@ -38,6 +42,9 @@ pub use export::{ExportSample, ExportSummary, write_intergen_npz};
 pub use metrics::{
     Interval, MatchingScores, MetricSummary, MetricValues, Protocol, ReplicationInput, Retrieval,
     diversity, fid, matching_scores, multimodality, score_replication,
+};
+pub use motion::{
+    ContactKind, MotionReference, MotionSummary, MotionValues, contact_kind, motion_values,
 };
 pub use protocol::{
     EvalGenerator, EvalItem, EvalTask, OnlineSettings, ProtocolOptions, ProtocolOutcome,

@@ -24,6 +24,7 @@ use super::metrics::{
     MetricSummary, MetricValues, Protocol, ReplicationInput, choose_distinct, evaluate_fixed,
     score_replication,
 };
+use super::motion::{MotionReference, MotionSummary, MotionValues, motion_values};
 use crate::config::VqVaeConfig;
 use crate::error::ModelError;
 use crate::flow::SamplerOptions;
@@ -362,6 +363,36 @@ impl<'a> EvalGenerator<'a> {
         Ok(pairs)
     }
 
+    /// Item `index`'s ground truth through the VQ-VAE and back (each person's features
+    /// encoded to tokens and decoded): what the decoder alone does to real motion.
+    pub fn round_trip(&self, index: usize) -> Result<[Vec<Feature262>; 2], EvalError> {
+        let Some(item) = self.items.get(index) else {
+            return Err(EvalError::InvalidOption {
+                field: "index",
+                reason: format!("item {index} of {}", self.items.len()),
+            });
+        };
+        let m = self.model;
+        let one = |f: &[Feature262]| -> Result<Vec<Feature262>, ModelError> {
+            let tokens = m.encode_tokens(&m.normalise(f))?;
+            Ok(m.denormalise(&m.decode_tokens(&tokens)?))
+        };
+        let pair =
+            (|| Ok::<_, ModelError>([one(&item.ground_truth[0])?, one(&item.ground_truth[1])?]))()
+                .map_err(|e| EvalError::Clip {
+                    action: "VQ round trip of",
+                    clip: item.clip.id.clone(),
+                    source: Box::new(e.into()),
+                })?;
+        Ok(pair)
+    }
+
+    /// Whether person 1 of this task's pairs stands for a given partner (the reaction tasks),
+    /// so that contact and interpenetration are measured against the real partner.
+    pub fn partner_is_given(&self) -> bool {
+        self.task != EvalTask::Interaction
+    }
+
     fn online_reaction(
         &self,
         item: &EvalItem,
@@ -417,13 +448,18 @@ impl ProtocolOptions {
     }
 }
 
-/// The table's two rows and the first generated set.
+/// The table's rows and the first generated set.
 #[derive(Debug, Clone)]
 pub struct ProtocolOutcome {
     /// Ground truth scored against itself (no MultiModality).
     pub ground_truth: MetricSummary,
+    pub ground_truth_motion: MotionSummary,
+    /// Ground truth through the VQ-VAE and back, scored like a generated set.
+    pub round_trip: MetricSummary,
+    pub round_trip_motion: MotionSummary,
     /// The model's generated sets.
     pub model: MetricSummary,
+    pub model_motion: MotionSummary,
     /// The first replication's generated set, in item order (for an export).
     pub first_set: Vec<[Vec<Feature262>; 2]>,
     /// MultiModality texts scored (`mm_texts` capped at the clips).
@@ -477,12 +513,12 @@ pub fn run_protocol(
         })?;
     let gt_pairs: Vec<[Vec<Feature262>; 2]> =
         items.iter().map(|i| i.ground_truth.clone()).collect();
-    let reference = embed_pairs(evaluator, &gt_pairs)?;
+    let reference_emb = embed_pairs(evaluator, &gt_pairs)?;
     let ground_truth = evaluate_fixed(
         &ReplicationInput {
-            reference: &reference,
+            reference: &reference_emb,
             texts: &texts,
-            motions: &reference,
+            motions: &reference_emb,
             multimodality: None,
         },
         protocol,
@@ -493,7 +529,55 @@ pub fn run_protocol(
         source: Box::new(e),
     })?;
 
+    let truth = |e: EvalError| EvalError::Stage {
+        what: "measuring the ground truth's motion".into(),
+        source: Box::new(e),
+    };
+    let reference = MotionReference::new(
+        &items
+            .iter()
+            .map(|i| {
+                (
+                    i.caption.clone(),
+                    i.clip.fps(),
+                    [i.ground_truth[0].as_slice(), i.ground_truth[1].as_slice()],
+                )
+            })
+            .collect::<Vec<_>>(),
+    )
+    .map_err(truth)?;
+    let gt_motion = motion_values(&gt_pairs, None, &reference).map_err(truth)?;
+    let partners: Vec<&[Feature262]> = items.iter().map(|i| i.ground_truth[0].as_slice()).collect();
+    let partners = generator.partner_is_given().then_some(partners.as_slice());
+    let measure = |set: &[[Vec<Feature262>; 2]], row: &str| -> Result<MotionValues, EvalError> {
+        motion_values(set, partners, &reference).map_err(|e| EvalError::Stage {
+            what: format!("measuring the motion of the {row} row"),
+            source: Box::new(e),
+        })
+    };
+
+    let round_trip_set: Vec<[Vec<Feature262>; 2]> = (0..n)
+        .map(|i| generator.round_trip(i))
+        .collect::<Result<_, _>>()?;
+    let round_trip_emb = embed_pairs(evaluator, &round_trip_set)?;
+    let round_trip = evaluate_fixed(
+        &ReplicationInput {
+            reference: &reference_emb,
+            texts: &texts,
+            motions: &round_trip_emb,
+            multimodality: None,
+        },
+        protocol,
+    )
+    .map_err(|e| EvalError::Scoring {
+        row: "VQ round trip",
+        replication: None,
+        source: Box::new(e),
+    })?;
+    let round_trip_motion = measure(&round_trip_set, "VQ round trip")?;
+
     let mm_texts = options.mm_texts_for(n);
+    let mut motion: Vec<MotionValues> = Vec::with_capacity(protocol.replications);
     let mut done = 0;
     let mut values: Vec<MetricValues> = Vec::with_capacity(protocol.replications);
     let mut first_set: Option<Vec<[Vec<Feature262>; 2]>> = None;
@@ -511,6 +595,7 @@ pub fn run_protocol(
                     progress(done);
                 }
                 let emb = embed_pairs(evaluator, &set)?;
+                motion.push(measure(&set, "model's")?);
                 let mm = if mm_texts > 0 {
                     let order = choose_distinct(n, mm_texts, &mut rng);
                     let mut groups = Vec::with_capacity(mm_texts);
@@ -531,9 +616,15 @@ pub fn run_protocol(
                 (emb, mm)
             }
         };
+        if motion.len() < values.len() + 1
+            && let Some(last) = motion.last().copied()
+        {
+            // A re-scored set (--generate-once) measures the same.
+            motion.push(last);
+        }
         let v = score_replication(
             &ReplicationInput {
-                reference: &reference,
+                reference: &reference_emb,
                 texts: &texts,
                 motions: &scored.0,
                 multimodality: scored.1.as_deref(),
@@ -553,8 +644,18 @@ pub fn run_protocol(
         what: "summarising the replications".into(),
         source: Box::new(e),
     })?;
+    let summarise = |values: &[MotionValues], row: &str| {
+        MotionSummary::of(values, &gt_motion).map_err(|e| EvalError::Stage {
+            what: format!("summarising the motion of the {row} row"),
+            source: Box::new(e),
+        })
+    };
     Ok(ProtocolOutcome {
         ground_truth,
+        ground_truth_motion: summarise(&[gt_motion], "ground-truth")?,
+        round_trip,
+        round_trip_motion: summarise(&[round_trip_motion], "VQ round trip")?,
+        model_motion: summarise(&motion, "model's")?,
         model,
         first_set: first_set.unwrap_or_default(),
         mm_texts,

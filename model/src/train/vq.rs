@@ -176,7 +176,8 @@ pub fn train_vq(
         Some(share) => Some((PositionBalance::new(&dataset, &norm, o.window)?, share)),
         None => None,
     };
-    let header = "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position";
+    let header =
+        "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position,acceleration";
     run.prepare_csv(header, start)?;
     let mut state = TrainState {
         stage: "vq".into(),
@@ -228,6 +229,7 @@ pub fn train_vq(
                 l.foot_contact,
                 l.bone_length,
                 l.position,
+                l.acceleration,
             ],
             progress,
             "vq-vae",

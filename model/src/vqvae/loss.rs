@@ -12,6 +12,10 @@
 //!   foot-joint entries;
 //! - `bl`: L1 between ground-truth and reconstructed lengths of the 21 SMPL-22 bones, averaged.
 //!
+//! Two terms not in the paper, off unless their weight is set: `position` (mean L1 of the joint
+//! positions, m; [`VqVaeConfig::lambda_pos`]) and `acceleration` (L1 between second frame
+//! differences of the joint positions, m/frame^2; [`VqVaeConfig::lambda_acc`], issue 18).
+//!
 //! The geometric terms use only the position columns, after undoing the z-score with the
 //! per-joint statistics in [`JointNorm`].
 
@@ -85,6 +89,9 @@ pub struct VqLoss {
     pub bone_length: Tensor<1>,
     /// Mean L1 of the joint positions in metres ([`VqVaeConfig::lambda_pos`]).
     pub position: Tensor<1>,
+    /// Mean L1 of the joint accelerations, m/frame^2 ([`VqVaeConfig::lambda_acc`]; zero, not
+    /// computed, when its weight is 0).
+    pub acceleration: Tensor<1>,
 }
 
 /// Plain numbers of a [`VqLoss`], for logs and curves.
@@ -97,6 +104,7 @@ pub struct VqLossValues {
     pub foot_contact: f32,
     pub bone_length: f32,
     pub position: f32,
+    pub acceleration: f32,
 }
 
 impl VqLoss {
@@ -110,6 +118,7 @@ impl VqLoss {
             foot_contact: v(&self.foot_contact),
             bone_length: v(&self.bone_length),
             position: v(&self.position),
+            acceleration: v(&self.acceleration),
         }
     }
 }
@@ -188,6 +197,26 @@ pub fn geometric_losses(
     (velocity, foot_contact, bone_length)
 }
 
+/// Mean L1 between the second frame differences (accelerations, m/frame^2) of the ground-truth
+/// and predicted joint positions, both `(B, 12, 22, T)` normalised; zero for fewer than 3
+/// frames.
+pub fn acceleration_loss(truth: Tensor<4>, pred: Tensor<4>, norm: &JointNorm) -> Tensor<1> {
+    let device = truth.device();
+    let [_, _, _, t] = truth.dims();
+    if t < 3 {
+        return Tensor::<1>::zeros([1], &device);
+    }
+    let (mean, std) = norm.position_tensors(&device);
+    let positions = |x: Tensor<4>| x.narrow(1, 0, 3) * std.clone() + mean.clone();
+    let accel = |p: Tensor<4>| {
+        p.clone().narrow(3, 2, t - 2) - p.clone().narrow(3, 1, t - 2).mul_scalar(2.0)
+            + p.narrow(3, 0, t - 2)
+    };
+    (accel(positions(truth)) - accel(positions(pred)))
+        .abs()
+        .mean()
+}
+
 /// The weighted VQ-VAE loss.
 pub fn vq_loss(
     config: &VqVaeConfig,
@@ -207,6 +236,11 @@ pub fn vq_loss(
     } else {
         Tensor::<1>::zeros([1], &device)
     };
+    let acceleration = if config.joints == NUM_JOINTS && config.lambda_acc() > 0.0 {
+        acceleration_loss(truth.clone(), reconstruction.clone(), norm)
+    } else {
+        Tensor::<1>::zeros([1], &device)
+    };
     let (velocity, foot_contact, bone_length) = if config.joints == NUM_JOINTS {
         geometric_losses(truth, reconstruction, norm)
     } else {
@@ -218,7 +252,8 @@ pub fn vq_loss(
         + velocity.clone().mul_scalar(config.lambda_vel)
         + foot_contact.clone().mul_scalar(config.lambda_fc)
         + bone_length.clone().mul_scalar(config.lambda_bl)
-        + position.clone().mul_scalar(config.lambda_pos());
+        + position.clone().mul_scalar(config.lambda_pos())
+        + acceleration.clone().mul_scalar(config.lambda_acc());
     VqLoss {
         total,
         recon,
@@ -227,5 +262,6 @@ pub fn vq_loss(
         foot_contact,
         bone_length,
         position,
+        acceleration,
     }
 }

@@ -10,7 +10,7 @@ pub mod quantizer;
 pub mod train;
 
 pub use data::{layouts_to_tensor, motion_to_layout, tensor_to_layouts};
-pub use loss::{JointNorm, VqLoss, VqLossValues, geometric_losses, vq_loss};
+pub use loss::{JointNorm, VqLoss, VqLossValues, acceleration_loss, geometric_losses, vq_loss};
 pub use model::{LoadedVqVae, VQ_CHECKPOINT_KIND, VqOutput, VqVae};
 pub use quantizer::{Quantized, Quantizer};
 pub use train::{VqTrainStep, vq_decoder_step, vq_train_step};

@@ -178,7 +178,9 @@ impl VqVae {
         })
     }
 
-    /// Load a checkpoint that must have been saved with exactly `config`.
+    /// Load a checkpoint whose network is `config`'s ([`VqVaeConfig::architecture`]): its loss
+    /// weights may differ (a decoder fine-tuned with other weights still fits the flow trained
+    /// over its encoder), anything that shapes the weights, tokens or decoding may not.
     pub fn load_checkpoint_expecting(
         path: &std::path::Path,
         config: &VqVaeConfig,
@@ -186,7 +188,8 @@ impl VqVae {
     ) -> Result<LoadedVqVae, ModelError> {
         let ckpt = crate::checkpoint::Checkpoint::read(path)?;
         ckpt.expect_kind(VQ_CHECKPOINT_KIND)?;
-        ckpt.expect_config(config)?;
+        let stored: VqVaeConfig = ckpt.config()?;
+        ckpt.expect_config_of(&stored.architecture(), &config.architecture())?;
         Self::load_checkpoint(path, device)
     }
 }

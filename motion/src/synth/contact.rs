@@ -102,7 +102,7 @@ const CAPSULES: [CapsuleDef; 18] = [
 
 /// Which contacts a class allows (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum ContactRule {
+pub enum ContactRule {
     None,
     Hands,
     Push,
@@ -131,7 +131,7 @@ impl ContactRule {
 
 /// Worst penetration of a frame pair, split into forbidden and allowed contacts.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub(crate) struct Penetration {
+pub struct Penetration {
     pub forbidden_m: f32,
     pub allowed_m: f32,
 }
@@ -155,8 +155,9 @@ fn segments(pos: &[Vec3; NUM_JOINTS], scale: f32) -> [Seg; 18] {
     })
 }
 
-/// Penetration between person `a` (the actor when `a_is_actor`) and person `b` in one frame.
-pub(crate) fn penetration(
+/// Penetration between person `a` (the actor when `a_is_actor`) and person `b` in one frame,
+/// each body scaled by its bone scale (1 for an average adult).
+pub fn penetration(
     a: &[Vec3; NUM_JOINTS],
     scale_a: f32,
     b: &[Vec3; NUM_JOINTS],
@@ -198,7 +199,7 @@ fn bounds(p: &[Vec3; NUM_JOINTS]) -> (Vec3, Vec3) {
 }
 
 /// Shortest distance between segments `p1..q1` and `p2..q2`.
-pub(crate) fn segment_distance(p1: Vec3, q1: Vec3, p2: Vec3, q2: Vec3) -> f32 {
+pub fn segment_distance(p1: Vec3, q1: Vec3, p2: Vec3, q2: Vec3) -> f32 {
     let d1 = q1 - p1;
     let d2 = q2 - p2;
     let r = p1 - p2;

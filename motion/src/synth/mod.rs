@@ -41,7 +41,9 @@ use crate::motion::{InteractionClip, Motion};
 use crate::rng::Rng;
 use crate::skeleton::{self, NUM_JOINTS};
 
-pub use contact::{MAX_PENETRATION_M, Part};
+pub use contact::{
+    ContactRule, MAX_PENETRATION_M, Part, Penetration, penetration, segment_distance,
+};
 
 /// Frame rate of every synthetic clip.
 pub const SYNTH_FPS: f32 = scenes::FPS;
