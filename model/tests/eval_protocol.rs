@@ -167,6 +167,30 @@ fn the_protocol_scores_ground_truth_above_chance_and_the_models_online_reaction(
         assert_eq!(pair[1].len(), item.frames);
     }
     assert_eq!(out.mm_texts, 2);
+
+    // The motion rows: ground truth's ratios to itself are 1; the round trip and the model
+    // (tiny, barely trained) move more than the data do, and every replication was measured.
+    assert_eq!(out.ground_truth_motion.acceleration_ratio, [1.0, 1.0]);
+    assert_eq!(out.model_motion.acceleration[1].n, 3);
+    for s in [&out.round_trip_motion, &out.model_motion] {
+        for p in 0..2 {
+            assert!(s.acceleration_ratio[p].is_finite() && s.acceleration_ratio[p] > 0.0);
+            assert!(s.jerk_ratio[p].is_finite() && s.jerk_ratio[p] > 0.0);
+        }
+        assert!(s.penetration_m.mean.is_finite() && s.penetration_m.mean >= 0.0);
+    }
+    assert!(
+        out.model_motion.acceleration_ratio[1] > 1.0,
+        "{:?}",
+        out.model_motion
+    );
+    // The round trip is scored like a set: an untrained VQ-VAE is far from the data.
+    assert!(
+        out.round_trip.fid.mean > gt.fid.mean,
+        "{:?}",
+        out.round_trip
+    );
+    assert_eq!(out.round_trip.replications, 3);
 }
 
 fn committed_by_online_reaction(

@@ -170,6 +170,74 @@ fn position_term_is_the_joint_position_l1_in_metres() {
 }
 
 #[test]
+fn acceleration_term_sees_wobble_that_a_constant_offset_does_not_make() {
+    let (layouts, stats) = clips(2, 16);
+    let refs: Vec<&[JointFeatures]> = layouts.iter().map(|c| c.as_slice()).collect();
+    let dev = device();
+    let x = layouts_to_tensor(&refs, &dev).unwrap();
+    let norm = JointNorm::from_stats(&stats).unwrap();
+    let zero = Tensor::<1>::zeros([1], &dev);
+    let cfg = tiny().with_lambda_acc(Some(3.0));
+    let same = vq_loss(&cfg, x.clone(), x.clone(), zero.clone(), &norm).values();
+    assert!(same.acceleration.abs() < 1e-6);
+    let [b, _, j, t] = x.dims();
+    let with_positions = |d: Tensor<4>| {
+        Tensor::cat(
+            vec![x.clone().narrow(1, 0, 3) + d, x.clone().narrow(1, 3, 9)],
+            1,
+        )
+    };
+    // A constant offset has no second difference.
+    let offset = with_positions(Tensor::<4>::ones([b, 3, j, t], &dev).mul_scalar(0.1));
+    let off = vq_loss(&cfg, x.clone(), offset, zero.clone(), &norm).values();
+    assert!(off.acceleration.abs() < 1e-5, "{off:?}");
+    assert!(off.position > 1e-3);
+    // A frame-to-frame wobble of +-0.1 (z-score units) has one of 4 x 0.1 x std.
+    let sign: Vec<f32> = (0..t)
+        .map(|k| if k % 2 == 0 { 0.1 } else { -0.1 })
+        .collect();
+    let wobble = Tensor::<1>::from_floats(sign.as_slice(), &dev)
+        .reshape([1, 1, 1, t])
+        .repeat_dim(0, b)
+        .repeat_dim(1, 3)
+        .repeat_dim(2, j);
+    let noisy = with_positions(wobble);
+    let w = vq_loss(&cfg, x.clone(), noisy.clone(), zero.clone(), &norm).values();
+    let mean_std: f32 = norm.std.iter().map(|r| r[0] + r[1] + r[2]).sum::<f32>() / (3.0 * 22.0);
+    assert!(
+        (w.acceleration - 0.4 * mean_std).abs() < 1e-4 * mean_std.max(1.0),
+        "{w:?}"
+    );
+    // Off by default: not computed, not in the total.
+    let unweighted = vq_loss(&tiny(), x.clone(), noisy, zero, &norm).values();
+    assert_eq!(unweighted.acceleration, 0.0);
+    assert!((w.total - unweighted.total - 3.0 * w.acceleration).abs() < 1e-5);
+}
+
+#[test]
+fn a_checkpoint_loads_under_other_loss_weights_but_not_another_network() {
+    let dev = device();
+    let cfg = tiny();
+    let vq = cfg.init(&dev).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("vq.ckpt");
+    vq.save_checkpoint(&path, &cfg, None).unwrap();
+    // A decoder fine-tuned with other loss weights fits the flow trained over its encoder.
+    let reweighted = cfg
+        .clone()
+        .with_lambda_vel(10.0)
+        .with_lambda_acc(Some(20.0))
+        .with_commitment_beta(0.0);
+    VqVae::load_checkpoint_expecting(&path, &reweighted, &dev).unwrap();
+    let wider = VqVaeConfig {
+        code_dim: cfg.code_dim * 2,
+        ..cfg.clone()
+    };
+    let err = VqVae::load_checkpoint_expecting(&path, &wider, &dev).unwrap_err();
+    assert!(err.to_string().contains("code_dim"), "{err}");
+}
+
+#[test]
 fn first_ema_update_seeds_the_codebook_from_data() {
     let dev = device();
     let vq = tiny().init(&dev).unwrap();

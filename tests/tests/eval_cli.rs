@@ -154,7 +154,7 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
         let extra: Vec<&str> = match task {
             "interaction" => vec!["--export", s(&npz)],
             "online-reaction" => vec!["--warm-start", "0.5", "--window-frames", "32"],
-            _ => vec![],
+            _ => vec!["--temperature", "0.8"],
         };
         let v = score(task, &base, &extra);
         assert_eq!(v["horizon_frames"].as_u64(), Some(0), "{v}");
@@ -167,11 +167,41 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
         assert_eq!(v["clips"].as_u64(), Some(test_clips as u64));
         assert_eq!(v["protocol"]["replications"], 3);
         assert_eq!(v["evaluator_text_encoder"], "hash-32");
+        let temperature = if task == "reaction" { 0.8 } else { 1.0 };
+        assert!(
+            (v["temperature"].as_f64().unwrap() - temperature).abs() < 1e-6,
+            "{v}"
+        );
         let rows = v["rows"].as_array().unwrap();
-        assert_eq!(rows.len(), 2, "{v}");
+        assert_eq!(rows.len(), 3, "{v}");
         assert_eq!(rows[0]["name"], "Ground truth");
+        assert!(
+            rows[1]["name"]
+                .as_str()
+                .unwrap()
+                .starts_with("VQ round trip"),
+            "{v}"
+        );
         let gt = &rows[0]["metrics"];
-        let m = &rows[1]["metrics"];
+        let m = &rows[2]["metrics"];
+        // Motion metrics in every row; ground truth's ratios to itself are 1.
+        for (i, row) in rows.iter().enumerate() {
+            let motion = &row["motion"];
+            for k in ["acceleration", "jerk", "foot_skating", "boundary_ratio"] {
+                for p in 0..2 {
+                    let x = mean(&motion[k][p]);
+                    assert!(x.is_finite() && x >= 0.0, "row {i} {k}: {motion}");
+                }
+            }
+            let pen = mean(&motion["penetration_m"]);
+            assert!(pen.is_finite() && pen >= 0.0, "{motion}");
+            let ratio = motion["acceleration_ratio"][1].as_f64().unwrap();
+            if i == 0 {
+                assert!((ratio - 1.0).abs() < 1e-12, "{motion}");
+            } else {
+                assert!(ratio > 0.0, "{motion}");
+            }
+        }
         // Ground truth against itself (every clip scored: the batch is the whole split).
         assert!(mean(&gt["fid"]).abs() < 1e-3, "{gt}");
         assert!(gt["multimodality"].is_null(), "{gt}");
@@ -190,9 +220,14 @@ fn train_an_evaluator_and_score_a_model_from_the_command_line() {
             md.contains("| Method | R@1") && md.contains("| Ground truth |"),
             "{md}"
         );
+        // Two tables (evaluator metrics, motion metrics), three rows each.
         assert_eq!(
             md.lines().filter(|l| l.starts_with("| ")).count(),
-            3,
+            8,
+            "{md}"
+        );
+        assert!(
+            md.contains("| VQ round trip") && md.contains("Accel. m/s²"),
             "{md}"
         );
         assert!(md.contains(" ± "), "{md}");
