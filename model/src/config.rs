@@ -137,6 +137,11 @@ pub struct VqVaeConfig {
     /// frame-to-frame wobble whose first differences are small but whose second are not.
     /// Optional so that configs written before it existed still load (`None` = 0).
     pub lambda_acc: Option<f32>,
+    /// Weight of a hand term: mean L1 of the two wrists' decoded positions in metres, on top
+    /// of `lambda_pos`'s all-joint term (not in the paper; issue 18). The hands are where a
+    /// reaction touches its partner, and a smoothing decoder shaves their peaks first.
+    /// Optional so that configs written before it existed still load (`None` = 0).
+    pub lambda_hand: Option<f32>,
 }
 
 impl VqVaeConfig {
@@ -148,6 +153,11 @@ impl VqVaeConfig {
     /// The acceleration weight (`lambda_acc`, 0 when unset).
     pub fn lambda_acc(&self) -> f32 {
         self.lambda_acc.unwrap_or(0.0)
+    }
+
+    /// The hand weight (`lambda_hand`, 0 when unset).
+    pub fn lambda_hand(&self) -> f32 {
+        self.lambda_hand.unwrap_or(0.0)
     }
 
     /// The network this config builds, without what only training reads (loss weights,
@@ -164,6 +174,7 @@ impl VqVaeConfig {
             lambda_bl: 0.0,
             lambda_pos: None,
             lambda_acc: None,
+            lambda_hand: None,
             ..self.clone()
         }
     }
@@ -259,6 +270,7 @@ impl VqVaeConfig {
             self.lambda_bl,
             self.lambda_pos(),
             self.lambda_acc(),
+            self.lambda_hand(),
         ];
         if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
             return bad("vq.loss weights", "must be finite and >= 0".into());
@@ -267,10 +279,11 @@ impl VqVaeConfig {
             || self.lambda_fc > 0.0
             || self.lambda_bl > 0.0
             || self.lambda_pos() > 0.0
-            || self.lambda_acc() > 0.0;
+            || self.lambda_acc() > 0.0
+            || self.lambda_hand() > 0.0;
         if geometric && (self.joints != SMPL_JOINTS || self.joint_features != 12) {
             return bad(
-                "vq.lambda_vel/fc/bl/pos/acc",
+                "vq.lambda_vel/fc/bl/pos/acc/hand",
                 "the geometric losses need the SMPL-22 12-per-joint layout; set them to 0 for others"
                     .into(),
             );

@@ -400,6 +400,60 @@ impl SymoflowModel {
             .collect()
     }
 
+    /// A reaction to `partner` that reaches it where `caption` asks for touch
+    /// ([`crate::eval::motion::contact_kind`]: handshake, high five, clapping hands, hug):
+    /// `candidates` reactions sampled (the first is [`SymoflowModel::generate_reaction`]'s
+    /// with `seed`), the one whose hands come closest to the partner's contact points kept
+    /// (best-of-N guidance at sampling). Other captions, or `candidates <= 1`, sample one.
+    /// Returns the reaction and, on a contact caption, its closest distance (m).
+    #[allow(clippy::too_many_arguments)]
+    pub fn generate_reaction_reaching(
+        &self,
+        partner: &Motion,
+        text: &[f32],
+        caption: &str,
+        frames: usize,
+        candidates: usize,
+        options: &SamplerOptions,
+        seed: u64,
+    ) -> Result<(GeneratedPair, Option<f32>), ModelError> {
+        use crate::eval::motion::{closest_contact_m, contact_kind};
+        let kind = contact_kind(caption).filter(|_| candidates > 1);
+        let n = if kind.is_some() { candidates } else { 1 };
+        let pairs = self.generate_reaction(partner, text, frames, n, options, seed)?;
+        let Some(kind) = kind else {
+            return pairs
+                .into_iter()
+                .next()
+                .map(|p| (p, None))
+                .ok_or(ModelError::ShapeMismatch {
+                    what: "reactions generated",
+                    expected: 1,
+                    got: 0,
+                });
+        };
+        let frame1 = Canonicalisation::of_person(partner);
+        let real = encode_in_frame(&partner.slice(0, frames + 1)?, &frame1)?;
+        let mut best: Option<(GeneratedPair, f32)> = None;
+        for pair in pairs {
+            let d = closest_contact_m(kind, &real, &pair.features[1]).map_err(|e| {
+                ModelError::InvalidConfig {
+                    field: "reaction",
+                    reason: e.to_string(),
+                }
+            })?;
+            if best.as_ref().is_none_or(|(_, b)| d < *b) {
+                best = Some((pair, d));
+            }
+        }
+        best.map(|(p, d)| (p, Some(d)))
+            .ok_or(ModelError::ShapeMismatch {
+                what: "reactions generated",
+                expected: candidates,
+                got: 0,
+            })
+    }
+
     /// Infill the robot's tokens of one window (the sliding window's primitive): `partner`
     /// and `own` are `steps x j` tokens. Executed tokens are clamped; the rest is generated
     /// from the partner's tokens (the follower's source). With `options.t_start > 0` the

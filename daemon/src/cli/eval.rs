@@ -134,6 +134,11 @@ pub struct ScoreArgs {
     /// Classifier-free guidance scale [default: the model's config].
     #[arg(long)]
     pub cfg: Option<f32>,
+    /// reaction: on clips whose caption asks for touch (handshake, high five, clapping, hug),
+    /// sample this many reactions and keep the one whose hands come closest to the partner's
+    /// (best-of-N contact guidance; 1 = off).
+    #[arg(long, default_value_t = 1)]
+    pub contact_candidates: usize,
     /// Sampling temperature of the token draws (>= 0; below 1 sharpens them) [default: the
     /// model's config].
     #[arg(long)]
@@ -378,6 +383,8 @@ struct EvalReport {
     horizon_frames: usize,
     /// The online reaction's anticipation mode.
     anticipation: bool,
+    /// Reaction candidates on contact captions (best-of-N contact guidance; 1 = off).
+    contact_candidates: usize,
     /// The daemon config the online reaction's settings came from (`--daemon-config`).
     daemon_config: Option<PathBuf>,
     protocol: Protocol,
@@ -666,7 +673,9 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         options,
         online,
         model_encoder.as_ref(),
-    )?;
+    )?
+    .with_contact_candidates(a.contact_candidates)
+    .map_err(|e| anyhow::anyhow!("--contact-candidates: {e}"))?;
     let pb = bar(run.generations(n), "generate", a.quiet);
     let outcome = run_protocol(
         &generator,
@@ -726,7 +735,17 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             .to_string(),
         "The ground-truth row scores ground truth against itself; its MModality is not defined."
             .to_string(),
+        "The VQ round-trip row is the ground truth encoded to tokens and decoded (both persons): \
+         what the VQ-VAE alone does to real motion."
+            .to_string(),
     ];
+    if a.contact_candidates > 1 {
+        notes.push(format!(
+            "Contact guidance: on clips whose caption asks for touch, {} reactions sampled and \
+             the one whose hands come closest to the partner's kept.",
+            a.contact_candidates
+        ));
+    }
     if task == EvalTask::Reaction {
         notes.push(
             "Reaction: person 2 generated given person 1's whole ground-truth motion (offline); \
@@ -819,6 +838,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         hop_frames: online.hop_frames,
         horizon_frames: online.horizon_frames,
         anticipation: online.anticipation,
+        contact_candidates: a.contact_candidates,
         daemon_config: a.daemon_config.clone(),
         protocol: run.protocol,
         mm_texts,

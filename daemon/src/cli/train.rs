@@ -90,6 +90,11 @@ pub struct VqArgs {
     /// checkpoint still fits the fine-tuned one.
     #[arg(long, value_name = "VQ_CKPT")]
     pub finetune_decoder: Option<PathBuf>,
+    /// With --finetune-decoder: each step replace this share of the tokens (in (0, 1)) by one
+    /// of their 8 nearest codes, the target staying the true motion, so the decoder learns to
+    /// render a sampler's near-miss tokens smoothly.
+    #[arg(long, value_name = "SHARE", requires = "finetune_decoder")]
+    pub token_noise: Option<f32>,
 }
 
 #[derive(Debug, Args)]
@@ -221,6 +226,7 @@ pub fn run(cmd: TrainCommand) -> Result<()> {
             opts.augment = !c.no_augment;
             opts.balance_positions = a.balance_positions;
             opts.finetune_decoder = a.finetune_decoder;
+            opts.token_noise = a.token_noise;
             let run = RunDir::new(&c.out);
             let mut progress = progress_bar(c, "vq")?;
             let summary = train_vq(&c.data, &config, &opts, &run, c.resume, &mut progress)

@@ -128,6 +128,20 @@ fn contact_distances(kind: ContactKind, p1: &Positions, p2: &Positions) -> Vec<f
         .collect()
 }
 
+/// The closest distance (m) over the frames between `reaction`'s hands and `partner`'s
+/// contact points for a `kind` of touch, both persons' features in one frame.
+pub fn closest_contact_m(
+    kind: ContactKind,
+    partner: &[Feature262],
+    reaction: &[Feature262],
+) -> Result<f32, EvalError> {
+    let p1 = positions(partner, "partner")?;
+    let p2 = positions(reaction, "reaction")?;
+    Ok(contact_distances(kind, &p1, &p2)
+        .into_iter()
+        .fold(f32::INFINITY, f32::min))
+}
+
 /// Jitter and skating of one person.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct PersonValues {

@@ -249,6 +249,9 @@ pub struct EvalGenerator<'a> {
     task: EvalTask,
     options: SamplerOptions,
     online: OnlineSettings,
+    /// Reaction candidates per clip on captions asking for touch (best-of-N contact guidance,
+    /// [`SymoflowModel::generate_reaction_reaching`]; 1 = off).
+    contact_candidates: usize,
     /// Per item, the model's text embedding of its caption.
     texts: Vec<Vec<f32>>,
 }
@@ -286,8 +289,30 @@ impl<'a> EvalGenerator<'a> {
             task,
             options,
             online,
+            contact_candidates: 1,
             texts,
         })
+    }
+
+    /// Samples `candidates` reactions on clips whose caption asks for touch and keeps the one
+    /// reaching the partner closest (the reaction task only; 1 = off). `InvalidOption` for 0
+    /// or another task.
+    pub fn with_contact_candidates(mut self, candidates: usize) -> Result<Self, EvalError> {
+        if candidates == 0 || (candidates > 1 && self.task != EvalTask::Reaction) {
+            return Err(EvalError::InvalidOption {
+                field: "contact_candidates",
+                reason: format!(
+                    "{candidates} for the {} task: at least 1, and above 1 only for the reaction task",
+                    self.task.name()
+                ),
+            });
+        }
+        self.contact_candidates = candidates;
+        Ok(self)
+    }
+
+    pub fn contact_candidates(&self) -> usize {
+        self.contact_candidates
     }
 
     pub fn items(&self) -> &'a [EvalItem] {
@@ -329,6 +354,26 @@ impl<'a> EvalGenerator<'a> {
         };
         let m = self.model;
         let pairs: Vec<[Vec<Feature262>; 2]> = match self.task {
+            EvalTask::Reaction if self.contact_candidates > 1 => (0..samples)
+                .map(|k| {
+                    let seed = if samples == 1 {
+                        seed
+                    } else {
+                        Rng::derive(seed, k as u64).next_u64()
+                    };
+                    m.generate_reaction_reaching(
+                        &item.clip.persons[0],
+                        text,
+                        &item.caption,
+                        item.frames,
+                        self.contact_candidates,
+                        &self.options,
+                        seed,
+                    )
+                    .map(|(p, _)| p.features)
+                })
+                .collect::<Result<_, _>>()
+                .map_err(in_clip("generating for"))?,
             EvalTask::Interaction | EvalTask::Reaction => {
                 let r = if self.task == EvalTask::Interaction {
                     m.generate_interaction(text, item.frames, samples, &self.options, seed)

@@ -21,7 +21,8 @@ use crate::train::{
     step_seed,
 };
 use crate::vqvae::{
-    JointNorm, VqVae, layouts_to_tensor, tensor_to_layouts, vq_decoder_step, vq_train_step,
+    JointNorm, TokenNoise, VqVae, layouts_to_tensor, tensor_to_layouts, vq_decoder_step,
+    vq_train_step,
 };
 
 /// Options of a VQ-VAE run.
@@ -41,6 +42,11 @@ pub struct VqTrainOptions {
     /// flow model trained over the checkpoint stays valid. `None`: train a VQ-VAE from scratch.
     #[serde(default)]
     pub finetune_decoder: Option<std::path::PathBuf>,
+    /// Decoder fine-tuning only: the share of tokens replaced each step by one of their
+    /// nearest codes, the target staying the true motion ([`crate::vqvae::TokenNoise`]).
+    /// `None`: the true tokens only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub token_noise: Option<f32>,
 }
 
 impl VqTrainOptions {
@@ -50,6 +56,17 @@ impl VqTrainOptions {
             Some(share) if !(share > 0.0 && share <= 1.0) => Err(ModelError::InvalidConfig {
                 field: "balance_positions",
                 reason: format!("the balanced share must be in (0, 1], got {share}"),
+            }),
+            _ => Ok(()),
+        }?;
+        match self.token_noise {
+            Some(share) if !(share > 0.0 && share < 1.0) => Err(ModelError::InvalidConfig {
+                field: "token_noise",
+                reason: format!("the replaced share must be in (0, 1), got {share}"),
+            }),
+            Some(_) if self.finetune_decoder.is_none() => Err(ModelError::InvalidConfig {
+                field: "token_noise",
+                reason: "applies to a decoder fine-tuning only (--finetune-decoder)".into(),
             }),
             _ => Ok(()),
         }
@@ -72,6 +89,7 @@ impl VqTrainOptions {
             augment: true,
             balance_positions: None,
             finetune_decoder: None,
+            token_noise: None,
         }
     }
 }
@@ -176,8 +194,11 @@ pub fn train_vq(
         Some(share) => Some((PositionBalance::new(&dataset, &norm, o.window)?, share)),
         None => None,
     };
-    let header =
-        "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position,acceleration";
+    let noise = match opts.token_noise {
+        Some(share) => Some(TokenNoise::new(&model, share)?),
+        None => None,
+    };
+    let header = "step,lr,total,recon,commitment,velocity,foot_contact,bone_length,position,acceleration,hand";
     run.prepare_csv(header, start)?;
     let mut state = TrainState {
         stage: "vq".into(),
@@ -207,7 +228,16 @@ pub fn train_vq(
         let batch = layouts_to_tensor(&refs, &ad)?;
         let lr = o.schedule.lr_at(step, o.steps);
         let out = if opts.finetune_decoder.is_some() {
-            vq_decoder_step(model, &mut optim, &config.vq, batch, &norm, lr)?
+            vq_decoder_step(
+                model,
+                &mut optim,
+                &config.vq,
+                batch,
+                &norm,
+                lr,
+                noise.as_ref(),
+                &mut rng,
+            )?
         } else {
             vq_train_step(model, &mut optim, &config.vq, batch, &norm, lr, &mut rng)?
         };
@@ -230,6 +260,7 @@ pub fn train_vq(
                 l.bone_length,
                 l.position,
                 l.acceleration,
+                l.hand,
             ],
             progress,
             "vq-vae",

@@ -14,7 +14,8 @@
 //!
 //! Two terms not in the paper, off unless their weight is set: `position` (mean L1 of the joint
 //! positions, m; [`VqVaeConfig::lambda_pos`]) and `acceleration` (L1 between second frame
-//! differences of the joint positions, m/frame^2; [`VqVaeConfig::lambda_acc`], issue 18).
+//! differences of the joint positions, m/frame^2; [`VqVaeConfig::lambda_acc`], issue 18), and
+//! `hand` (mean L1 of the two wrists' positions, m; [`VqVaeConfig::lambda_hand`]).
 //!
 //! The geometric terms use only the position columns, after undoing the z-score with the
 //! per-joint statistics in [`JointNorm`].
@@ -28,6 +29,9 @@ use symoflow_motion::stats::NormStats;
 
 use crate::config::VqVaeConfig;
 use crate::error::ModelError;
+
+/// The left and right wrist of SMPL-22 ([`VqVaeConfig::lambda_hand`]'s joints).
+const WRISTS: [usize; 2] = [20, 21];
 
 /// Per-joint z-score statistics in the 12-per-joint layout.
 #[derive(Debug, Clone, PartialEq)]
@@ -92,6 +96,9 @@ pub struct VqLoss {
     /// Mean L1 of the joint accelerations, m/frame^2 ([`VqVaeConfig::lambda_acc`]; zero, not
     /// computed, when its weight is 0).
     pub acceleration: Tensor<1>,
+    /// Mean L1 of the wrists' positions in metres ([`VqVaeConfig::lambda_hand`]; zero, not
+    /// computed, when its weight is 0).
+    pub hand: Tensor<1>,
 }
 
 /// Plain numbers of a [`VqLoss`], for logs and curves.
@@ -105,6 +112,7 @@ pub struct VqLossValues {
     pub bone_length: f32,
     pub position: f32,
     pub acceleration: f32,
+    pub hand: f32,
 }
 
 impl VqLoss {
@@ -119,6 +127,7 @@ impl VqLoss {
             bone_length: v(&self.bone_length),
             position: v(&self.position),
             acceleration: v(&self.acceleration),
+            hand: v(&self.hand),
         }
     }
 }
@@ -241,6 +250,20 @@ pub fn vq_loss(
     } else {
         Tensor::<1>::zeros([1], &device)
     };
+    let hand = if config.joints == NUM_JOINTS && config.lambda_hand() > 0.0 {
+        let (mean, std) = norm.position_tensors(&device);
+        let metres = |x: Tensor<4>| x.narrow(1, 0, 3) * std.clone() + mean.clone();
+        let wrists = Tensor::<1, Int>::from_data(
+            TensorData::new(WRISTS.iter().map(|&j| j as i64).collect::<Vec<_>>(), [2]),
+            &device,
+        );
+        (metres(truth.clone()).select(2, wrists.clone())
+            - metres(reconstruction.clone()).select(2, wrists))
+        .abs()
+        .mean()
+    } else {
+        Tensor::<1>::zeros([1], &device)
+    };
     let (velocity, foot_contact, bone_length) = if config.joints == NUM_JOINTS {
         geometric_losses(truth, reconstruction, norm)
     } else {
@@ -253,7 +276,8 @@ pub fn vq_loss(
         + foot_contact.clone().mul_scalar(config.lambda_fc)
         + bone_length.clone().mul_scalar(config.lambda_bl)
         + position.clone().mul_scalar(config.lambda_pos())
-        + acceleration.clone().mul_scalar(config.lambda_acc());
+        + acceleration.clone().mul_scalar(config.lambda_acc())
+        + hand.clone().mul_scalar(config.lambda_hand());
     VqLoss {
         total,
         recon,
@@ -263,5 +287,6 @@ pub fn vq_loss(
         bone_length,
         position,
         acceleration,
+        hand,
     }
 }

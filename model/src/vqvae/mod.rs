@@ -13,4 +13,4 @@ pub use data::{layouts_to_tensor, motion_to_layout, tensor_to_layouts};
 pub use loss::{JointNorm, VqLoss, VqLossValues, acceleration_loss, geometric_losses, vq_loss};
 pub use model::{LoadedVqVae, VQ_CHECKPOINT_KIND, VqOutput, VqVae};
 pub use quantizer::{Quantized, Quantizer};
-pub use train::{VqTrainStep, vq_decoder_step, vq_train_step};
+pub use train::{TOKEN_NOISE_NEIGHBOURS, TokenNoise, VqTrainStep, vq_decoder_step, vq_train_step};

@@ -3,7 +3,7 @@
 
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::tensor::Tensor;
+use burn::tensor::{Int, Tensor, TensorData};
 use symoflow_motion::rng::Rng;
 
 use crate::config::VqVaeConfig;
@@ -57,9 +57,71 @@ pub fn vq_train_step(
     })
 }
 
+/// Token noise of a decoder fine-tuning: each step a `share` of the tokens is replaced by one
+/// of its nearest codes (the reconstruction target stays the true motion), so the decoder
+/// learns to render the near-miss tokens a sampler draws as smoothly as the true ones.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TokenNoise {
+    /// Per code, its nearest other codes by L2 in the code space, closest first.
+    pub neighbours: Vec<Vec<u32>>,
+    pub share: f32,
+}
+
+/// Nearest codes considered by [`TokenNoise`].
+pub const TOKEN_NOISE_NEIGHBOURS: usize = 8;
+
+impl TokenNoise {
+    /// From the (frozen) codebook of `model`; `share` in `(0, 1)`.
+    pub fn new(model: &VqVae, share: f32) -> Result<Self, ModelError> {
+        if !(share > 0.0 && share < 1.0) {
+            return Err(ModelError::InvalidConfig {
+                field: "token_noise",
+                reason: format!("the replaced share must be in (0, 1), got {share}"),
+            });
+        }
+        let book = model.quantizer.codebook();
+        let [k, d] = book.dims();
+        let v = crate::backend::f32_values(book, "VQ-VAE codebook")?;
+        let keep = TOKEN_NOISE_NEIGHBOURS.min(k.saturating_sub(1));
+        let neighbours = (0..k)
+            .map(|a| {
+                let row = &v[a * d..(a + 1) * d];
+                let mut others: Vec<(f32, u32)> = (0..k)
+                    .filter(|&b| b != a)
+                    .map(|b| {
+                        let o = &v[b * d..(b + 1) * d];
+                        let dist: f32 = row.iter().zip(o).map(|(x, y)| (x - y) * (x - y)).sum();
+                        (dist, b as u32)
+                    })
+                    .collect();
+                others.sort_by(|x, y| x.0.total_cmp(&y.0));
+                others.into_iter().take(keep).map(|(_, b)| b).collect()
+            })
+            .collect();
+        Ok(Self { neighbours, share })
+    }
+
+    /// `tokens` with a `share` of them swapped for a random one of their neighbours.
+    pub fn apply(&self, tokens: &mut [i64], rng: &mut Rng) {
+        for t in tokens.iter_mut() {
+            let Some(n) = usize::try_from(*t)
+                .ok()
+                .and_then(|i| self.neighbours.get(i))
+            else {
+                continue;
+            };
+            if n.is_empty() || !rng.bool(self.share) {
+                continue;
+            }
+            *t = i64::from(n[rng.below(n.len())]);
+        }
+    }
+}
+
 /// One decoder-only step on a batch `(B, 12, 22, T)`: the encoder and codebook stay as they are
 /// (no gradient reaches them, no codebook EMA), so every motion keeps its tokens and a flow model
 /// trained on those tokens stays valid; only the decoder learns to reconstruct them better.
+#[allow(clippy::too_many_arguments)]
 pub fn vq_decoder_step(
     model: VqVae,
     optim: &mut ModuleOptimizer,
@@ -67,12 +129,28 @@ pub fn vq_decoder_step(
     batch: Tensor<4>,
     norm: &JointNorm,
     lr: f64,
+    noise: Option<&TokenNoise>,
+    rng: &mut Rng,
 ) -> Result<VqTrainStep, ModelError> {
     // Encode off the autodiff graph: a graph that never reaches the loss is never freed by the
     // backward pass (detaching alone leaked the encoder's graph, ~10 MB a step).
     let device = batch.device();
     let frozen = model.valid();
-    let tokens = frozen.encode(batch.clone().without_autodiff())?;
+    let mut tokens = frozen.encode(batch.clone().without_autodiff())?;
+    if let Some(noise) = noise {
+        let dims = tokens.dims();
+        let plain_device = tokens.device();
+        let mut ids: Vec<i64> = tokens
+            .into_data()
+            .convert::<i64>()
+            .try_to_vec()
+            .map_err(|e| ModelError::InvalidConfig {
+                field: "tokens",
+                reason: format!("{e:?}"),
+            })?;
+        noise.apply(&mut ids, rng);
+        tokens = Tensor::<3, Int>::from_data(TensorData::new(ids, dims), &plain_device);
+    }
     let codes = frozen.quantizer.embed(tokens);
     let codes = Tensor::from_data(codes.into_data(), &device);
     let reconstruction = model.decoder.forward(codes);
