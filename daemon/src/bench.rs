@@ -21,7 +21,6 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use symoflow_drivers::{Clock, ManualClock, SystemClock};
 use symoflow_model::pipeline::{SymoflowModel, text_encoder_by_name};
-use symoflow_model::vqvae::JointNorm;
 use symoflow_model::{ModelConfig, ModelError, VqVaeConfig};
 use symoflow_motion::Motion;
 use symoflow_motion::io::{MotionReadOptions, read_motion_file};
@@ -389,18 +388,15 @@ fn paper_model(like: &SymoflowModel) -> Result<SymoflowModel, BenchError> {
             .transformer
             .init(config.vq.codebook_size, config.vq.latent_joints(), &device)?;
     let text_encoder = format!("hash-{}", config.transformer.text_dim);
-    let mut model = SymoflowModel {
-        norm: JointNorm::from_stats(&like.stats)?,
-        stats: like.stats.clone(),
+    Ok(SymoflowModel::from_parts(
         config,
         vq,
-        fast: None,
         net,
+        like.stats.clone(),
         text_encoder,
-        device,
-    };
-    model.set_inference(like.inference())?;
-    Ok(model)
+        &device,
+        like.inference(),
+    )?)
 }
 
 /// `debug` or `release`: which build measured.

@@ -304,6 +304,12 @@ pub struct ModelSection {
     /// `burn` (burn's own, on `backend`).
     #[serde(default)]
     pub inference: ModelInference,
+    /// How decoded positions are read: the weight of the decoder's velocity channels against
+    /// its position channels in a least-squares fusion over each hop's decoded window (0 =
+    /// positions as decoded; 0..=1000). Adds no latency: it reads only frames the hop has
+    /// decoded.
+    #[serde(default = "default_position_fusion")]
+    pub position_fusion: f32,
     /// A hop is an overrun when it takes longer than this multiple of the hop's duration.
     #[serde(default = "default_deadline_factor")]
     pub deadline_factor: f64,
@@ -328,6 +334,7 @@ impl Default for ModelSection {
             threads: None,
             backend: DEFAULT_BACKEND.into(),
             inference: ModelInference::Fast,
+            position_fusion: default_position_fusion(),
             deadline_factor: DEFAULT_DEADLINE_FACTOR,
             prompt_key: DEFAULT_PROMPT_KEY.into(),
         }
@@ -590,6 +597,9 @@ fn default_guidance() -> f32 {
 fn default_temperature() -> f32 {
     DEFAULT_TEMPERATURE
 }
+fn default_position_fusion() -> f32 {
+    symoflow_model::pipeline::DEFAULT_POSITION_FUSION
+}
 fn default_backend() -> String {
     DEFAULT_BACKEND.into()
 }
@@ -847,6 +857,12 @@ impl DaemonConfig {
         }
         in_range("model.guidance", f64::from(m.guidance), 1.0, 10.0)?;
         in_range("model.temperature", f64::from(m.temperature), 0.0, 5.0)?;
+        in_range(
+            "model.position_fusion",
+            f64::from(m.position_fusion),
+            0.0,
+            1000.0,
+        )?;
         in_range("model.deadline_factor", m.deadline_factor, 0.1, 10.0)?;
         if let Some(t) = m.threads
             && !(1..=256).contains(&t)

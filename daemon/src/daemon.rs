@@ -475,11 +475,15 @@ pub fn load_model(cfg: &DaemonConfig) -> Result<SymoflowModel, String> {
     let device = symoflow_model::backend::device_by_name(&cfg.model.backend)
         .map_err(|e| format!("model.backend: {e}"))?;
     let t0 = std::time::Instant::now();
-    let model = SymoflowModel::load_with(&dir, &device, cfg.model.inference.into())
+    let mut model = SymoflowModel::load_with(&dir, &device, cfg.model.inference.into())
         .map_err(|e| format!("model {}: {e}", dir.display()))?;
+    model
+        .set_position_fusion(cfg.model.position_fusion)
+        .map_err(|e| format!("model.position_fusion: {e}"))?;
     tracing::info!(
         model = %dir.display(),
         inference = %model.inference(),
+        position_fusion = model.position_fusion(),
         load_s = t0.elapsed().as_secs_f64(),
         "model loaded"
     );

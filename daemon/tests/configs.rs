@@ -113,6 +113,16 @@ fn bad_files_name_the_key() {
         e.contains("bad.toml") && e.contains("inference") && e.contains("gpu"),
         "{e}"
     );
+    for bad in ["-1.0", "nan", "5000.0"] {
+        let e = load_text(&good.replace(
+            "\n[model]\n",
+            &format!("\n[model]\nposition_fusion = {bad}\n"),
+        ));
+        assert!(
+            e.contains("bad.toml") && e.contains("model.position_fusion") && e.contains("0..=1000"),
+            "{bad}: {e}"
+        );
+    }
 }
 
 #[test]
@@ -126,6 +136,14 @@ fn model_inference_picks_the_forward_the_engine_runs() {
     cfg.model.inference = ModelInference::Burn;
     let model = symoflow_daemon::daemon::load_model(&cfg).unwrap();
     assert_eq!(model.inference(), Inference::Burn);
+    // The position fusion the engine decodes with.
+    assert_eq!(
+        model.position_fusion(),
+        symoflow_model::pipeline::DEFAULT_POSITION_FUSION
+    );
+    cfg.model.position_fusion = 0.0;
+    let model = symoflow_daemon::daemon::load_model(&cfg).unwrap();
+    assert_eq!(model.position_fusion(), 0.0);
 }
 
 #[test]

@@ -721,7 +721,7 @@ impl<'m> OnlineEngine<'m> {
                 field: "hop",
                 reason: "no canonical frame after a hop".into(),
             })?;
-        let feats = m.denormalise(&m.decode_tokens(&r.tokens)?);
+        let feats = m.decode_features(&r.tokens)?;
         let decoded = decode_motion(&feats, &frame, self.stream.fps)?;
         let mut frames: Vec<Frame> = decoded.frames().to_vec();
         if self.pin != RootPin::Free {

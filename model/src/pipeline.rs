@@ -13,7 +13,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use symoflow_motion::Motion;
 use symoflow_motion::features::{
     Canonicalisation, Feature262, JointFeatures, decode_motion, encode_in_frame, from_joint_layout,
-    to_joint_layout,
+    fuse_position_channels, to_joint_layout,
 };
 use symoflow_motion::rng::Rng;
 use symoflow_motion::stats::NormStats;
@@ -93,7 +93,15 @@ pub struct SymoflowModel {
     /// The text encoder the transformer was trained with (`minilm-l6-v2`, `hash-32`, ...).
     pub text_encoder: String,
     pub device: Device,
+    /// How decoded features become positions ([`SymoflowModel::decode_features`]): the weight
+    /// of the velocity channels against the position channels (0 = positions as decoded).
+    position_fusion: f32,
 }
+
+/// The position-fusion weight generation uses unless told otherwise
+/// ([`SymoflowModel::set_position_fusion`], `--position-fusion`, the daemon's
+/// `model.position_fusion`): model/README.md, "Smoothness and contact".
+pub const DEFAULT_POSITION_FUSION: f32 = 16.0;
 
 /// One generated two-person clip.
 #[derive(Debug, Clone)]
@@ -138,10 +146,33 @@ impl SymoflowModel {
                 reason: "does not record its text encoder".into(),
             }
         })?;
+        Self::from_parts(
+            config,
+            vq.model,
+            net,
+            stats,
+            text_encoder,
+            device,
+            inference,
+        )
+    }
+
+    /// A model from its parts, generating on `inference` (the fast path's weights laid out only
+    /// when it is chosen), with the default position fusion: what [`SymoflowModel::load_with`]
+    /// builds after reading the files.
+    pub fn from_parts(
+        config: ModelConfig,
+        vq: VqVae,
+        net: InterM,
+        stats: NormStats,
+        text_encoder: String,
+        device: &Device,
+        inference: Inference,
+    ) -> Result<Self, ModelError> {
         Ok(Self {
             norm: JointNorm::from_stats(&stats)?,
             config,
-            vq: vq.model,
+            vq,
             fast: match inference {
                 Inference::Fast => Some(FastInterM::from_burn(&net)?),
                 Inference::Burn => None,
@@ -150,7 +181,38 @@ impl SymoflowModel {
             stats,
             text_encoder,
             device: device.clone(),
+            position_fusion: DEFAULT_POSITION_FUSION,
         })
+    }
+
+    /// Read decoded positions together with the decoded velocities at `weight`
+    /// ([`fuse_position_channels`]; 0 = the position channels as decoded). `InvalidConfig`
+    /// naming `position_fusion` unless finite and >= 0.
+    pub fn set_position_fusion(&mut self, weight: f32) -> Result<(), ModelError> {
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(ModelError::InvalidConfig {
+                field: "position_fusion",
+                reason: format!("must be finite and >= 0, got {weight}"),
+            });
+        }
+        self.position_fusion = weight;
+        Ok(())
+    }
+
+    pub fn position_fusion(&self) -> f32 {
+        self.position_fusion
+    }
+
+    /// Raw 262-d features of `tokens` as generation delivers them: decoded, denormalised, and
+    /// the positions read with the velocities ([`SymoflowModel::set_position_fusion`]; foot
+    /// contacts recomputed from the result). Within the tokens given only: no frame past them.
+    pub fn decode_features(&self, tokens: &[u32]) -> Result<Vec<Feature262>, ModelError> {
+        let raw = self.denormalise(&self.decode_tokens(tokens)?);
+        if self.position_fusion == 0.0 {
+            return Ok(raw);
+        }
+        let fused = fuse_position_channels(&raw, self.position_fusion)?;
+        Ok(from_joint_layout(&to_joint_layout(&fused)))
     }
 
     pub fn latent_joints(&self) -> usize {
@@ -287,8 +349,8 @@ impl SymoflowModel {
         tokens: [Vec<u32>; 2],
         frame1: &Canonicalisation,
     ) -> Result<GeneratedPair, ModelError> {
-        let f1 = self.denormalise(&self.decode_tokens(&tokens[0])?);
-        let f2 = self.denormalise(&self.decode_tokens(&tokens[1])?);
+        let f1 = self.decode_features(&tokens[0])?;
+        let f2 = self.decode_features(&tokens[1])?;
         let persons = [
             decode_motion(&f1, frame1, MODEL_FPS)?,
             decode_motion(&f2, frame1, MODEL_FPS)?,
@@ -403,9 +465,10 @@ impl SymoflowModel {
     /// A reaction to `partner` that reaches it where `caption` asks for touch
     /// ([`crate::eval::motion::contact_kind`]: handshake, high five, clapping hands, hug):
     /// `candidates` reactions sampled (the first is [`SymoflowModel::generate_reaction`]'s
-    /// with `seed`), the one whose hands come closest to the partner's contact points kept
-    /// (best-of-N guidance at sampling). Other captions, or `candidates <= 1`, sample one.
-    /// Returns the reaction and, on a contact caption, its closest distance (m).
+    /// with `seed`), the one of least [`Reach::cost`](crate::eval::motion::Reach::cost) kept:
+    /// hands within 6 cm of the partner's contact points, bodies not overlapping (best-of-N
+    /// guidance at sampling; ties keep the earlier candidate). Other captions, or
+    /// `candidates <= 1`, sample one. Returns the reaction and, on a contact caption, its reach.
     #[allow(clippy::too_many_arguments)]
     pub fn generate_reaction_reaching(
         &self,
@@ -416,8 +479,8 @@ impl SymoflowModel {
         candidates: usize,
         options: &SamplerOptions,
         seed: u64,
-    ) -> Result<(GeneratedPair, Option<f32>), ModelError> {
-        use crate::eval::motion::{closest_contact_m, contact_kind};
+    ) -> Result<(GeneratedPair, Option<crate::eval::motion::Reach>), ModelError> {
+        use crate::eval::motion::{Reach, contact_kind, reach};
         let kind = contact_kind(caption).filter(|_| candidates > 1);
         let n = if kind.is_some() { candidates } else { 1 };
         let pairs = self.generate_reaction(partner, text, frames, n, options, seed)?;
@@ -434,16 +497,16 @@ impl SymoflowModel {
         };
         let frame1 = Canonicalisation::of_person(partner);
         let real = encode_in_frame(&partner.slice(0, frames + 1)?, &frame1)?;
-        let mut best: Option<(GeneratedPair, f32)> = None;
+        let mut best: Option<(GeneratedPair, Reach)> = None;
         for pair in pairs {
-            let d = closest_contact_m(kind, &real, &pair.features[1]).map_err(|e| {
+            let r = reach(kind, caption, &real, &pair.features[1]).map_err(|e| {
                 ModelError::InvalidConfig {
                     field: "reaction",
                     reason: e.to_string(),
                 }
             })?;
-            if best.as_ref().is_none_or(|(_, b)| d < *b) {
-                best = Some((pair, d));
+            if best.as_ref().is_none_or(|(_, b)| r.cost() < b.cost()) {
+                best = Some((pair, r));
             }
         }
         best.map(|(p, d)| (p, Some(d)))

@@ -26,6 +26,8 @@ pub enum MotionError {
         expected: usize,
         found: usize,
     },
+    #[error("{what} must be finite and >= 0, got {value}")]
+    BadParameter { what: &'static str, value: f32 },
     #[error("feature vector at frame {frame} is not a valid {what}: {reason}")]
     BadFeature {
         frame: usize,

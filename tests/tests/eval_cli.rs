@@ -370,6 +370,24 @@ fn daemon_config_applies_to_the_online_reaction_only_and_replaces_its_flags() {
         err.contains("--daemon-config applies to --task online-reaction only"),
         "{err}"
     );
+    // Contact guidance belongs to the offline reaction.
+    let args = [
+        "eval",
+        "--data",
+        s(tmp.path()),
+        "--out",
+        s(&out),
+        "--quiet",
+        "--task",
+        "interaction",
+        "--contact-candidates",
+        "4",
+    ];
+    let err = failed(&symoflow(&args));
+    assert!(
+        err.contains("--contact-candidates applies to --task reaction only"),
+        "{err}"
+    );
     // A flag the config provides conflicts with it.
     let mut args = base.to_vec();
     args.extend(["--task", "online-reaction", "--nfe", "4"]);

@@ -253,6 +253,75 @@ fn train_resume_and_generate_from_the_command_line() {
         "{bad}"
     );
 
+    // Contact guidance: on a caption asking for touch, 3 candidates and the reach of the one
+    // kept in the summary; a caption without touch samples one (no reach); 0 candidates, or
+    // candidates without a partner, are refused naming the flag.
+    let guided = ok(&symoflow(&[
+        "generate",
+        "--model",
+        s(&flow),
+        "--text",
+        "Two people shake hands.",
+        "--partner",
+        s(&partner),
+        "--out",
+        s(&tmp.path().join("gen/guided.npy")),
+        "--nfe",
+        "2",
+        "--contact-candidates",
+        "3",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&guided).unwrap();
+    assert_eq!(v["contact_candidates"], 3, "{guided}");
+    let reach = v["reach"].as_array().unwrap();
+    assert_eq!(reach.len(), 1, "{guided}");
+    let closest = reach[0]["closest_m"].as_f64().unwrap();
+    assert!(closest.is_finite() && closest >= 0.0, "{guided}");
+    assert!(tmp.path().join("gen/guided.p2.npy").is_file());
+    let unguided = ok(&symoflow(&[
+        "generate",
+        "--model",
+        s(&flow),
+        "--text",
+        "The other waves back.",
+        "--partner",
+        s(&partner),
+        "--out",
+        s(&tmp.path().join("gen/unguided.npy")),
+        "--nfe",
+        "2",
+        "--contact-candidates",
+        "3",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&unguided).unwrap();
+    assert!(v.get("reach").is_none(), "{unguided}");
+    let zero = failed(&symoflow(&[
+        "generate",
+        "--model",
+        s(&flow),
+        "--text",
+        "Two people shake hands.",
+        "--partner",
+        s(&partner),
+        "--out",
+        s(&out),
+        "--contact-candidates",
+        "0",
+    ]));
+    assert!(zero.contains("--contact-candidates"), "{zero}");
+    let alone = failed(&symoflow(&[
+        "generate",
+        "--model",
+        s(&flow),
+        "--text",
+        "Two people shake hands.",
+        "--out",
+        s(&out),
+        "--contact-candidates",
+        "2",
+    ]));
+    assert!(alone.contains("--partner"), "{alone}");
+
     // Bad input: a missing model folder and an unsupported output name are clear errors.
     let missing = failed(&symoflow(&[
         "generate",

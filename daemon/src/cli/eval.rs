@@ -134,9 +134,13 @@ pub struct ScoreArgs {
     /// Classifier-free guidance scale [default: the model's config].
     #[arg(long)]
     pub cfg: Option<f32>,
+    /// How decoded positions are read: the weight of the decoder's velocity channels against
+    /// its position channels in a least-squares fusion (0: positions as decoded) [default: 16].
+    #[arg(long)]
+    pub position_fusion: Option<f32>,
     /// reaction: on clips whose caption asks for touch (handshake, high five, clapping, hug),
-    /// sample this many reactions and keep the one whose hands come closest to the partner's
-    /// (best-of-N contact guidance; 1 = off).
+    /// sample this many reactions and keep the one whose hands come within 6 cm of the
+    /// partner's with the least body overlap (best-of-N contact guidance; 1 = off).
     #[arg(long, default_value_t = 1)]
     pub contact_candidates: usize,
     /// Sampling temperature of the token draws (>= 0; below 1 sharpens them) [default: the
@@ -385,6 +389,8 @@ struct EvalReport {
     anticipation: bool,
     /// Reaction candidates on contact captions (best-of-N contact guidance; 1 = off).
     contact_candidates: usize,
+    /// The weight of the decoded velocities in reading positions (0: positions as decoded).
+    position_fusion: f32,
     /// The daemon config the online reaction's settings came from (`--daemon-config`).
     daemon_config: Option<PathBuf>,
     protocol: Protocol,
@@ -504,8 +510,15 @@ fn markdown(r: &EvalReport) -> String {
     s
 }
 
-/// The flags that apply to `--task online-reaction` only, refused for the other tasks.
-fn check_online_only_flags(a: &ScoreArgs, task: EvalTask) -> Result<()> {
+/// The flags that apply to one task only (`--task online-reaction`'s, the reaction's
+/// `--contact-candidates`), refused for the other tasks.
+fn check_task_flags(a: &ScoreArgs, task: EvalTask) -> Result<()> {
+    if a.contact_candidates == 0 {
+        bail!("--contact-candidates must be at least 1 (1: no contact guidance)");
+    }
+    if a.contact_candidates > 1 && task != EvalTask::Reaction {
+        bail!("--contact-candidates applies to --task reaction only");
+    }
     if task == EvalTask::OnlineReaction {
         return Ok(());
     }
@@ -566,7 +579,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         bail!("eval needs --task, --data and --out (or the train-evaluator subcommand)");
     };
     let task = EvalTask::from(task);
-    check_online_only_flags(&a, task)?;
+    check_task_flags(&a, task)?;
     let (online, daemon_options) = online_settings(&a)?;
     let model_dir = a
         .model
@@ -592,7 +605,10 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
             eval_dir.display()
         );
     }
-    let model = super::generate::load_model(&model_dir, &a.backend, a.inference)?;
+    let mut model = super::generate::load_model(&model_dir, &a.backend, a.inference)?;
+    if let Some(w) = a.position_fusion {
+        model.set_position_fusion(w).context("--position-fusion")?;
+    }
     let device = model.device.clone();
     let options = match daemon_options {
         Some(o) => o,
@@ -742,7 +758,8 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
     if a.contact_candidates > 1 {
         notes.push(format!(
             "Contact guidance: on clips whose caption asks for touch, {} reactions sampled and \
-             the one whose hands come closest to the partner's kept.",
+             the one kept whose hands come within 6 cm of the partner's contact points with the \
+             least body overlap (shortfall beyond 6 cm + mean overlap depth; ties keep the first).",
             a.contact_candidates
         ));
     }
@@ -839,6 +856,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         horizon_frames: online.horizon_frames,
         anticipation: online.anticipation,
         contact_candidates: a.contact_candidates,
+        position_fusion: model.position_fusion(),
         daemon_config: a.daemon_config.clone(),
         protocol: run.protocol,
         mm_texts,

@@ -39,8 +39,19 @@ pub struct GenerateArgs {
     /// Classifier-free guidance scale [default: the model's config].
     #[arg(long)]
     pub cfg: Option<f32>,
+    /// Sampling temperature of the token draws (>= 0; below 1 sharpens them) [default: the
+    /// model's config].
     #[arg(long)]
     pub temperature: Option<f32>,
+    /// How decoded positions are read: the weight of the decoder's velocity channels against
+    /// its position channels in a least-squares fusion (0: positions as decoded) [default: 16].
+    #[arg(long)]
+    pub position_fusion: Option<f32>,
+    /// With --partner, on a --text that asks for touch (handshake, high five, clapping, hug):
+    /// sample this many reactions for each sample and keep the one whose hands come within
+    /// 6 cm of the partner's with the least body overlap (best-of-N contact guidance; 1 = off).
+    #[arg(long, default_value_t = 1, requires = "partner")]
+    pub contact_candidates: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Frames to generate (a multiple of 4) [default: 64; a reaction: the partner's length
@@ -83,6 +94,14 @@ struct Summary {
     cfg_scale: f32,
     /// `fast` or `burn`.
     inference: &'static str,
+    /// The position-fusion weight the motion was decoded with (0: positions as decoded).
+    position_fusion: f32,
+    /// Reaction candidates per sample on a caption asking for touch (1 = no guidance).
+    contact_candidates: usize,
+    /// Per sample, on a caption asking for touch: the closest distance (m) of the reaction's
+    /// hands to the partner's contact points, and the mean body overlap (m).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    reach: Vec<symoflow_model::eval::Reach>,
     files: Vec<PathBuf>,
     seconds: f64,
 }
@@ -123,11 +142,17 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
+    if args.contact_candidates == 0 {
+        bail!("--contact-candidates must be at least 1 (1: no contact guidance)");
+    }
     let dir = args
         .model
         .clone()
         .unwrap_or_else(symoflow_daemon::paths::model_dir);
-    let model = load_model(&dir, &args.backend, args.inference)?;
+    let mut model = load_model(&dir, &args.backend, args.inference)?;
+    if let Some(w) = args.position_fusion {
+        model.set_position_fusion(w).context("--position-fusion")?;
+    }
     let device = model.device.clone();
     let encoder = text_encoder_by_name(&model.text_encoder, &device).with_context(|| {
         format!(
@@ -145,6 +170,7 @@ pub fn run(args: GenerateArgs) -> Result<()> {
     options.temperature = args.temperature.unwrap_or(options.temperature);
     options.validate()?;
     let started = Instant::now();
+    let mut reach = Vec::new();
     let (mode, frames, pairs): (&str, usize, Vec<GeneratedPair>) = match &args.partner {
         None => {
             let frames = args.frames.unwrap_or(64);
@@ -166,9 +192,31 @@ pub fn run(args: GenerateArgs) -> Result<()> {
             };
             let have = partner.frames().len().saturating_sub(1) / 4 * 4;
             let frames = args.frames.unwrap_or(have.min(model.max_frames()));
-            let pairs = model
-                .generate_reaction(&partner, &text, frames, args.samples, &options, args.seed)
-                .with_context(|| format!("reacting to {}", path.display()))?;
+            let pairs = if args.contact_candidates > 1 {
+                let mut pairs = Vec::with_capacity(args.samples);
+                for k in 0..args.samples {
+                    // Sample k's candidates from their own seed (sample 0 keeps --seed).
+                    let seed = args.seed.wrapping_add(k as u64 * 0x9e37_79b9);
+                    let (pair, r) = model
+                        .generate_reaction_reaching(
+                            &partner,
+                            &text,
+                            &args.text,
+                            frames,
+                            args.contact_candidates,
+                            &options,
+                            seed,
+                        )
+                        .with_context(|| format!("reacting to {}", path.display()))?;
+                    pairs.push(pair);
+                    reach.extend(r);
+                }
+                pairs
+            } else {
+                model
+                    .generate_reaction(&partner, &text, frames, args.samples, &options, args.seed)
+                    .with_context(|| format!("reacting to {}", path.display()))?
+            };
             ("reaction", frames, pairs)
         }
     };
@@ -189,6 +237,9 @@ pub fn run(args: GenerateArgs) -> Result<()> {
         nfe: options.nfe,
         cfg_scale: options.cfg_scale,
         inference: model.inference().name(),
+        position_fusion: model.position_fusion(),
+        contact_candidates: args.contact_candidates,
+        reach,
         files,
         seconds: started.elapsed().as_secs_f64(),
     };

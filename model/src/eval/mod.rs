@@ -44,7 +44,8 @@ pub use metrics::{
     diversity, fid, matching_scores, multimodality, score_replication,
 };
 pub use motion::{
-    ContactKind, MotionReference, MotionSummary, MotionValues, contact_kind, motion_values,
+    ContactKind, MotionReference, MotionSummary, MotionValues, Reach, contact_kind, motion_values,
+    reach,
 };
 pub use protocol::{
     EvalGenerator, EvalItem, EvalTask, OnlineSettings, ProtocolOptions, ProtocolOutcome,

@@ -128,18 +128,62 @@ fn contact_distances(kind: ContactKind, p1: &Positions, p2: &Positions) -> Vec<f
         .collect()
 }
 
-/// The closest distance (m) over the frames between `reaction`'s hands and `partner`'s
-/// contact points for a `kind` of touch, both persons' features in one frame.
-pub fn closest_contact_m(
+/// How well a reaction reaches its partner: the closest distance (m) over the frames between
+/// the reaction's hands and the partner's contact points, and the mean over frames of the
+/// bodies' deepest forbidden overlap (m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Reach {
+    pub closest_m: f32,
+    pub penetration_m: f32,
+}
+
+impl Reach {
+    /// Reaching within [`REACH_M`] costs nothing; beyond it, the shortfall; overlapping the
+    /// partner's body, its depth. Lower is better (the contact guidance's choice).
+    pub fn cost(&self) -> f32 {
+        (self.closest_m - REACH_M).max(0.0) + self.penetration_m
+    }
+}
+
+/// Hands this close to the partner's (m) reach it: about the ground truth's closest on the
+/// synthetic contact classes (6 cm).
+pub const REACH_M: f32 = 0.06;
+
+/// [`Reach`] of `reaction` towards `partner` for a `kind` of touch asked by `caption` (which
+/// also says which other contacts are allowed), both persons' features in one frame.
+pub fn reach(
     kind: ContactKind,
+    caption: &str,
     partner: &[Feature262],
     reaction: &[Feature262],
-) -> Result<f32, EvalError> {
+) -> Result<Reach, EvalError> {
     let p1 = positions(partner, "partner")?;
     let p2 = positions(reaction, "reaction")?;
-    Ok(contact_distances(kind, &p1, &p2)
+    let closest_m = contact_distances(kind, &p1, &p2)
         .into_iter()
-        .fold(f32::INFINITY, f32::min))
+        .fold(f32::INFINITY, f32::min);
+    let rule = allowed_contact(caption);
+    let depths: Vec<f32> = p1
+        .iter()
+        .zip(&p2)
+        .map(|(a, b)| frame_penetration(rule, a, b))
+        .collect();
+    let penetration_m = depths.iter().sum::<f32>() / depths.len().max(1) as f32;
+    Ok(Reach {
+        closest_m,
+        penetration_m,
+    })
+}
+
+/// The deepest overlap of two bodies in one frame outside the contacts `rule` allows (m).
+fn frame_penetration(rule: ContactRule, a: &[Vec3; NUM_JOINTS], b: &[Vec3; NUM_JOINTS]) -> f32 {
+    let depth = penetration(a, 1.0, b, 1.0, rule, true).forbidden_m;
+    if rule == ContactRule::Push {
+        // Either person may be the pusher.
+        depth.min(penetration(a, 1.0, b, 1.0, rule, false).forbidden_m)
+    } else {
+        depth
+    }
 }
 
 /// Jitter and skating of one person.
@@ -343,11 +387,7 @@ pub fn motion_values(
         let rule = allowed_contact(&r.caption);
         let (mut clip_sum, mut clip_n) = (0.0, 0usize);
         for (a, b) in partner.iter().zip(&p2) {
-            let mut depth = penetration(a, 1.0, b, 1.0, rule, true).forbidden_m;
-            if rule == ContactRule::Push {
-                // Either person may be the pusher.
-                depth = depth.min(penetration(a, 1.0, b, 1.0, rule, false).forbidden_m);
-            }
+            let depth = frame_penetration(rule, a, b);
             clip_sum += f64::from(depth);
             clip_n += 1;
             if depth > MAX_PENETRATION_M {

@@ -420,7 +420,7 @@ impl<'a> EvalGenerator<'a> {
         let m = self.model;
         let one = |f: &[Feature262]| -> Result<Vec<Feature262>, ModelError> {
             let tokens = m.encode_tokens(&m.normalise(f))?;
-            Ok(m.denormalise(&m.decode_tokens(&tokens)?))
+            m.decode_features(&tokens)
         };
         let pair =
             (|| Ok::<_, ModelError>([one(&item.ground_truth[0])?, one(&item.ground_truth[1])?]))()
@@ -457,8 +457,8 @@ impl<'a> EvalGenerator<'a> {
         )?;
         // Person 1 as the VQ-VAE reconstructs the whole partner, as in the offline reaction.
         let (partner_all, _) = m.partner_tokens(partner, item.frames)?;
-        let f1 = m.denormalise(&m.decode_tokens(&partner_all)?);
-        let f2 = m.denormalise(&m.decode_tokens(&own)?);
+        let f1 = m.decode_features(&partner_all)?;
+        let f2 = m.decode_features(&own)?;
         Ok([f1, f2])
     }
 }
