@@ -37,7 +37,7 @@ enum Command {
     /// Generate an interaction from text, or the reaction to a partner's motion.
     Generate(cli::generate::GenerateArgs),
     /// Evaluate a model with the InterGen protocol; `eval train-evaluator` trains the evaluator.
-    Eval(cli::eval::EvalArgs),
+    Eval(Box<cli::eval::EvalArgs>),
     /// The daemon: the partner in, the reaction, the control loop, the robot out.
     Run(cli::run::RunArgs),
     /// Check a daemon config file (and the robot files it names).
@@ -96,7 +96,7 @@ fn main() -> std::process::ExitCode {
         Command::Retarget(args) => cli::retarget::run(args),
         Command::Train(cmd) => cli::train::run(cmd),
         Command::Generate(args) => cli::generate::run(args),
-        Command::Eval(args) => cli::eval::run(args),
+        Command::Eval(args) => cli::eval::run(*args),
         Command::Bench(cmd) => cli::bench::run(cmd),
     };
     match result {

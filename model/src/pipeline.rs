@@ -101,7 +101,7 @@ pub struct SymoflowModel {
 /// The position-fusion weight generation uses unless told otherwise
 /// ([`SymoflowModel::set_position_fusion`], `--position-fusion`, the daemon's
 /// `model.position_fusion`): model/README.md, "Smoothness and contact".
-pub const DEFAULT_POSITION_FUSION: f32 = 16.0;
+pub const DEFAULT_POSITION_FUSION: f32 = 32.0;
 
 /// One generated two-person clip.
 #[derive(Debug, Clone)]

@@ -1,5 +1,6 @@
 //! Motion-space metrics (`eval::motion`) on synthetic clips with known answers: ground truth
 //! against itself, jitter, skating, hands held back, bodies pushed into each other.
+#![allow(clippy::unwrap_used)]
 
 use symoflow_model::eval::motion::{ContactKind, MotionReference, contact_kind, motion_values};
 use symoflow_model::eval::{EvalError, MotionSummary};

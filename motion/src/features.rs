@@ -224,10 +224,11 @@ pub fn canonical_positions(
 /// `x_t` and velocities `v_t` of the `T` frames (a tridiagonal least-squares solve), written
 /// back as positions `p_0 .. p_(T-1)` and velocities `p_(t+1) - p_t`. Everything else is kept.
 ///
-/// A decoder emits both channels; its velocities are far smoother than its positions (the
-/// shipped VQ-VAE's generated reactions: 0.75 vs 3.6 m/s^2 mean joint acceleration, ground
-/// truth 0.78), while integrating them alone drifts. `weight` sets where the positions stop
-/// and the velocities take over: about `fps / (2 pi sqrt(weight))` Hz (16: ~1.2 Hz at 30
+/// A decoder emits both channels; its velocities are far smoother than its positions (a
+/// SyMoFlow model's generated reactions, integrated velocities against position channels: 0.75
+/// vs 3.6 m/s^2 mean joint acceleration, ground truth 0.78), while integrating them alone
+/// drifts. `weight` sets where the positions stop
+/// and the velocities take over: about `fps / (2 pi sqrt(weight))` Hz (32: ~0.8 Hz at 30
 /// fps). 0 returns the features unchanged. Non-causal within the features given: every
 /// output frame reads the whole span, no frame past it.
 pub fn fuse_position_channels(

@@ -1,5 +1,6 @@
 //! `fuse_position_channels`: positions read together with the velocity channels — known
 //! answers on a clip whose velocities are exact and whose positions carry a wobble.
+#![allow(clippy::unwrap_used)]
 
 use symoflow_motion::MotionError;
 use symoflow_motion::features::{

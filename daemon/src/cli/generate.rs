@@ -44,7 +44,7 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub temperature: Option<f32>,
     /// How decoded positions are read: the weight of the decoder's velocity channels against
-    /// its position channels in a least-squares fusion (0: positions as decoded) [default: 16].
+    /// its position channels in a least-squares fusion (0: positions as decoded) [default: 32].
     #[arg(long)]
     pub position_fusion: Option<f32>,
     /// With --partner, on a --text that asks for touch (handshake, high five, clapping, hug):
