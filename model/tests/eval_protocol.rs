@@ -168,8 +168,9 @@ fn the_protocol_scores_ground_truth_above_chance_and_the_models_online_reaction(
     }
     assert_eq!(out.mm_texts, 2);
 
-    // The motion rows: ground truth's ratios to itself are 1; the round trip and the model
-    // (tiny, barely trained) move more than the data do, and every replication was measured.
+    // The motion rows: ground truth's ratios to itself are 1, and every replication was
+    // measured (the tiny, barely trained model's fused output barely moves: no claim on its
+    // size).
     assert_eq!(out.ground_truth_motion.acceleration_ratio, [1.0, 1.0]);
     assert_eq!(out.model_motion.acceleration[1].n, 3);
     for s in [&out.round_trip_motion, &out.model_motion] {
@@ -179,10 +180,9 @@ fn the_protocol_scores_ground_truth_above_chance_and_the_models_online_reaction(
         }
         assert!(s.penetration_m.mean.is_finite() && s.penetration_m.mean >= 0.0);
     }
-    assert!(
-        out.model_motion.acceleration_ratio[1] > 1.0,
-        "{:?}",
-        out.model_motion
+    assert_eq!(
+        out.model_motion.contact_clips,
+        out.ground_truth_motion.contact_clips
     );
     // The round trip is scored like a set: an untrained VQ-VAE is far from the data.
     assert!(

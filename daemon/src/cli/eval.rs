@@ -171,12 +171,13 @@ pub struct ScoreArgs {
     /// --cfg), temperature (as --temperature) and mode (anticipation or causal), no warm start; and
     /// `robot.mode`: `upper_body` (a fixed base) pins the reaction's root where it starts and
     /// re-encodes each hop's committed steps from the pinned motion, as the engine does.
-    /// Conflicts with --nfe, --cfg, --temperature, --warm-start, --window-frames, --horizon-frames and
+    /// Its `model.position_fusion` too. Conflicts with --nfe, --cfg, --temperature,
+    /// --position-fusion, --warm-start, --window-frames, --horizon-frames and
     /// --anticipation.
     #[arg(
         long,
         value_name = "FILE",
-        conflicts_with_all = ["nfe", "cfg", "temperature", "warm_start", "window_frames", "horizon_frames", "anticipation"]
+        conflicts_with_all = ["nfe", "cfg", "temperature", "position_fusion", "warm_start", "window_frames", "horizon_frames", "anticipation"]
     )]
     pub daemon_config: Option<PathBuf>,
     /// Replications (each regenerates the set unless --generate-once).
@@ -606,6 +607,13 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         );
     }
     let mut model = super::generate::load_model(&model_dir, &a.backend, a.inference)?;
+    if let Some(path) = &a.daemon_config {
+        // The engine decodes with the config's fusion (checked by online_settings above).
+        let cfg = DaemonConfig::from_file(path).context("--daemon-config")?;
+        model
+            .set_position_fusion(cfg.model.position_fusion)
+            .context("--daemon-config: model.position_fusion")?;
+    }
     if let Some(w) = a.position_fusion {
         model.set_position_fusion(w).context("--position-fusion")?;
     }
