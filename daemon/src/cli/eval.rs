@@ -136,7 +136,7 @@ pub struct ScoreArgs {
     pub cfg: Option<f32>,
     /// How decoded positions are read: the weight of the decoder's velocity channels against
     /// its position channels in a least-squares fusion (0: positions as decoded) [default: 32].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub position_fusion: Option<f32>,
     /// reaction: on clips whose caption asks for touch (handshake, high five, clapping, hug),
     /// sample this many reactions and keep the one whose hands come within 6 cm of the
