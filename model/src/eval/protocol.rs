@@ -311,10 +311,6 @@ impl<'a> EvalGenerator<'a> {
         Ok(self)
     }
 
-    pub fn contact_candidates(&self) -> usize {
-        self.contact_candidates
-    }
-
     pub fn items(&self) -> &'a [EvalItem] {
         self.items
     }
