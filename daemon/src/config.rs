@@ -306,10 +306,9 @@ pub struct ModelSection {
     pub inference: ModelInference,
     /// How decoded positions are read: the weight of the decoder's velocity channels against
     /// its position channels in a least-squares fusion over each hop's decoded window (0 =
-    /// positions as decoded, the default; 0..=1000; `symoflow generate` / `eval` use 32). Adds
-    /// no latency: it reads only frames the hop has decoded. Off by default in the daemon: with
-    /// it on, the G1 handshake scenario commands poses with the right wrist inside the right
-    /// hip link (model/README.md, "Smoothness and contact").
+    /// positions as decoded; 0..=1000; default 32, as `symoflow generate` / `eval`). Adds no
+    /// latency: it reads only frames the hop has decoded (model/README.md, "Smoothness and
+    /// contact").
     #[serde(default = "default_position_fusion")]
     pub position_fusion: f32,
     /// A hop is an overrun when it takes longer than this multiple of the hop's duration.
@@ -600,7 +599,7 @@ fn default_temperature() -> f32 {
     DEFAULT_TEMPERATURE
 }
 fn default_position_fusion() -> f32 {
-    0.0
+    symoflow_model::pipeline::DEFAULT_POSITION_FUSION
 }
 fn default_backend() -> String {
     DEFAULT_BACKEND.into()

@@ -367,6 +367,9 @@ impl ControlCore {
             self.setup.latch.clone(),
             self.period,
             self.setup.soft_start,
+            // Upper-body mode plays on the fixed-base scene (as the retargeter's own
+            // self-collision pairs assume).
+            self.retargeter.mode() == symoflow_retarget::RetargetMode::UpperBody,
         )?;
         if let Some(r) = &self.recorder {
             r.replay(

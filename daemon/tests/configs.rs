@@ -136,11 +136,12 @@ fn model_inference_picks_the_forward_the_engine_runs() {
     cfg.model.inference = ModelInference::Burn;
     let model = symoflow_daemon::daemon::load_model(&cfg).unwrap();
     assert_eq!(model.inference(), Inference::Burn);
-    // The position fusion the engine decodes with: off unless the config sets it.
-    assert_eq!(model.position_fusion(), 0.0);
-    cfg.model.position_fusion = 32.0;
-    let model = symoflow_daemon::daemon::load_model(&cfg).unwrap();
+    // The position fusion the engine decodes with: generate's and eval's unless the config
+    // sets it.
     assert_eq!(model.position_fusion(), 32.0);
+    cfg.model.position_fusion = 0.0;
+    let model = symoflow_daemon::daemon::load_model(&cfg).unwrap();
+    assert_eq!(model.position_fusion(), 0.0);
 }
 
 #[test]

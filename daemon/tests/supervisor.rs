@@ -20,7 +20,7 @@ use symoflow_daemon::safety::{
 };
 use symoflow_drivers::{JointState, StopAction};
 use symoflow_motion::NUM_JOINTS;
-use symoflow_retarget::{LinkShapes, RobotModel};
+use symoflow_retarget::{LinkShapes, RobotModel, SelfCollision};
 
 const PERIOD: Duration = Duration::from_millis(10);
 
@@ -97,6 +97,7 @@ impl Robot {
             PERIOD,
             soft_start,
             &self.rest(l),
+            true,
         )
         .unwrap()
     }
@@ -145,6 +146,25 @@ fn separation_of(
     let mut placed = Vec::new();
     shapes.place(&fk, &mut placed);
     separation(&placed, &p.body, &l.allowed_contacts, f64::INFINITY).min_m
+}
+
+/// The robot's self-collision pairs the group moves, as the supervisor keeps them (base fixed,
+/// as in upper-body mode).
+fn self_pairs(r: &Robot) -> SelfCollision {
+    let model = &r.files.model;
+    let mut moving = vec![false; model.nv()];
+    for j in &r.joints {
+        let joint = &model.joints()[model.joint_id(j).unwrap()];
+        for d in joint.dof_adr..joint.dof_adr + joint.kind.nv() {
+            moving[d] = true;
+        }
+    }
+    SelfCollision::new(model, true, &moving)
+}
+
+/// The smallest distance between two of the robot's own geoms at the group pose `q`, m.
+fn self_distance(r: &Robot, pairs: &SelfCollision, q: &[f64]) -> f64 {
+    pairs.min_distance(&r.files.model.forward(&r.qpos(q)).unwrap())
 }
 
 fn workspace_violation(model: &RobotModel, r: &Robot, l: &SafetyLimits, q: &[f64]) -> f64 {
@@ -543,6 +563,7 @@ fn an_allowed_contact_is_left_out_of_the_separation_but_slows_the_robot() {
             PERIOD,
             Duration::ZERO,
             &pose,
+            true,
         )
         .unwrap();
         let out = sent(&s.step(&input(PERIOD, Some(&target), &q0, &m, Some(&snap))));
@@ -625,6 +646,124 @@ fn the_workspace_box_cuts_a_reach_out_of_it() {
     );
 }
 
+/// The G1's right arm swung in across its hip: the joint limits let each tick's step through,
+/// the self-collision rule cuts it back where the hand would come within `min_m` of the thigh
+/// (the pose the end-to-end handshake once commanded), and the arm follows again once the plan
+/// turns away. Off, the same plan drives the hand into the thigh.
+#[test]
+fn a_hand_swung_into_the_hip_is_cut_back_at_the_self_collision_limit() {
+    let r = robot("g1");
+    let pairs = self_pairs(&r);
+    let fast = "velocity_rad_s = 50.0\nacceleration_rad_s2 = 10000.0\nmax_step_rad = 1.0\n\
+                [separation]\nenabled = false\n";
+    let on = r.limits(&toml::from_str(fast).unwrap());
+    let min_m = on.self_collision_min_m.expect("on by default");
+    assert_eq!(min_m, 0.01);
+    let rest = r.rest(&on);
+    // The roll that brings the right hand inwards, towards the right thigh: whichever sign
+    // makes the robot's smallest self distance fall.
+    let roll = r
+        .joints
+        .iter()
+        .position(|j| j == "right_shoulder_roll_joint")
+        .unwrap();
+    let at = |a: f64| {
+        let mut q = rest.clone();
+        q[roll] += a;
+        q
+    };
+    let start = self_distance(&r, &pairs, &rest);
+    assert!(start > min_m, "the rest pose is clear: {start}");
+    let sign = if self_distance(&r, &pairs, &at(0.6)) < self_distance(&r, &pairs, &at(-0.6)) {
+        1.0
+    } else {
+        -1.0
+    };
+    let through = at(sign * 0.6);
+    assert!(
+        self_distance(&r, &pairs, &through) < 0.0,
+        "0.6 rad of roll puts the hand into the body: {}",
+        self_distance(&r, &pairs, &through)
+    );
+    let run = |l: &Arc<SafetyLimits>| {
+        let latch = SafetyLatch::new();
+        let mut s = r.supervisor(l, &latch, Duration::ZERO);
+        let mut last = rest.clone();
+        let (mut closest, mut cut) = (f64::INFINITY, 0);
+        // 40 ticks in, then 40 ticks back out.
+        for k in 0..80u32 {
+            let a = sign * 0.6 * f64::from(if k < 40 { k + 1 } else { 79 - k }) / 40.0;
+            let target = at(a);
+            let q = r.qpos(&last);
+            let out = sent(&s.step(&input(
+                PERIOD * (k + 1),
+                Some(&target),
+                &q,
+                &measured(&last),
+                None,
+            )));
+            closest = closest.min(self_distance(&r, &pairs, &out));
+            if s.last_interventions()
+                .contains(&Intervention::SelfCollisionCut)
+            {
+                cut += 1;
+            }
+            last = out;
+        }
+        (closest, cut, last, s.stats())
+    };
+    let (closest, cut, last, stats) = run(&on);
+    assert!(
+        closest >= min_m - 1e-9,
+        "the commanded hand came within {closest} m of the body"
+    );
+    assert!(cut > 0, "the swing was cut back");
+    assert!(
+        (last[roll] - rest[roll]).abs() < 1e-6,
+        "it followed the plan back out: {} vs {}",
+        last[roll],
+        rest[roll]
+    );
+    assert_eq!(stats.interventions["self_collision_cut"].episodes, 1);
+    let d = stats.min_self_distance_m.expect("measured");
+    assert!((d - closest).abs() < 1e-6, "{d} vs {closest}");
+    assert!(
+        stats
+            .closest_self
+            .as_deref()
+            .is_some_and(|p| p.contains("right_")),
+        "{:?}",
+        stats.closest_self
+    );
+    let off =
+        r.limits(&toml::from_str(&format!("{fast}[self_collision]\nenabled = false\n")).unwrap());
+    assert_eq!(off.self_collision_min_m, None);
+    let (closest_off, cut_off, _, _) = run(&off);
+    assert_eq!(cut_off, 0);
+    assert!(closest_off < 0.0, "off, the hand went in: {closest_off}");
+}
+
+#[test]
+fn a_bad_self_collision_limit_names_its_key() {
+    let r = robot("g1");
+    let bad: SafetySpec = toml::from_str("[self_collision]\nmin_m = 0.5\n").unwrap();
+    let e = r
+        .files
+        .safety_limits(&r.joints, &bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("safety.self_collision.min_m"), "{e}");
+    assert!(e.contains("0..=0.2"), "{e}");
+    let nan: SafetySpec = toml::from_str("[self_collision]\nmin_m = nan\n").unwrap();
+    let e = r
+        .files
+        .safety_limits(&r.joints, &nan)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("safety.self_collision.min_m"), "{e}");
+    assert!(toml::from_str::<SafetySpec>("[self_collision]\nmargin = 0.1\n").is_err());
+}
+
 /// A target value: ordinary, a jump, out of range, or not finite.
 fn wild() -> impl Strategy<Value = f64> {
     prop_oneof![
@@ -674,16 +813,19 @@ fn case() -> impl Strategy<Value = Case> {
         })
 }
 
-fn robots() -> &'static [(&'static str, Robot, LinkShapes)] {
+type Robots = Vec<(&'static str, Robot, LinkShapes, SelfCollision)>;
+
+fn robots() -> &'static Robots {
     use std::sync::OnceLock;
-    static R: OnceLock<Vec<(&'static str, Robot, LinkShapes)>> = OnceLock::new();
+    static R: OnceLock<Robots> = OnceLock::new();
     R.get_or_init(|| {
         ["op3", "g1"]
             .into_iter()
             .map(|n| {
                 let r = robot(n);
                 let s = LinkShapes::new(&r.files.model);
-                (n, r, s)
+                let pairs = self_pairs(&r);
+                (n, r, s, pairs)
             })
             .collect()
     })
@@ -698,11 +840,11 @@ proptest! {
     /// Whatever the plan and the partner do, no command breaks a configured limit: range
     /// always; the largest step and the (separation-scaled) speed always; the acceleration and
     /// jerk except while braking; the distance from the measured position where the measured
-    /// state is consistent; the separation and the workspace never made worse past their
-    /// limits.
+    /// state is consistent; the separation, the workspace and the robot's distance to itself
+    /// never made worse past their limits.
     #[test]
     fn no_command_breaks_a_limit(c in case()) {
-        let (_, r, shapes) = robots().iter().find(|(n, _, _)| *n == c.robot).unwrap();
+        let (_, r, shapes, pairs) = robots().iter().find(|(n, _, _, _)| *n == c.robot).unwrap();
         let spec: SafetySpec = if c.jerk {
             toml::from_str("jerk_rad_s3 = 2000.0").unwrap()
         } else {
@@ -761,6 +903,10 @@ proptest! {
                 let w0 = workspace_violation(&r.files.model, r, &l, &last);
                 let w1 = workspace_violation(&r.files.model, r, &l, &out);
                 prop_assert!(w1 <= w0 + 1e-9, "workspace {} from {}", w1, w0);
+                let min_m = l.self_collision_min_m.unwrap();
+                let s0 = self_distance(r, pairs, &last);
+                let s1 = self_distance(r, pairs, &out);
+                prop_assert!(s1 >= min_m.min(s0) - 1e-9, "self distance {} from {}", s1, s0);
             }
             last = out;
         }

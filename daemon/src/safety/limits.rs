@@ -33,6 +33,10 @@ pub const DEFAULT_CONTACT_SPEED_SCALE: f64 = 0.3;
 pub const DEFAULT_HOLD_AFTER_MS: f64 = 500.0;
 pub const DEFAULT_DISABLE_AFTER_MS: f64 = 3000.0;
 pub const DEFAULT_OVERRUN_HOLD_AFTER_MS: f64 = 1000.0;
+/// The commanded pose keeps the robot's own collision geoms this far apart (m): below the
+/// retargeter's own margins (4 cm upper body, 2 cm full body), so the guard acts only on what
+/// the filters and joint limits made of a collision-free target.
+pub const DEFAULT_SELF_COLLISION_MIN_M: f64 = 0.01;
 /// Radii of the partner's body parts, m: torso bones, head, upper and lower limbs, hands and
 /// feet (spheres at the wrists and ankles' children).
 pub const DEFAULT_PARTNER_RADII_M: PartnerRadii = PartnerRadii {
@@ -169,6 +173,17 @@ pub struct SeparationSpec {
     pub partner_radii: Option<PartnerRadii>,
 }
 
+/// The robot's own body: no command brings two of its collision geoms (the pairs MuJoCo would
+/// collide) closer than `min_m`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SelfCollisionSpec {
+    /// Off: the commanded pose is not checked against itself.
+    pub enabled: Option<bool>,
+    /// Smallest surface-to-surface distance, m (0..=0.2).
+    pub min_m: Option<f64>,
+}
+
 /// What happens when the partner's stream goes stale.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -210,6 +225,8 @@ pub struct SafetySpec {
     pub workspace: Option<WorkspaceSpec>,
     #[serde(default)]
     pub separation: SeparationSpec,
+    #[serde(default)]
+    pub self_collision: SelfCollisionSpec,
     #[serde(default)]
     pub watchdog: WatchdogSpec,
     /// What the e-stop does: `hold` (torque on at the pose), `damp` or `disable_torque`.
@@ -294,6 +311,7 @@ impl SafetySpec {
                 )?;
             }
         }
+        check("self_collision.min_m", self.self_collision.min_m, 0.0, 0.2)?;
         let w = &self.watchdog;
         check("watchdog.hold_after_ms", w.hold_after_ms, 10.0, 60_000.0)?;
         check(
@@ -355,6 +373,8 @@ pub struct SafetyLimits {
     pub slow_separation_m: f64,
     pub allowed_contacts: Vec<ContactRule>,
     pub partner_radii: PartnerRadii,
+    /// The commanded pose's own collision geoms stay this far apart, m (None: not checked).
+    pub self_collision_min_m: Option<f64>,
     pub hold_after_ms: f64,
     pub disable_after_ms: f64,
     pub stale_action: StopAction,
@@ -569,6 +589,13 @@ pub fn resolve(
             .partner_radii
             .or(r.partner_radii)
             .unwrap_or(DEFAULT_PARTNER_RADII_M),
+        self_collision_min_m: {
+            let (c, r) = (&config.self_collision, &robot.self_collision);
+            c.enabled
+                .or(r.enabled)
+                .unwrap_or(true)
+                .then(|| c.min_m.or(r.min_m).unwrap_or(DEFAULT_SELF_COLLISION_MIN_M))
+        },
         hold_after_ms,
         disable_after_ms,
         stale_action: w

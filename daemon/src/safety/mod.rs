@@ -54,7 +54,8 @@ pub enum SupervisedError {
 }
 
 impl SupervisedGroup {
-    /// Connects `group`, reads its measured pose and holds it with torque on.
+    /// Connects `group`, reads its measured pose and holds it with torque on. `fixed_base`:
+    /// the robot's base is welded to the world (upper-body mode), for its self-collision pairs.
     pub fn start(
         mut group: Box<dyn JointGroup>,
         limits: Arc<SafetyLimits>,
@@ -62,6 +63,7 @@ impl SupervisedGroup {
         latch: Arc<SafetyLatch>,
         period: Duration,
         soft_start: Duration,
+        fixed_base: bool,
     ) -> Result<Self, SupervisedError> {
         if group.joint_names() != limits.joints.as_slice() {
             return Err(SupervisorError::Joints {
@@ -93,6 +95,7 @@ impl SupervisedGroup {
             period,
             soft_start,
             &measured.positions_rad,
+            fixed_base,
         )?;
         Ok(Self {
             group,

@@ -8,7 +8,10 @@
 //! inside its margin -> yielding on over-effort -> the distance from the measured position ->
 //! the largest step a tick -> the speed (scaled by the separation from the partner) -> the
 //! acceleration -> the jerk. Then the geometric rules on the whole pose: the end-effector
-//! workspace box and the protective separation from the partner's body. A pose that breaks
+//! workspace box, the protective separation from the partner's body, and the distance between
+//! the robot's own collision geoms (the pairs MuJoCo collides that the group's joints move:
+//! the joint limits above move each joint on its own, so the pose they leave can bring a hand
+//! into a hip that the retargeter's target kept clear of it). A pose that breaks
 //! them is cut back along the step from the last command to the largest fraction that keeps
 //! them (bisection); where the last command already broke one (the partner walked in), the new
 //! one may not make it worse.
@@ -26,7 +29,7 @@ use std::time::Duration;
 
 use serde::Serialize;
 use symoflow_drivers::{JointState, StopAction};
-use symoflow_retarget::{LinkShapes, PlacedGeom, RobotModel};
+use symoflow_retarget::{LinkShapes, PairDistance, PlacedGeom, RobotModel, SelfCollision};
 
 use super::body::{PartnerBody, Separation, separation};
 use super::latch::SafetyLatch;
@@ -36,6 +39,53 @@ use super::limits::SafetyLimits;
 const CUT_BACK_ITERATIONS: usize = 8;
 /// Tolerance of the geometric rules, m.
 const GEOMETRY_TOLERANCE_M: f64 = 1e-9;
+/// Self-collision pairs are measured this far beyond their limit (m); farther ones read as
+/// clear.
+const SELF_COLLISION_WITHIN_M: f64 = 0.10;
+
+/// The geometric figures of one pose.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    /// How far the workspace frames are outside the box, m (summed).
+    outside: f64,
+    separation: Separation,
+    /// The robot's smallest distance to itself, m (INFINITY: none measured).
+    self_min: f64,
+    /// Its two bodies.
+    self_closest: Option<(usize, usize)>,
+}
+
+impl Geometry {
+    /// No geometric rule in force.
+    const NONE: Geometry = Geometry {
+        outside: 0.0,
+        separation: Separation::FAR,
+        self_min: f64::INFINITY,
+        self_closest: None,
+    };
+}
+
+/// The last command's figures a step is measured against.
+#[derive(Debug, Clone, Copy)]
+struct Here {
+    separation_m: f64,
+    outside_m: f64,
+    self_m: f64,
+}
+
+/// Which geometric rules a pose keeps.
+#[derive(Debug, Clone, Copy, Default)]
+struct RulesKept {
+    workspace: bool,
+    separation: bool,
+    self_collision: bool,
+}
+
+impl RulesKept {
+    fn all(self) -> bool {
+        self.workspace && self.separation && self.self_collision
+    }
+}
 /// An intervention that stays inactive this long ends its episode (one that flickers on and
 /// off from tick to tick is one episode, logged once).
 pub const EPISODE_GAP: Duration = Duration::from_secs(1);
@@ -87,6 +137,9 @@ pub struct InterventionCount {
     pub episodes: u64,
 }
 
+/// How many kinds of intervention there are.
+const INTERVENTIONS: usize = 17;
+
 /// Interventions, each a bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
@@ -104,13 +157,14 @@ pub enum Intervention {
     ContactSpeed,
     SeparationCut,
     WorkspaceCut,
+    SelfCollisionCut,
     PartnerHold,
     OverrunHold,
     Latched,
 }
 
 impl Intervention {
-    pub const ALL: [Intervention; 16] = [
+    pub const ALL: [Intervention; INTERVENTIONS] = [
         Self::RangeClamp,
         Self::EffortYield,
         Self::DeviationLimit,
@@ -124,6 +178,7 @@ impl Intervention {
         Self::ContactSpeed,
         Self::SeparationCut,
         Self::WorkspaceCut,
+        Self::SelfCollisionCut,
         Self::PartnerHold,
         Self::OverrunHold,
         Self::Latched,
@@ -145,6 +200,7 @@ impl Intervention {
             Self::ContactSpeed => "contact_speed",
             Self::SeparationCut => "separation_cut",
             Self::WorkspaceCut => "workspace_cut",
+            Self::SelfCollisionCut => "self_collision_cut",
             Self::PartnerHold => "partner_hold",
             Self::OverrunHold => "overrun_hold",
             Self::Latched => "latched",
@@ -171,6 +227,13 @@ pub struct SupervisorStats {
     pub min_separation_m: Option<f64>,
     /// The closest pair of the last tick: `robot body <-> partner joint`.
     pub closest: Option<String>,
+    /// Smallest distance between two of the robot's own collision geoms in the last command,
+    /// m (None: the check is off, or no pair within 10 cm of its limit).
+    pub self_distance_m: Option<f64>,
+    /// Smallest over the run, m.
+    pub min_self_distance_m: Option<f64>,
+    /// The closest pair of the last command: `body <-> body`.
+    pub closest_self: Option<String>,
     /// Age of the newest partner frame, ms.
     pub partner_age_ms: Option<f64>,
     /// Last tick's supervisor time, us.
@@ -215,9 +278,13 @@ pub struct Supervisor {
     partner_lost: bool,
     active: u32,
     /// Per intervention: the last tick it was active, while its episode lasts.
-    episode_last: [Option<Duration>; 16],
-    counts: [InterventionCount; 16],
+    episode_last: [Option<Duration>; INTERVENTIONS],
+    counts: [InterventionCount; INTERVENTIONS],
     placed: Vec<PlacedGeom>,
+    /// The robot's own collision pairs that the group's joints move (checked while the limits
+    /// ask for it).
+    self_collision: SelfCollision,
+    self_pairs: Vec<PairDistance>,
     qpos_buf: Vec<f64>,
     /// The figures of the last tick; the intervention counts are in `counts` (see `stats`).
     figures: SupervisorStats,
@@ -236,7 +303,9 @@ pub enum SupervisorError {
 }
 
 impl Supervisor {
-    /// A supervisor holding `start_pose` (the measured pose, group order).
+    /// A supervisor holding `start_pose` (the measured pose, group order). `fixed_base`: the
+    /// robot's base is welded to the world (upper-body mode's scene), which decides MuJoCo's
+    /// collision pairs of the base's children.
     pub fn new(
         limits: Arc<SafetyLimits>,
         model: RobotModel,
@@ -244,14 +313,21 @@ impl Supervisor {
         period: Duration,
         soft_start: Duration,
         start_pose: &[f64],
+        fixed_base: bool,
     ) -> Result<Self, SupervisorError> {
         let mut qpos_index = Vec::new();
+        let mut moving = vec![false; model.nv()];
         for name in &limits.joints {
             let id = model
                 .joint_id(name)
                 .ok_or_else(|| SupervisorError::UnknownJoint(name.clone()))?;
-            qpos_index.push(model.joints()[id].qpos_adr);
+            let joint = &model.joints()[id];
+            qpos_index.push(joint.qpos_adr);
+            for d in joint.dof_adr..joint.dof_adr + joint.kind.nv() {
+                moving[d] = true;
+            }
         }
+        let self_collision = SelfCollision::new(&model, fixed_base, &moving);
         if start_pose.len() != limits.joints.len() {
             return Err(SupervisorError::Joints {
                 limits: limits.joints.clone(),
@@ -279,9 +355,11 @@ impl Supervisor {
             partner_seen: false,
             partner_lost: false,
             active: 0,
-            episode_last: [None; 16],
-            counts: [InterventionCount::default(); 16],
+            episode_last: [None; INTERVENTIONS],
+            counts: [InterventionCount::default(); INTERVENTIONS],
             placed: Vec::new(),
+            self_collision,
+            self_pairs: Vec::new(),
             figures: SupervisorStats {
                 speed_scale: 1.0,
                 ..Default::default()
@@ -475,21 +553,37 @@ impl Supervisor {
         // Speed scale from the separation of the present command (and its workspace figure,
         // from the same kinematics).
         let partner = input.partner.filter(|_| lim.separation_enabled);
-        let geometric = partner.is_some() || lim.workspace.is_some();
+        let geometric =
+            partner.is_some() || lim.workspace.is_some() || lim.self_collision_min_m.is_some();
         let last = self.last.clone();
-        let (here_ws, here) = if geometric {
+        let here_geometry = if geometric {
             // Kinematics that fail (not finite) read as touching: no speed.
             self.geometry(input.qpos, &last, partner, lim.slow_separation_m)
-                .unwrap_or((
-                    f64::INFINITY,
-                    Separation {
+                .unwrap_or(Geometry {
+                    outside: f64::INFINITY,
+                    separation: Separation {
                         min_m: f64::NEG_INFINITY,
                         ..Separation::FAR
                     },
-                ))
+                    self_min: f64::NEG_INFINITY,
+                    self_closest: None,
+                })
         } else {
-            (0.0, Separation::FAR)
+            Geometry::NONE
         };
+        let (here_ws, here) = (here_geometry.outside, here_geometry.separation);
+        self.figures.self_distance_m = here_geometry
+            .self_min
+            .is_finite()
+            .then_some(here_geometry.self_min);
+        if let Some(d) = self.figures.self_distance_m {
+            let m = self.figures.min_self_distance_m.get_or_insert(d);
+            *m = m.min(d);
+        }
+        self.figures.closest_self = here_geometry.self_closest.map(|(a, b)| {
+            let bodies = self.model.bodies();
+            format!("{} <-> {}", bodies[a].name, bodies[b].name)
+        });
         let mut scale = ((here.min_m - lim.min_separation_m)
             / (lim.slow_separation_m - lim.min_separation_m))
             .clamp(0.0, 1.0);
@@ -516,9 +610,12 @@ impl Supervisor {
         let limited = self.limit_joints(&target, input.measured, scale, flags);
         // The geometric rules, along the step from the last command.
         let safe = if geometric {
-            self.cut_back(
-                input.qpos, &last, &limited, partner, here.min_m, here_ws, flags,
-            )
+            let here = Here {
+                separation_m: here.min_m,
+                outside_m: here_ws,
+                self_m: here_geometry.self_min,
+            };
+            self.cut_back(input.qpos, &last, &limited, partner, &here, flags)
         } else {
             limited
         };
@@ -645,15 +742,16 @@ impl Supervisor {
 
     /// The geometric figures of the group pose `q` within the model pose `qpos`, from one
     /// forward kinematics: how far the workspace frames are outside the box (m, summed; 0
-    /// inside), and the separation from `partner` measured within `within` (`FAR` without a
-    /// partner). None when the kinematics fail.
+    /// inside), the separation from `partner` measured within `within` (`FAR` without a
+    /// partner), and the robot's smallest distance to itself measured within 10 cm of its
+    /// limit (INFINITY beyond, or with the check off). None when the kinematics fail.
     fn geometry(
         &mut self,
         qpos: &[f64],
         q: &[f64],
         partner: Option<&PartnerSnapshot>,
         within: f64,
-    ) -> Option<(f64, Separation)> {
+    ) -> Option<Geometry> {
         if qpos.len() == self.qpos_buf.len() {
             self.qpos_buf.copy_from_slice(qpos);
         }
@@ -672,58 +770,80 @@ impl Supervisor {
                 }
             }
         }
-        let sep = match partner {
+        let separation = match partner {
             Some(p) => {
                 self.shapes.place(&fk, &mut self.placed);
                 separation(&self.placed, &p.body, &self.limits.allowed_contacts, within)
             }
             None => Separation::FAR,
         };
-        Some((outside, sep))
+        let (mut self_min, mut self_closest) = (f64::INFINITY, None);
+        if let Some(limit) = self.limits.self_collision_min_m {
+            self.self_pairs.clear();
+            self.self_collision
+                .near(&fk, limit + SELF_COLLISION_WITHIN_M, &mut self.self_pairs);
+            for d in &self.self_pairs {
+                if d.distance < self_min {
+                    self_min = d.distance;
+                    self_closest = Some(d.bodies);
+                }
+            }
+            if self_min.is_nan() {
+                self_min = f64::NEG_INFINITY;
+            }
+        }
+        Some(Geometry {
+            outside,
+            separation,
+            self_min,
+            self_closest,
+        })
     }
 
-    /// Whether `q` keeps the geometric rules relative to the last command's figures
-    /// (`here_ws` outside the box, `here_min` separation): (workspace, separation).
+    /// Which geometric rules `q` keeps relative to the last command's figures `here` (a rule
+    /// the last command broke may not get worse).
     fn geometry_ok(
         &mut self,
         qpos: &[f64],
         q: &[f64],
         partner: Option<&PartnerSnapshot>,
-        here_min: f64,
-        here_ws: f64,
-    ) -> (bool, bool) {
-        let floor = self.limits.min_separation_m.min(here_min);
+        here: &Here,
+    ) -> RulesKept {
+        let floor = self.limits.min_separation_m.min(here.separation_m);
+        let self_floor = self.limits.self_collision_min_m.map(|m| m.min(here.self_m));
         match self.geometry(qpos, q, partner, floor + 0.01) {
-            None => (false, false),
-            Some((outside, s)) => (
-                outside <= here_ws + GEOMETRY_TOLERANCE_M,
-                partner.is_none() || s.min_m >= floor - GEOMETRY_TOLERANCE_M,
-            ),
+            None => RulesKept::default(),
+            Some(g) => RulesKept {
+                workspace: g.outside <= here.outside_m + GEOMETRY_TOLERANCE_M,
+                separation: partner.is_none() || g.separation.min_m >= floor - GEOMETRY_TOLERANCE_M,
+                self_collision: self_floor.is_none_or(|f| g.self_min >= f - GEOMETRY_TOLERANCE_M),
+            },
         }
     }
 
     /// The largest fraction of the step from `last` to `limited` that keeps the geometric
     /// rules (bisection); all of it when the whole step does.
-    #[allow(clippy::too_many_arguments)]
     fn cut_back(
         &mut self,
         qpos: &[f64],
         last: &[f64],
         limited: &[f64],
         partner: Option<&PartnerSnapshot>,
-        here_min: f64,
-        here_ws: f64,
+        here: &Here,
         flags: &mut u32,
     ) -> Vec<f64> {
-        let (ws_ok, sep_ok) = self.geometry_ok(qpos, limited, partner, here_min, here_ws);
-        if ws_ok && sep_ok {
+        let kept = self.geometry_ok(qpos, limited, partner, here);
+        if kept.all() {
             return limited.to_vec();
         }
-        if !ws_ok {
+        if !kept.workspace {
             *flags |= Intervention::WorkspaceCut.bit();
         }
-        if !sep_ok {
+        if !kept.separation {
             *flags |= Intervention::SeparationCut.bit();
+        }
+        if !kept.self_collision {
+            *flags |= Intervention::SelfCollisionCut.bit();
         }
         let lerp = |a: f64| -> Vec<f64> {
             last.iter()
@@ -734,8 +854,7 @@ impl Supervisor {
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
         for _ in 0..CUT_BACK_ITERATIONS {
             let mid = 0.5 * (lo + hi);
-            let (w, s) = self.geometry_ok(qpos, &lerp(mid), partner, here_min, here_ws);
-            if w && s {
+            if self.geometry_ok(qpos, &lerp(mid), partner, here).all() {
                 lo = mid;
             } else {
                 hi = mid;
