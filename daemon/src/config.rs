@@ -39,6 +39,8 @@ pub const DEFAULT_GUIDANCE: f32 = 2.0;
 pub const DEFAULT_TEMPERATURE: f32 = 1.0;
 /// Default prompt.
 pub const DEFAULT_PROMPT: &str = "The other person waves, and the robot waves back.";
+/// Default contact guidance: infills a hop on prompts asking for touch (1: off).
+pub const DEFAULT_CONTACT_CANDIDATES: usize = 1;
 /// Default deadline of a hop as a multiple of the hop's duration.
 pub const DEFAULT_DEADLINE_FACTOR: f64 = 1.0;
 /// Default model backend.
@@ -311,6 +313,12 @@ pub struct ModelSection {
     /// contact").
     #[serde(default = "default_position_fusion")]
     pub position_fusion: f32,
+    /// Contact guidance: on a prompt asking for touch (handshake, high five, clapping, hug),
+    /// each hop draws this many infills and keeps the one whose committed steps' hands come
+    /// nearest the partner's newest pose (1 = off; 1..=16). Each candidate costs one hop's
+    /// sampling and a window decode.
+    #[serde(default = "default_contact_candidates")]
+    pub contact_candidates: usize,
     /// A hop is an overrun when it takes longer than this multiple of the hop's duration.
     #[serde(default = "default_deadline_factor")]
     pub deadline_factor: f64,
@@ -336,6 +344,7 @@ impl Default for ModelSection {
             backend: DEFAULT_BACKEND.into(),
             inference: ModelInference::Fast,
             position_fusion: default_position_fusion(),
+            contact_candidates: default_contact_candidates(),
             deadline_factor: DEFAULT_DEADLINE_FACTOR,
             prompt_key: DEFAULT_PROMPT_KEY.into(),
         }
@@ -604,6 +613,9 @@ fn default_position_fusion() -> f32 {
 fn default_backend() -> String {
     DEFAULT_BACKEND.into()
 }
+fn default_contact_candidates() -> usize {
+    DEFAULT_CONTACT_CANDIDATES
+}
 fn default_deadline_factor() -> f64 {
     DEFAULT_DEADLINE_FACTOR
 }
@@ -865,6 +877,13 @@ impl DaemonConfig {
             1000.0,
         )?;
         in_range("model.deadline_factor", m.deadline_factor, 0.1, 10.0)?;
+        if !(1..=16).contains(&m.contact_candidates) {
+            return Err(ConfigError {
+                key: "model.contact_candidates".into(),
+                value: m.contact_candidates.to_string(),
+                allowed: "1..=16 (1: no contact guidance)".into(),
+            });
+        }
         if let Some(t) = m.threads
             && !(1..=256).contains(&t)
         {

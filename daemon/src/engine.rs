@@ -330,6 +330,9 @@ pub struct GeneratorSettings {
     pub pin_root: bool,
     /// Generate the partner's next steps too ([`StreamingReaction::with_anticipation`]).
     pub anticipation: bool,
+    /// Infills a hop on prompts asking for touch
+    /// ([`StreamingReaction::with_contact_guidance`]; 1 = off).
+    pub contact_candidates: usize,
 }
 
 impl GeneratorSettings {
@@ -349,6 +352,7 @@ impl GeneratorSettings {
             seed: m.seed,
             pin_root: cfg.robot.mode == crate::config::RobotMode::UpperBody,
             anticipation: m.mode == crate::config::EngineMode::Anticipation,
+            contact_candidates: m.contact_candidates,
         }
     }
 }
@@ -363,6 +367,7 @@ pub struct ModelGenerator<'m> {
     options: SamplerOptions,
     rng: Rng,
     hop_frames: usize,
+    contact_candidates: usize,
 }
 
 impl<'m> ModelGenerator<'m> {
@@ -393,6 +398,7 @@ impl<'m> ModelGenerator<'m> {
             options: s.options,
             rng: Rng::new(s.seed),
             hop_frames: s.hop_frames,
+            contact_candidates: s.contact_candidates,
         };
         g.set_prompt(prompt)?;
         Ok(g)
@@ -424,6 +430,16 @@ impl ReactionGenerator for ModelGenerator<'_> {
         self.text = e
             .pop()
             .ok_or_else(|| EngineError::Other("the text encoder returned nothing".into()))?;
+        // The touch the new prompt asks for (if any) guides the next hops.
+        self.online
+            .set_contact_guidance(prompt, self.contact_candidates);
+        let k = self.online.stream().contact_candidates();
+        if k > 1 {
+            tracing::info!(
+                candidates = k,
+                "contact guidance: the prompt asks for touch, {k} infills a hop"
+            );
+        }
         Ok(())
     }
 

@@ -123,6 +123,23 @@ fn bad_files_name_the_key() {
             "{bad}: {e}"
         );
     }
+    for bad in ["0", "17"] {
+        let e = load_text(&good.replace(
+            "\n[model]\n",
+            &format!("\n[model]\ncontact_candidates = {bad}\n"),
+        ));
+        assert!(
+            e.contains("bad.toml")
+                && e.contains("model.contact_candidates")
+                && e.contains("1..=16"),
+            "{bad}: {e}"
+        );
+    }
+    let e = load_text(&good.replace("\n[model]\n", "\n[model]\ncontact_candidates = -2\n"));
+    assert!(
+        e.contains("bad.toml") && e.contains("contact_candidates"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -96,3 +96,34 @@ fn on_a_fixed_base_the_plan_and_the_executed_past_stand_where_the_robot_stands()
         "executed past decodes {executed} m from the robot"
     );
 }
+
+/// `model.contact_candidates` reaches the engine's stream while the prompt asks for touch, and
+/// a new prompt that does not turns it off (and back on).
+#[test]
+fn contact_guidance_follows_the_prompt() {
+    let mut cfg = DaemonConfig::from_file(&paths::configs_dir().join("op3-mock.toml")).unwrap();
+    assert_eq!(cfg.model.contact_candidates, 1, "off by default");
+    cfg.model.contact_candidates = 3;
+    let device = symoflow_model::backend::default_device().unwrap();
+    let model = SymoflowModel::load(&paths::model_dir(), &device).unwrap();
+    let encoder = text_encoder_by_name(&model.text_encoder, &device).unwrap();
+    let settings = GeneratorSettings::from_config(&cfg);
+    assert_eq!(settings.contact_candidates, 3);
+    let mut g = ModelGenerator::new(&model, encoder, "Two people shake hands.", &settings).unwrap();
+    assert_eq!(g.stream().contact_candidates(), 3);
+    g.set_prompt("One person waves, and the other waves back.")
+        .unwrap();
+    assert_eq!(g.stream().contact_candidates(), 1);
+    g.set_prompt("The two people hug.").unwrap();
+    assert_eq!(g.stream().contact_candidates(), 3);
+    // Hops run guided: the plan still comes.
+    let mut hops = 0;
+    for f in placed_partner(&cfg).into_iter().take(40) {
+        g.push_partner(f);
+        if g.ready() {
+            assert!(!g.hop().unwrap().frames.is_empty());
+            hops += 1;
+        }
+    }
+    assert!(hops > 0);
+}

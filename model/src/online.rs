@@ -15,15 +15,21 @@
 //! its last known token step repeated. The first decision (after one hop of partner motion)
 //! also commits the first hop, which a robot spends standing still. Steps past the committed
 //! ones are kept as estimates, where a warm start (`SamplerOptions::t_start > 0`) begins.
+//!
+//! Contact guidance ([`StreamingReaction::with_contact_guidance`]): on a caption asking for
+//! touch, each hop infills its window K times and keeps the candidate whose new steps reach
+//! the partner's newest known pose best ([`Reach::cost`]: the hands' shortfall beyond 6 cm of
+//! the partner's contact points, plus body overlap); ties keep the first, the unguided draw.
 
 use std::collections::VecDeque;
 
-use symoflow_motion::features::{Canonicalisation, decode_motion};
+use symoflow_motion::features::{Canonicalisation, decode_motion, encode_in_frame};
 use symoflow_motion::rng::Rng;
 use symoflow_motion::{Frame, Motion};
 
 use crate::config::VqVaeConfig;
 use crate::error::ModelError;
+use crate::eval::motion::{ContactKind, Reach, contact_kind, reach};
 use crate::flow::SamplerOptions;
 use crate::pipeline::{OwnToken, SymoflowModel};
 
@@ -115,6 +121,16 @@ pub struct StreamingReaction<'m> {
     /// Generate the partner's unknown future inside the window too (instead of holding its
     /// last known step).
     anticipation: bool,
+    /// Best-of-K infills towards the partner's touch (None: one infill a hop).
+    contact: Option<ContactGuidance>,
+}
+
+/// A hop's contact guidance: the touch the caption asks for and how many infills to draw.
+#[derive(Debug, Clone, PartialEq)]
+struct ContactGuidance {
+    kind: ContactKind,
+    caption: String,
+    candidates: usize,
 }
 
 /// What one hop of a [`StreamingReaction`] produced.
@@ -134,6 +150,10 @@ pub struct HopResult {
     pub partner_tokens: Vec<u32>,
     /// Wall-clock ms of encoding the partner's known stretch (the rest of the hop is sampling).
     pub encode_ms: f64,
+    /// Under contact guidance: infills drawn, and the kept one's reach of the partner's newest
+    /// pose over the committed steps (None without guidance).
+    pub candidates: usize,
+    pub reach: Option<Reach>,
 }
 
 impl<'m> StreamingReaction<'m> {
@@ -175,7 +195,33 @@ impl<'m> StreamingReaction<'m> {
             frame: None,
             catch_up: false,
             anticipation: false,
+            contact: None,
         })
+    }
+
+    /// Contact guidance: where `caption` asks for touch ([`contact_kind`]) and `candidates` >
+    /// 1, each hop draws that many infills and keeps the one whose committed steps come
+    /// nearest the partner's newest pose; otherwise (or with 1) off. K times the hop's
+    /// sampling and a window decode each.
+    pub fn with_contact_guidance(mut self, caption: &str, candidates: usize) -> Self {
+        self.set_contact_guidance(caption, candidates);
+        self
+    }
+
+    /// [`Self::with_contact_guidance`] on a running reaction (a new prompt): from the next hop.
+    pub fn set_contact_guidance(&mut self, caption: &str, candidates: usize) {
+        self.contact = contact_kind(caption)
+            .filter(|_| candidates > 1)
+            .map(|kind| ContactGuidance {
+                kind,
+                caption: caption.to_owned(),
+                candidates,
+            });
+    }
+
+    /// Infills drawn per hop (1 without contact guidance).
+    pub fn contact_candidates(&self) -> usize {
+        self.contact.as_ref().map_or(1, |g| g.candidates)
     }
 
     /// When a hop runs late and more partner frames than it needs have arrived, decide from
@@ -414,7 +460,55 @@ impl<'m> StreamingReaction<'m> {
             partner_win =
                 self.anticipate(&partner_win, &own_win, start, now, text, options, rng)?;
         }
-        let filled = m.infill_reaction(&partner_win, &own_win, text, options, rng)?;
+        let (filled, candidates, kept_reach) = match &self.contact {
+            Some(g) if target > self.committed.max(start) => {
+                // The partner's newest known pose, held over the steps this hop commits, in
+                // the frame the window decodes in.
+                let newest = encode_in_frame(&stretch, &frame)?.last().copied().ok_or(
+                    ModelError::ShapeMismatch {
+                        what: "the partner's known frames",
+                        expected: 1,
+                        got: 0,
+                    },
+                )?;
+                let (f0, f1) = (
+                    (self.committed.max(start) - start) * d,
+                    (target - start) * d,
+                );
+                let held = vec![newest; f1 - f0];
+                let mut best: Option<(Vec<u32>, Reach)> = None;
+                for _ in 0..g.candidates {
+                    let candidate =
+                        m.infill_reaction(&partner_win, &own_win, text, options, rng)?;
+                    let feats = m.decode_features(&candidate)?;
+                    let new = feats.get(f0..f1).ok_or(ModelError::ShapeMismatch {
+                        what: "a candidate window's decoded frames",
+                        expected: f1,
+                        got: feats.len(),
+                    })?;
+                    let r = reach(g.kind, &g.caption, &held, new).map_err(|e| {
+                        ModelError::InvalidConfig {
+                            field: "reaction",
+                            reason: e.to_string(),
+                        }
+                    })?;
+                    if best.as_ref().is_none_or(|(_, b)| r.cost() < b.cost()) {
+                        best = Some((candidate, r));
+                    }
+                }
+                let (filled, r) = best.ok_or(ModelError::ShapeMismatch {
+                    what: "contact candidates",
+                    expected: g.candidates,
+                    got: 0,
+                })?;
+                (filled, g.candidates, Some(r))
+            }
+            _ => (
+                m.infill_reaction(&partner_win, &own_win, text, options, rng)?,
+                1,
+                None,
+            ),
+        };
         for t in start..end {
             let w = t - start;
             let row = (t - self.own_base) * j;
@@ -460,6 +554,8 @@ impl<'m> StreamingReaction<'m> {
             now,
             partner_tokens: partner_win,
             encode_ms,
+            candidates,
+            reach: kept_reach,
         })
     }
 
@@ -685,6 +781,11 @@ impl<'m> OnlineEngine<'m> {
     /// The streaming reaction underneath.
     pub fn stream(&self) -> &StreamingReaction<'m> {
         &self.stream
+    }
+
+    /// [`StreamingReaction::set_contact_guidance`] (a new prompt).
+    pub fn set_contact_guidance(&mut self, caption: &str, candidates: usize) {
+        self.stream.set_contact_guidance(caption, candidates);
     }
 
     /// Appends the partner's next frame.

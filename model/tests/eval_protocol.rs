@@ -242,6 +242,7 @@ fn the_streaming_loop_without_horizon_commits_what_online_reaction_commits() {
             partner,
             frames,
             &text,
+            &item.caption,
             &opts,
             &mut Rng::new(9),
         )
@@ -263,6 +264,7 @@ fn the_streaming_loop_without_horizon_commits_what_online_reaction_commits() {
             partner,
             frames,
             &text,
+            &item.caption,
             &opts,
             &mut Rng::new(seed),
         )
@@ -287,9 +289,18 @@ fn the_streaming_loop_without_horizon_commits_what_online_reaction_commits() {
     // The last hop commits up to the end from the partner's frames up to one hop before it;
     // 12 frames feed the first decision (9) but not the second (17).
     let short = Motion::new(partner.fps(), partner.frames()[..12].to_vec()).unwrap();
-    let err = online_reaction_tokens(m, &settings, &short, frames, &text, &opts, &mut Rng::new(1))
-        .unwrap_err()
-        .to_string();
+    let err = online_reaction_tokens(
+        m,
+        &settings,
+        &short,
+        frames,
+        &text,
+        &item.caption,
+        &opts,
+        &mut Rng::new(1),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("partner frames"), "{err}");
 }
 

@@ -210,3 +210,85 @@ fn anticipation_generates_the_partners_future_and_keeps_its_past() {
     let vocab = model.vq.codebook_size() as u32;
     assert!(ahead.partner_tokens.iter().all(|&t| t < vocab));
 }
+
+/// The partner's pose at frame `k` in the reaction's frame, held over `n` frames, as the
+/// contact guidance compares it.
+fn held_partner(
+    partner: &Motion,
+    k: usize,
+    frame: &symoflow_motion::features::Canonicalisation,
+    n: usize,
+) -> Vec<symoflow_motion::features::Feature262> {
+    let upto = prefix(partner, k + 1);
+    let f = symoflow_motion::features::encode_in_frame(&upto, frame).unwrap();
+    vec![*f.last().unwrap(); n]
+}
+
+#[test]
+fn contact_guidance_keeps_the_infill_that_reaches_the_partner() {
+    use symoflow_model::eval::motion::reach;
+    use symoflow_model::online::StreamingReaction;
+    let model = model();
+    let partner = generate_clip(3, 0).clip.persons[0].clone();
+    let (text, opts, config) = setup(&model, 2);
+    let handshake = "Two people shake hands.";
+    let run = |caption: &str, candidates: usize| {
+        let mut s = StreamingReaction::new(&model, config, 0, Some(40))
+            .unwrap()
+            .with_contact_guidance(caption, candidates);
+        let mut rng = Rng::new(5);
+        let mut hops = Vec::new();
+        for f in &partner.frames()[..41] {
+            s.push_partner(*f);
+            while s.ready() {
+                hops.push(s.hop(&text, &opts, &mut rng).unwrap());
+            }
+        }
+        (s.contact_candidates(), s.canonical_frame().unwrap(), hops)
+    };
+    // No touch asked for: one infill a hop, whatever K, the same draws as without guidance.
+    let (k, _, plain) = run("One person waves, and the other waves back.", 4);
+    assert_eq!(k, 1);
+    let (_, _, unguided) = run(handshake, 1);
+    assert!(plain.iter().all(|h| h.candidates == 1 && h.reach.is_none()));
+    assert!(
+        unguided
+            .iter()
+            .all(|h| h.candidates == 1 && h.reach.is_none())
+    );
+    // A handshake: 4 infills a hop; the kept one's reach is what its committed steps measure
+    // against the partner's newest pose, and never worse than the unguided first draw (the
+    // same random state draws it).
+    let (k, frame, guided) = run(handshake, 4);
+    assert_eq!(k, 4);
+    assert_eq!(guided.len(), unguided.len());
+    let measure = |h: &symoflow_model::online::HopResult| {
+        let d = 4;
+        let (f0, f1) = (
+            (h.committed.start.max(h.window.start) - h.window.start) * d,
+            (h.committed.end - h.window.start) * d,
+        );
+        let feats = model.decode_features(&h.tokens).unwrap();
+        let held = held_partner(&partner, h.now * d, &frame, f1 - f0);
+        reach(
+            symoflow_model::eval::motion::ContactKind::Hands,
+            handshake,
+            &held,
+            &feats[f0..f1],
+        )
+        .unwrap()
+    };
+    for h in &guided {
+        assert_eq!(h.candidates, 4);
+        let kept = h.reach.expect("a reach per guided hop");
+        let again = measure(h);
+        assert!(
+            (kept.closest_m - again.closest_m).abs() < 1e-4,
+            "{kept:?} vs {again:?}"
+        );
+    }
+    let first = measure(&unguided[0]);
+    let kept = guided[0].reach.unwrap();
+    assert!(kept.cost() <= first.cost() + 1e-6, "{kept:?} vs {first:?}");
+    assert_eq!(guided[0].committed, unguided[0].committed);
+}

@@ -370,7 +370,7 @@ fn daemon_config_applies_to_the_online_reaction_only_and_replaces_its_flags() {
         err.contains("--daemon-config applies to --task online-reaction only"),
         "{err}"
     );
-    // Contact guidance belongs to the offline reaction.
+    // Contact guidance belongs to the reaction tasks.
     let args = [
         "eval",
         "--data",
@@ -385,7 +385,7 @@ fn daemon_config_applies_to_the_online_reaction_only_and_replaces_its_flags() {
     ];
     let err = failed(&symoflow(&args));
     assert!(
-        err.contains("--contact-candidates applies to --task reaction only"),
+        err.contains("--contact-candidates applies to --task reaction and online-reaction only"),
         "{err}"
     );
     // A flag the config provides conflicts with it.

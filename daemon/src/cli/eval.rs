@@ -138,9 +138,10 @@ pub struct ScoreArgs {
     /// its position channels in a least-squares fusion (0: positions as decoded) [default: 32].
     #[arg(long, allow_negative_numbers = true)]
     pub position_fusion: Option<f32>,
-    /// reaction: on clips whose caption asks for touch (handshake, high five, clapping, hug),
-    /// sample this many reactions and keep the one whose hands come within 6 cm of the
-    /// partner's with the least body overlap (best-of-N contact guidance; 1 = off).
+    /// reaction, online-reaction: on clips whose caption asks for touch (handshake, high five,
+    /// clapping, hug), sample this many reactions (online: infills per hop) and keep the one
+    /// whose hands come within 6 cm of the partner's (online: its newest pose) with the least
+    /// body overlap (best-of-N contact guidance; 1 = off).
     #[arg(long, default_value_t = 1)]
     pub contact_candidates: usize,
     /// Sampling temperature of the token draws (>= 0; below 1 sharpens them) [default: the
@@ -171,13 +172,13 @@ pub struct ScoreArgs {
     /// --cfg), temperature (as --temperature) and mode (anticipation or causal), no warm start; and
     /// `robot.mode`: `upper_body` (a fixed base) pins the reaction's root where it starts and
     /// re-encodes each hop's committed steps from the pinned motion, as the engine does.
-    /// Its `model.position_fusion` too. Conflicts with --nfe, --cfg, --temperature,
-    /// --position-fusion, --warm-start, --window-frames, --horizon-frames and
-    /// --anticipation.
+    /// Its `model.position_fusion` and `model.contact_candidates` too. Conflicts with --nfe,
+    /// --cfg, --temperature, --position-fusion, --contact-candidates, --warm-start,
+    /// --window-frames, --horizon-frames and --anticipation.
     #[arg(
         long,
         value_name = "FILE",
-        conflicts_with_all = ["nfe", "cfg", "temperature", "position_fusion", "warm_start", "window_frames", "horizon_frames", "anticipation"]
+        conflicts_with_all = ["nfe", "cfg", "temperature", "position_fusion", "contact_candidates", "warm_start", "window_frames", "horizon_frames", "anticipation"]
     )]
     pub daemon_config: Option<PathBuf>,
     /// Replications (each regenerates the set unless --generate-once).
@@ -511,14 +512,14 @@ fn markdown(r: &EvalReport) -> String {
     s
 }
 
-/// The flags that apply to one task only (`--task online-reaction`'s, the reaction's
+/// The flags that apply to some tasks only (`--task online-reaction`'s, the reaction tasks'
 /// `--contact-candidates`), refused for the other tasks.
 fn check_task_flags(a: &ScoreArgs, task: EvalTask) -> Result<()> {
     if a.contact_candidates == 0 {
         bail!("--contact-candidates must be at least 1 (1: no contact guidance)");
     }
-    if a.contact_candidates > 1 && task != EvalTask::Reaction {
-        bail!("--contact-candidates applies to --task reaction only");
+    if a.contact_candidates > 1 && task == EvalTask::Interaction {
+        bail!("--contact-candidates applies to --task reaction and online-reaction only");
     }
     if task == EvalTask::OnlineReaction {
         return Ok(());
@@ -546,6 +547,7 @@ fn online_settings(a: &ScoreArgs) -> Result<(OnlineSettings, Option<SamplerOptio
             horizon_frames: a.horizon_frames,
             anticipation: a.anticipation,
             pin_root: false,
+            contact_candidates: a.contact_candidates,
         };
         return Ok((online, None));
     };
@@ -557,6 +559,7 @@ fn online_settings(a: &ScoreArgs) -> Result<(OnlineSettings, Option<SamplerOptio
         horizon_frames: g.horizon_frames,
         anticipation: g.anticipation,
         pin_root: g.pin_root,
+        contact_candidates: g.contact_candidates,
     };
     Ok((online, Some(g.options)))
 }
@@ -690,6 +693,12 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         mm_generations: a.mm_generations,
         generate_once: a.generate_once,
     };
+    // The daemon config's contact guidance where it is scored (the flag conflicts with it).
+    let contact_candidates = if a.daemon_config.is_some() {
+        online.contact_candidates
+    } else {
+        a.contact_candidates
+    };
     let generator = EvalGenerator::new(
         &model,
         &items,
@@ -698,7 +707,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         online,
         model_encoder.as_ref(),
     )?
-    .with_contact_candidates(a.contact_candidates)
+    .with_contact_candidates(contact_candidates)
     .map_err(|e| anyhow::anyhow!("--contact-candidates: {e}"))?;
     let pb = bar(run.generations(n), "generate", a.quiet);
     let outcome = run_protocol(
@@ -763,12 +772,22 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
          what the VQ-VAE alone does to real motion."
             .to_string(),
     ];
-    if a.contact_candidates > 1 {
+    if contact_candidates > 1 {
         notes.push(format!(
-            "Contact guidance: on clips whose caption asks for touch, {} reactions sampled and \
-             the one kept whose hands come within 6 cm of the partner's contact points with the \
+            "Contact guidance: on clips whose caption asks for touch, {} {} sampled and \
+             the one kept whose hands come within 6 cm of the partner's contact points{} with the \
              least body overlap (shortfall beyond 6 cm + mean overlap depth; ties keep the first).",
-            a.contact_candidates
+            contact_candidates,
+            if task == EvalTask::OnlineReaction {
+                "infills a hop"
+            } else {
+                "reactions"
+            },
+            if task == EvalTask::OnlineReaction {
+                " (the partner's newest known pose, over the steps the hop commits)"
+            } else {
+                ""
+            }
         ));
     }
     if task == EvalTask::Reaction {
@@ -863,7 +882,7 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         hop_frames: online.hop_frames,
         horizon_frames: online.horizon_frames,
         anticipation: online.anticipation,
-        contact_candidates: a.contact_candidates,
+        contact_candidates,
         position_fusion: model.position_fusion(),
         daemon_config: a.daemon_config.clone(),
         protocol: run.protocol,

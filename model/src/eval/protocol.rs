@@ -152,6 +152,9 @@ pub struct OnlineSettings {
     /// root pinned where it starts, the executed past re-encoded from the pinned frames
     /// ([`crate::online::OnlineEngine`]); scored is the pinned reaction.
     pub pin_root: bool,
+    /// Infills per hop on captions asking for touch, the one reaching the partner's newest
+    /// pose kept ([`StreamingReaction::with_contact_guidance`]; 1 = off).
+    pub contact_candidates: usize,
 }
 
 impl Default for OnlineSettings {
@@ -164,6 +167,7 @@ impl Default for OnlineSettings {
             horizon_frames: 0,
             anticipation: false,
             pin_root: false,
+            contact_candidates: 1,
         }
     }
 }
@@ -203,13 +207,16 @@ impl OnlineSettings {
 /// `partner`, run by the daemon's engine code ([`OnlineEngine`]): the partner's frames pushed
 /// one at a time, a hop whenever enough have arrived, each hop decoded, and its committed
 /// steps taken as the engine holds them (re-encoded from the pinned motion under
-/// `pin_root`). `partner` needs at least `frames + 1` frames.
+/// `pin_root`). `caption` (the text `text` embeds) decides the contact guidance. `partner`
+/// needs at least `frames + 1` frames.
+#[allow(clippy::too_many_arguments)]
 pub fn online_reaction_tokens(
     model: &SymoflowModel,
     settings: &OnlineSettings,
     partner: &Motion,
     frames: usize,
     text: &[f32],
+    caption: &str,
     options: &SamplerOptions,
     rng: &mut Rng,
 ) -> Result<Vec<u32>, ModelError> {
@@ -218,7 +225,10 @@ pub fn online_reaction_tokens(
     } else {
         RootPin::Free
     };
-    let mut engine = OnlineEngine::new(settings.stream(model, Some(frames))?, pin);
+    let stream = settings
+        .stream(model, Some(frames))?
+        .with_contact_guidance(caption, settings.contact_candidates);
+    let mut engine = OnlineEngine::new(stream, pin);
     let j = model.latent_joints();
     let mut own = Vec::with_capacity(frames / VqVaeConfig::TIME_DOWNSAMPLE * j);
     for f in partner.frames() {
@@ -295,19 +305,21 @@ impl<'a> EvalGenerator<'a> {
     }
 
     /// Samples `candidates` reactions on clips whose caption asks for touch and keeps the one
-    /// reaching the partner closest (the reaction task only; 1 = off). `InvalidOption` for 0
-    /// or another task.
+    /// reaching the partner closest (the reaction task), or as many infills per hop, keeping
+    /// the one reaching the partner's newest pose (the online reaction); 1 = off.
+    /// `InvalidOption` for 0 or the interaction task.
     pub fn with_contact_candidates(mut self, candidates: usize) -> Result<Self, EvalError> {
-        if candidates == 0 || (candidates > 1 && self.task != EvalTask::Reaction) {
+        if candidates == 0 || (candidates > 1 && self.task == EvalTask::Interaction) {
             return Err(EvalError::InvalidOption {
                 field: "contact_candidates",
                 reason: format!(
-                    "{candidates} for the {} task: at least 1, and above 1 only for the reaction task",
+                    "{candidates} for the {} task: at least 1, and above 1 only for the reaction tasks",
                     self.task.name()
                 ),
             });
         }
         self.contact_candidates = candidates;
+        self.online.contact_candidates = candidates;
         Ok(self)
     }
 
@@ -448,6 +460,7 @@ impl<'a> EvalGenerator<'a> {
             partner,
             item.frames,
             text,
+            &item.caption,
             &self.options,
             rng,
         )?;
