@@ -29,7 +29,7 @@ use symoflow_motion::{Frame, Motion};
 
 use crate::config::VqVaeConfig;
 use crate::error::ModelError;
-use crate::eval::motion::{ContactKind, Reach, contact_kind, reach};
+use crate::eval::motion::{ContactKind, Reach, contact_kind};
 use crate::flow::SamplerOptions;
 use crate::pipeline::{OwnToken, SymoflowModel};
 
@@ -486,12 +486,7 @@ impl<'m> StreamingReaction<'m> {
                         expected: f1,
                         got: feats.len(),
                     })?;
-                    let r = reach(g.kind, &g.caption, &held, new).map_err(|e| {
-                        ModelError::InvalidConfig {
-                            field: "reaction",
-                            reason: e.to_string(),
-                        }
-                    })?;
+                    let r = crate::pipeline::reach_of(g.kind, &g.caption, &held, new)?;
                     if best.as_ref().is_none_or(|(_, b)| r.cost() < b.cost()) {
                         best = Some((candidate, r));
                     }

@@ -480,7 +480,7 @@ impl SymoflowModel {
         options: &SamplerOptions,
         seed: u64,
     ) -> Result<(GeneratedPair, Option<crate::eval::motion::Reach>), ModelError> {
-        use crate::eval::motion::{Reach, contact_kind, reach};
+        use crate::eval::motion::{Reach, contact_kind};
         let kind = contact_kind(caption).filter(|_| candidates > 1);
         let n = if kind.is_some() { candidates } else { 1 };
         let pairs = self.generate_reaction(partner, text, frames, n, options, seed)?;
@@ -499,12 +499,7 @@ impl SymoflowModel {
         let real = encode_in_frame(&partner.slice(0, frames + 1)?, &frame1)?;
         let mut best: Option<(GeneratedPair, Reach)> = None;
         for pair in pairs {
-            let r = reach(kind, caption, &real, &pair.features[1]).map_err(|e| {
-                ModelError::InvalidConfig {
-                    field: "reaction",
-                    reason: e.to_string(),
-                }
-            })?;
+            let r = reach_of(kind, caption, &real, &pair.features[1])?;
             if best.as_ref().is_none_or(|(_, b)| r.cost() < b.cost()) {
                 best = Some((pair, r));
             }
@@ -621,5 +616,21 @@ pub fn text_encoder_by_name(
     Err(ModelError::InvalidConfig {
         field: "text_encoder",
         reason: format!("unknown text encoder '{name}': expected {MINILM_NAME} or hash-N"),
+    })
+}
+
+/// [`crate::eval::motion::reach`] for the contact guidance: a reaction that cannot be measured
+/// (a non-finite feature) is an `InvalidConfig` naming the reaction.
+pub(crate) fn reach_of(
+    kind: crate::eval::motion::ContactKind,
+    caption: &str,
+    partner: &[Feature262],
+    reaction: &[Feature262],
+) -> Result<crate::eval::motion::Reach, ModelError> {
+    crate::eval::motion::reach(kind, caption, partner, reaction).map_err(|e| {
+        ModelError::InvalidConfig {
+            field: "reaction",
+            reason: e.to_string(),
+        }
     })
 }
