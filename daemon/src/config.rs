@@ -39,7 +39,11 @@ pub const DEFAULT_GUIDANCE: f32 = 2.0;
 pub const DEFAULT_TEMPERATURE: f32 = 1.0;
 /// Default prompt.
 pub const DEFAULT_PROMPT: &str = "The other person waves, and the robot waves back.";
-/// Default contact guidance: infills a hop on prompts asking for touch (1: off).
+/// Default contact guidance: infills a hop on prompts asking for touch (1: off). Off by
+/// default: 4 reach within 3.4 cm of ground truth's closest hands (12.8 cm unguided), R@3
+/// 0.37 (0.33), FID 3.45 (3.32), but at 5x the hop's time (release 8.8 -> 44.6 ms) the G1's
+/// emulated CAN motors timed out in 3 of 4 end-to-end runs on 2 cores (model/README.md,
+/// "Smoothness and contact").
 pub const DEFAULT_CONTACT_CANDIDATES: usize = 1;
 /// Default deadline of a hop as a multiple of the hop's duration.
 pub const DEFAULT_DEADLINE_FACTOR: f64 = 1.0;
@@ -315,8 +319,8 @@ pub struct ModelSection {
     pub position_fusion: f32,
     /// Contact guidance: on a prompt asking for touch (handshake, high five, clapping, hug),
     /// each hop draws this many infills and keeps the one whose committed steps' hands come
-    /// nearest the partner's newest pose (1 = off; 1..=16). Each candidate costs one hop's
-    /// sampling and a window decode.
+    /// nearest the partner's newest pose (1 = off, the default; 1..=16). Each candidate costs
+    /// one hop's sampling and a window decode, on touch prompts only.
     #[serde(default = "default_contact_candidates")]
     pub contact_candidates: usize,
     /// A hop is an overrun when it takes longer than this multiple of the hop's duration.
