@@ -195,6 +195,10 @@ fn check_config_prints_the_limits_in_force_and_names_a_bad_safety_key() {
         "{text}"
     );
     assert!(
+        text.contains("self collision: the robot's own collision geoms kept 0.01 m apart"),
+        "{text}"
+    );
+    assert!(
         text.contains("watchdog: hold after 500 ms, Damp after 3000 ms"),
         "{text}"
     );

@@ -1,7 +1,7 @@
 //! The online reaction (`symoflow_model::online`) with the shipped default model on a
 //! synthetic partner: hop by hop it commits contiguous steps, never revises what it committed,
 //! needs exactly the partner frames it asks for, and stops at the clip's end.
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
 

@@ -168,6 +168,12 @@ fn limits_table(l: &symoflow_daemon::safety::SafetyLimits) -> String {
         )),
         None => out.push_str("workspace: none\n"),
     }
+    match l.self_collision_min_m {
+        Some(m) => out.push_str(&format!(
+            "self collision: the robot's own collision geoms kept {m} m apart\n"
+        )),
+        None => out.push_str("self collision: off\n"),
+    }
     out.push_str(&format!(
         "watchdog: hold after {} ms, {:?} after {} ms; overrun hold after {} ms; e-stop {:?}\n",
         l.hold_after_ms,
