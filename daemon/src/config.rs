@@ -885,7 +885,7 @@ impl DaemonConfig {
             return Err(ConfigError {
                 key: "model.contact_candidates".into(),
                 value: m.contact_candidates.to_string(),
-                allowed: "1..=16 (1: no contact guidance)".into(),
+                allowed: "must be in 1..=16 (1: no contact guidance)".into(),
             });
         }
         if let Some(t) = m.threads
