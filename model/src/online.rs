@@ -437,7 +437,9 @@ impl<'m> StreamingReaction<'m> {
             .max(self.partner_base.div_ceil(d));
         let encode_started = std::time::Instant::now();
         let stretch = self.partner_motion(lo * d, now * d + 1)?;
-        let known_partner = m.tokens_in_frame(&stretch, &frame)?;
+        // `tokens_in_frame`, with the features kept: the contact guidance reads the newest.
+        let stretch_features = encode_in_frame(&stretch, &frame)?;
+        let known_partner = m.encode_tokens(&m.normalise(&stretch_features))?;
         let encode_ms = encode_started.elapsed().as_secs_f64() * 1e3;
         // Room for the window's steps, and nothing kept from before it.
         let held_end = self.own_base + self.own.len() / j.max(1);
@@ -464,13 +466,14 @@ impl<'m> StreamingReaction<'m> {
             Some(g) if target > self.committed.max(start) => {
                 // The partner's newest known pose, held over the steps this hop commits, in
                 // the frame the window decodes in.
-                let newest = encode_in_frame(&stretch, &frame)?.last().copied().ok_or(
-                    ModelError::ShapeMismatch {
+                let newest = stretch_features
+                    .last()
+                    .copied()
+                    .ok_or(ModelError::ShapeMismatch {
                         what: "the partner's known frames",
                         expected: 1,
                         got: 0,
-                    },
-                )?;
+                    })?;
                 let (f0, f1) = (
                     (self.committed.max(start) - start) * d,
                     (target - start) * d,
