@@ -693,12 +693,8 @@ fn score_cmd(a: ScoreArgs) -> Result<()> {
         mm_generations: a.mm_generations,
         generate_once: a.generate_once,
     };
-    // The daemon config's contact guidance where it is scored (the flag conflicts with it).
-    let contact_candidates = if a.daemon_config.is_some() {
-        online.contact_candidates
-    } else {
-        a.contact_candidates
-    };
+    // The flag's, or the daemon config's where one is scored (they conflict).
+    let contact_candidates = online.contact_candidates;
     let generator = EvalGenerator::new(
         &model,
         &items,
