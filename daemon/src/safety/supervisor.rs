@@ -783,13 +783,16 @@ impl Supervisor {
             self.self_collision
                 .near(&fk, limit + SELF_COLLISION_WITHIN_M, &mut self.self_pairs);
             for d in &self.self_pairs {
-                if d.distance < self_min {
-                    self_min = d.distance;
+                // A distance that is not a number reads as touching, like failed kinematics.
+                let dist = if d.distance.is_nan() {
+                    f64::NEG_INFINITY
+                } else {
+                    d.distance
+                };
+                if dist < self_min {
+                    self_min = dist;
                     self_closest = Some(d.bodies);
                 }
-            }
-            if self_min.is_nan() {
-                self_min = f64::NEG_INFINITY;
             }
         }
         Some(Geometry {
